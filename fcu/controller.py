@@ -1,0 +1,431 @@
+"""The flight controller's tick: the whole cascade, top to bottom, once per 1 kHz tick.
+
+    sensor sample  -> validity check (NaN/inf never reaches the mixer)
+    reference      -> land detector (idle on the ground, adaptation frozen)
+                   -> position stage (BSMC, eqs 57-66, every POS_RATE_HZ tick)
+                   -> U1 from the held vertical demand and the current attitude (eq 66)
+                   -> command filter on phi_d, theta_d
+                   -> attitude stage (ANFTSMC, eqs 30-52), yaw wrap-aware
+                   -> mixer (inverse of eq 9, desaturation) -> four rotor speeds
+                   -> adaptation (eq 52) on the axes the mixer delivered
+
+State lives in a flat array laid out by :class:`CS`; the gains in the parameter array
+of :data:`fcu.params.P`. Nothing here knows about clocks, MAVLink or the plant: time
+comes in as ``dt``, the vehicle as a sensor sample (layout :class:`sim.state.S`) and the
+target as a reference row (layout :class:`sim.state.R`).
+
+Yaw: the yaw error is wrapped into (-pi, pi], and the desired yaw used by the
+decoupling is unwrapped next to the measured one, so a command from 179 deg to -179 deg
+turns 2 deg and neither |e|^(p/q), varpi nor a2_hat winds up on a long way round.
+
+Invalid samples (any NaN or infinity): the last rotor command is held for FS_HOLD_T,
+then the failsafe latches (until the next arming). While samples stay invalid the
+failsafe spins all rotors equally at FS_THR_FRAC of the hover thrust (no torque, a slow
+level sink); once samples are valid again it descends at FS_DESC_SPD over the point
+where they came back, and lands. Every state is reported in the returned status bits.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+from sim.jit import dependency, jit_for
+from sim.state import R, S
+
+from .params import ATT_BASE, ATT_OFFSET, P
+
+kernel = jit_for(globals())
+_dyn = dependency(globals(), "sim.dynamics")
+_pos = dependency(globals(), "fcu.position")
+_att = dependency(globals(), "fcu.attitude")
+_cf = dependency(globals(), "fcu.cmdfilter")
+_mix = dependency(globals(), "fcu.mixer")
+euler_drift = _dyn.euler_drift
+wrap_pi = _dyn.wrap_pi
+position_demand = _pos.position_demand
+collective_thrust = _pos.collective_thrust
+axis_torque = _att.axis_torque
+adapt = _att.adapt
+filter_step = _cf.filter_step
+mix = _mix.mix
+
+
+class CS(enum.IntEnum):
+    """Controller state array."""
+
+    ARMED = 0
+    ON_GROUND = 1
+    LAND_TIMER = 2
+    HOME_Z = 3
+    TICK = 4
+    STATUS = 5
+    BAD_T = 6
+    FAILSAFE = 7
+    FS_SET = 8
+    FS_X = 9
+    FS_Y = 10
+    FS_Z = 11
+    FS_PSI = 12
+    CF_PHI = 13  # command filter state: phi_c, phi_c'
+    CF_DPHI = 14
+    CF_THETA = 15
+    CF_DTHETA = 16
+    CF_DDPHI = 17  # and its second derivatives (for the log)
+    CF_DDTHETA = 18
+    NABLA_X = 19  # held outputs of the position stage
+    NABLA_Y = 20
+    NABLA_Z = 21
+    PHI_D = 22
+    THETA_D = 23
+    PSI_D = 24  # desired yaw, unwrapped next to the measured one
+    A_HAT = 25  # 9 entries: roll a1 a2 a3, pitch a1 a2 a3, yaw a1 a2 a3
+    W1 = 34  # last rotor speeds applied (rad/s)
+    W2 = 35
+    W3 = 36
+    W4 = 37
+    U1 = 38  # commanded wrench
+    U_PHI = 39
+    U_THETA = 40
+    U_PSI = 41
+    U1_ACH = 42  # wrench the mixer achieved
+    U_PHI_ACH = 43
+    U_THETA_ACH = 44
+    U_PSI_ACH = 45
+    SIGMA_PHI = 46
+    SIGMA_THETA = 47
+    SIGMA_PSI = 48
+
+
+N_CS = max(int(m) for m in CS) + 1
+
+
+class Status(enum.IntFlag):
+    """Bits of the status a tick returns."""
+
+    ARMED = 1
+    ON_GROUND = 2
+    SAMPLE_INVALID = 4
+    HOLDING_OUTPUT = 8
+    FAILSAFE = 16
+    YAW_CUT = 32
+    ROLL_PITCH_CUT = 64
+    COLLECTIVE_SHIFTED = 128
+
+
+_ST_ARMED = int(Status.ARMED)
+_ST_GROUND = int(Status.ON_GROUND)
+_ST_INVALID = int(Status.SAMPLE_INVALID)
+_ST_HOLD = int(Status.HOLDING_OUTPUT)
+_ST_FS = int(Status.FAILSAFE)
+_ST_YAW = int(Status.YAW_CUT)
+_ST_RP = int(Status.ROLL_PITCH_CUT)
+_ST_SHIFT = int(Status.COLLECTIVE_SHIFTED)
+_A_HAT = int(CS.A_HAT)
+_W1 = int(CS.W1)
+_BASE_R, _BASE_P, _BASE_Y = ATT_BASE
+_O_ALPHA = ATT_OFFSET["ALPHA"]
+_O_BETA = ATT_OFFSET["BETA"]
+_O_P = ATT_OFFSET["P"]
+_O_Q = ATT_OFFSET["Q"]
+_O_RHO = ATT_OFFSET["RHO"]
+_O_NU = ATT_OFFSET["NU"]
+_O_G1 = ATT_OFFSET["GAM1"]
+_O_A0 = ATT_OFFSET["A1_0"]
+_O_AMAX = ATT_OFFSET["A1_MAX"]
+
+
+@kernel
+def _axis(cp, cs, base, axis, e, e_dot, ref_acc, drift, inertia):
+    a = _A_HAT + 3 * axis
+    return axis_torque(
+        e, e_dot, ref_acc, drift, inertia,
+        cp[base + _O_ALPHA], cp[base + _O_BETA], cp[base + _O_P] / cp[base + _O_Q],
+        cp[base + _O_RHO], cp[base + _O_NU], cs[a], cs[a + 1], cs[a + 2],
+    )
+
+
+@kernel
+def _adapt_axis(cp, cs, base, axis, e, e_dot, sigma, dt):
+    a = _A_HAT + 3 * axis
+    g = base + _O_G1
+    m = base + _O_AMAX
+    cs[a], cs[a + 1], cs[a + 2] = adapt(
+        cs[a], cs[a + 1], cs[a + 2], e, e_dot, sigma,
+        cp[g], cp[g + 1], cp[g + 2], dt, cp[P.ATT_BOUNDED] != 0.0,
+        cp[m], cp[m + 1], cp[m + 2],
+    )
+
+
+@kernel
+def reset_adaptation(cp, cs):
+    """a_hat back to its declared initial values (done at every arming)."""
+    for axis, base in enumerate((_BASE_R, _BASE_P, _BASE_Y)):
+        for j in range(3):
+            cs[_A_HAT + 3 * axis + j] = cp[base + _O_A0 + j]
+
+
+@kernel
+def arm(cp, cs, sample, home_z, landed):
+    """Arm: reset adaptation, filter and failsafe; ``landed`` says the vehicle stands on
+    the ground at height ``home_z`` (m, z-up)."""
+    cs[:] = 0.0
+    cs[CS.ARMED] = 1.0
+    cs[CS.ON_GROUND] = 1.0 if landed else 0.0
+    cs[CS.HOME_Z] = home_z
+    reset_adaptation(cp, cs)
+    _reset_filter(cs, sample)
+    cs[CS.NABLA_Z] = cp[P.VEH_G]
+    cs[CS.PSI_D] = sample[S.PSI]
+
+
+@kernel
+def disarm(cs):
+    cs[CS.ARMED] = 0.0
+    for i in range(4):
+        cs[_W1 + i] = 0.0
+
+
+@kernel
+def _reset_filter(cs, sample):
+    cs[CS.CF_PHI] = sample[S.PHI]
+    cs[CS.CF_THETA] = sample[S.THETA]
+    cs[CS.CF_DPHI] = 0.0
+    cs[CS.CF_DTHETA] = 0.0
+    cs[CS.CF_DDPHI] = 0.0
+    cs[CS.CF_DDTHETA] = 0.0
+    cs[CS.PHI_D] = sample[S.PHI]
+    cs[CS.THETA_D] = sample[S.THETA]
+
+
+@kernel
+def _output_equal(cp, cs, w, w_out):
+    """All four rotors at ``w`` rad/s, recorded as applied."""
+    for i in range(4):
+        cs[_W1 + i] = w
+        w_out[i] = w
+    s = w * w
+    cs[CS.U1] = cp[P.VEH_B] * 4.0 * s
+    cs[CS.U1_ACH] = cs[CS.U1]
+    cs[CS.U_PHI] = 0.0
+    cs[CS.U_THETA] = 0.0
+    cs[CS.U_PSI] = 0.0
+    cs[CS.U_PHI_ACH] = 0.0
+    cs[CS.U_THETA_ACH] = 0.0
+    cs[CS.U_PSI_ACH] = 0.0
+
+
+@kernel
+def _sample_valid(sample):
+    for i in range(12):
+        if not math.isfinite(sample[i]):
+            return False
+    return True
+
+
+@kernel
+def tick(cp, cs, sample, ref, dt, w_out):
+    """One control tick: reads sample and ref, updates cs, writes four rotor speeds
+    (rad/s) into ``w_out`` and returns the status bits."""
+    k = int(cs[CS.TICK])
+    cs[CS.TICK] = k + 1
+    status = 0
+    armed = cs[CS.ARMED] != 0.0
+    if armed:
+        status |= _ST_ARMED
+
+    # --- validity: a bad sample never reaches the mixer -------------------------
+    if not _sample_valid(sample):
+        status |= _ST_INVALID
+        cs[CS.BAD_T] += dt
+        if cs[CS.FAILSAFE] == 0.0 and cs[CS.BAD_T] <= cp[P.FS_HOLD_T]:
+            status |= _ST_HOLD
+            for i in range(4):
+                w_out[i] = cs[_W1 + i]
+        else:
+            cs[CS.FAILSAFE] = 1.0
+            status |= _ST_FS
+            w = 0.0
+            if armed:
+                w = math.sqrt(cp[P.FS_THR_FRAC] * cp[P.VEH_MASS] * cp[P.VEH_G] / (4.0 * cp[P.VEH_B]))
+                w = min(max(w, cp[P.MIX_W_MIN]), cp[P.MIX_W_MAX])
+            _output_equal(cp, cs, w, w_out)
+        cs[CS.STATUS] = status
+        return status
+    cs[CS.BAD_T] = 0.0
+
+    if not armed:
+        _output_equal(cp, cs, 0.0, w_out)
+        cs[CS.STATUS] = status
+        return status
+
+    # --- the reference: as given, or the failsafe descent -------------------------
+    rx = ref[R.X]
+    ry = ref[R.Y]
+    rz = ref[R.Z]
+    rvx = ref[R.VX]
+    rvy = ref[R.VY]
+    rvz = ref[R.VZ]
+    rax = ref[R.AX]
+    ray = ref[R.AY]
+    raz = ref[R.AZ]
+    rpsi = ref[R.PSI]
+    rdpsi = ref[R.DPSI]
+    rddpsi = ref[R.DDPSI]
+    if cs[CS.FAILSAFE] != 0.0:
+        status |= _ST_FS
+        if cs[CS.FS_SET] == 0.0:
+            cs[CS.FS_SET] = 1.0
+            cs[CS.FS_X] = sample[S.PX]
+            cs[CS.FS_Y] = sample[S.PY]
+            cs[CS.FS_Z] = sample[S.PZ]
+            cs[CS.FS_PSI] = sample[S.PSI]
+        floor = cs[CS.HOME_Z] - 0.1
+        rvz = 0.0
+        if cs[CS.FS_Z] > floor:
+            cs[CS.FS_Z] = max(cs[CS.FS_Z] - cp[P.FS_DESC_SPD] * dt, floor)
+            rvz = -cp[P.FS_DESC_SPD]
+        rx = cs[CS.FS_X]
+        ry = cs[CS.FS_Y]
+        rz = cs[CS.FS_Z]
+        rvx = 0.0
+        rvy = 0.0
+        rax = 0.0
+        ray = 0.0
+        raz = 0.0
+        rpsi = cs[CS.FS_PSI]
+        rdpsi = 0.0
+        rddpsi = 0.0
+
+    # --- land detector -------------------------------------------------------------
+    home = cs[CS.HOME_Z]
+    ref_on_ground = rz - home <= cp[P.LND_ALT_MAX] and rvz <= 0.0
+    lifting_off = False
+    if cs[CS.ON_GROUND] != 0.0:
+        if not ref_on_ground:
+            cs[CS.ON_GROUND] = 0.0
+            cs[CS.LAND_TIMER] = 0.0
+            lifting_off = True
+    else:
+        vx = sample[S.VX]
+        vy = sample[S.VY]
+        vz = sample[S.VZ]
+        still = (
+            sample[S.PZ] - home <= cp[P.LND_ALT_MAX]
+            and math.sqrt(vx * vx + vy * vy + vz * vz) <= cp[P.LND_VEL_MAX]
+        )
+        if still and ref_on_ground:
+            cs[CS.LAND_TIMER] += dt
+            if cs[CS.LAND_TIMER] >= cp[P.LND_TIME]:
+                cs[CS.ON_GROUND] = 1.0
+        else:
+            cs[CS.LAND_TIMER] = 0.0
+    psi = sample[S.PSI]
+    cs[CS.PSI_D] = psi + wrap_pi(rpsi - psi)
+    if cs[CS.ON_GROUND] != 0.0:
+        status |= _ST_GROUND
+        _reset_filter(cs, sample)
+        cs[CS.NABLA_X] = 0.0
+        cs[CS.NABLA_Y] = 0.0
+        cs[CS.NABLA_Z] = cp[P.VEH_G]
+        idle = min(max(cp[P.MIX_W_IDLE], cp[P.MIX_W_MIN]), cp[P.MIX_W_MAX])
+        _output_equal(cp, cs, idle, w_out)
+        cs[CS.STATUS] = status
+        return status
+
+    # --- position stage (at POS_RATE_HZ), U1 every tick ----------------------------
+    divider = max(1, int(round(1.0 / (cp[P.POS_RATE_HZ] * dt))))
+    if k % divider == 0 or lifting_off:
+        psi_dec = psi if cp[P.DEC_YAW_MEAS] != 0.0 else cs[CS.PSI_D]
+        demand = position_demand(
+            cp, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz,
+            sample[S.PX], sample[S.VX], sample[S.PY], sample[S.VY], sample[S.PZ], sample[S.VZ],
+            psi_dec,
+        )
+        cs[CS.NABLA_X] = demand.nabla_x_m_s2
+        cs[CS.NABLA_Y] = demand.nabla_y_m_s2
+        cs[CS.NABLA_Z] = demand.nabla_z_m_s2
+        cs[CS.PHI_D] = demand.phi_d_rad
+        cs[CS.THETA_D] = demand.theta_d_rad
+    u1 = collective_thrust(cp, cs[CS.NABLA_Z], sample[S.PHI], sample[S.THETA])
+
+    # --- command filter ----------------------------------------------------------
+    if cp[P.CF_ENABLE] != 0.0:
+        wn = cp[P.CF_WN]
+        zeta = cp[P.CF_ZETA]
+        phi_c, dphi_c, ddphi_c = filter_step(cs[CS.CF_PHI], cs[CS.CF_DPHI], cs[CS.PHI_D], wn, zeta, dt)
+        th_c, dth_c, ddth_c = filter_step(cs[CS.CF_THETA], cs[CS.CF_DTHETA], cs[CS.THETA_D], wn, zeta, dt)
+    else:
+        phi_c = cs[CS.PHI_D]
+        th_c = cs[CS.THETA_D]
+        dphi_c = 0.0
+        dth_c = 0.0
+        ddphi_c = 0.0
+        ddth_c = 0.0
+    cs[CS.CF_PHI] = phi_c
+    cs[CS.CF_DPHI] = dphi_c
+    cs[CS.CF_DDPHI] = ddphi_c
+    cs[CS.CF_THETA] = th_c
+    cs[CS.CF_DTHETA] = dth_c
+    cs[CS.CF_DDTHETA] = ddth_c
+
+    # --- attitude stage ------------------------------------------------------------
+    w_tilde = cs[CS.W2] + cs[CS.W4] - cs[CS.W1] - cs[CS.W3]
+    dphi = sample[S.DPHI]
+    dtheta = sample[S.DTHETA]
+    dpsi = sample[S.DPSI]
+    f_phi, f_theta, f_psi = euler_drift(
+        dphi, dtheta, dpsi, w_tilde, cp[P.VEH_JX], cp[P.VEH_JY], cp[P.VEH_JZ], cp[P.VEH_JR]
+    )
+    e_phi = phi_c - sample[S.PHI]
+    ed_phi = dphi_c - dphi
+    e_th = th_c - sample[S.THETA]
+    ed_th = dth_c - dtheta
+    e_psi = cs[CS.PSI_D] - psi
+    ed_psi = rdpsi - dpsi
+    u_phi, s_phi = _axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, ddphi_c, f_phi, cp[P.VEH_JX])
+    u_th, s_th = _axis(cp, cs, _BASE_P, 1, e_th, ed_th, ddth_c, f_theta, cp[P.VEH_JY])
+    u_psi, s_psi = _axis(cp, cs, _BASE_Y, 2, e_psi, ed_psi, rddpsi, f_psi, cp[P.VEH_JZ])
+
+    # --- mixer ---------------------------------------------------------------------
+    out = mix(u1, u_phi, u_th, u_psi, cp[P.VEH_B], cp[P.VEH_D], cp[P.VEH_ARM],
+              cp[P.MIX_W_MIN], cp[P.MIX_W_MAX])
+    w_out[0] = out.w1_rad_s
+    w_out[1] = out.w2_rad_s
+    w_out[2] = out.w3_rad_s
+    w_out[3] = out.w4_rad_s
+    for i in range(4):
+        cs[_W1 + i] = w_out[i]
+    cs[CS.U1] = u1
+    cs[CS.U_PHI] = u_phi
+    cs[CS.U_THETA] = u_th
+    cs[CS.U_PSI] = u_psi
+    cs[CS.U1_ACH] = out.u1_n
+    cs[CS.U_PHI_ACH] = out.u_phi_nm
+    cs[CS.U_THETA_ACH] = out.u_theta_nm
+    cs[CS.U_PSI_ACH] = out.u_psi_nm
+    cs[CS.SIGMA_PHI] = s_phi
+    cs[CS.SIGMA_THETA] = s_th
+    cs[CS.SIGMA_PSI] = s_psi
+
+    # --- adaptation on the axes the mixer delivered (anti-windup) -------------------
+    if out.rp_scale >= 1.0:
+        _adapt_axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, s_phi, dt)
+        _adapt_axis(cp, cs, _BASE_P, 1, e_th, ed_th, s_th, dt)
+    else:
+        status |= _ST_RP
+    if out.yaw_scale >= 1.0:
+        _adapt_axis(cp, cs, _BASE_Y, 2, e_psi, ed_psi, s_psi, dt)
+    else:
+        status |= _ST_YAW
+    if out.collective_shifted:
+        status |= _ST_SHIFT
+    cs[CS.STATUS] = status
+    return status
+
+
+def new_state() -> np.ndarray:
+    """A disarmed controller state."""
+    return np.zeros(N_CS)

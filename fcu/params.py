@@ -1,0 +1,201 @@
+"""The controller's declared parameter set: every gain and limit, declared once.
+
+Each parameter has a MAVLink-compatible id (at most 16 characters), a float32-exact
+default, a unit, a range, a meaning and the paper equation it belongs to. Defaults are
+Table 2 (gains) and Table 1 (the controller's model of the airframe), each rounded to
+float32. The compiled controller reads them from a flat array laid out by :data:`P`;
+docs, the command line and (later) the MAVLink parameter protocol all derive from
+:data:`SPECS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from collections.abc import Iterator, Mapping
+
+import numpy as np
+
+from sim.units import f32
+from sim.vehicle import PAPER_VEHICLE, ConfigError, Vehicle
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: float
+    unit: str
+    minimum: float
+    maximum: float
+    meaning: str
+    eq: str = ""
+    integer: bool = False
+
+
+def _f(name, default, unit, lo, hi, meaning, eq=""):
+    return ParamSpec(name, f32(default), unit, f32(lo), f32(hi), meaning, eq)
+
+
+def _i(name, default, unit, lo, hi, meaning, eq=""):
+    return ParamSpec(name, float(default), unit, float(lo), float(hi), meaning, eq, integer=True)
+
+
+_V = PAPER_VEHICLE
+_AXES = (("R", "roll"), ("P", "pitch"), ("Y", "yaw"))
+
+#: Per-axis attitude parameters, in block order (same offsets in each axis block).
+_ATT_FIELDS = (
+    ("ALPHA", 20.222, "1/s", 0.0, 1000.0, "NFTSS linear gain alpha", "eq 30"),
+    ("BETA", 3.9755, "rad^(1-p/q)/s", 0.0, 1000.0, "NFTSS terminal gain beta", "eq 30"),
+    ("P", 3, "-", 1, 99, "terminal exponent numerator p (odd, p < q)", "eq 24"),
+    ("Q", 5, "-", 1, 99, "terminal exponent denominator q (odd)", "eq 24"),
+    ("RHO", 0.05, "rad", 1e-4, 1.0, "error threshold of the nonsingular branch", "eq 31"),
+    ("NU", 3.0, "1/s", 0.0, 1000.0, "proportional reaching gain nu", "eq 39"),
+    ("GAM1", 0.1, "1/s^2", 0.0, 100.0, "adaptation rate Gamma_1", "eq 52"),
+    ("GAM2", 0.1, "1/(rad s^2)", 0.0, 100.0, "adaptation rate Gamma_2", "eq 52"),
+    ("GAM3", 1e-5, "s^0", 0.0, 100.0, "adaptation rate Gamma_3", "eq 52"),
+    ("A1_0", 0.0, "rad/s^2", 0.0, 1000.0, "initial a1_hat (at arming)", "eq 52"),
+    ("A2_0", 0.0, "1/s^2", 0.0, 1000.0, "initial a2_hat (at arming)", "eq 52"),
+    ("A3_0", 0.0, "1/rad", 0.0, 1000.0, "initial a3_hat (at arming)", "eq 52"),
+    ("A1_MAX", 20.0, "rad/s^2", 0.0, 1e4, "projection bound of a1_hat", "eq 52"),
+    ("A2_MAX", 50.0, "1/s^2", 0.0, 1e4, "projection bound of a2_hat", "eq 52"),
+    ("A3_MAX", 50.0, "1/rad", 0.0, 1e4, "projection bound of a3_hat", "eq 52"),
+)
+_INT_ATT_FIELDS = {"P", "Q"}
+
+
+def _attitude_specs() -> list[ParamSpec]:
+    out = []
+    for axis, axis_name in _AXES:
+        for field, default, unit, lo, hi, meaning, eq in _ATT_FIELDS:
+            make = _i if field in _INT_ATT_FIELDS else _f
+            out.append(make(f"ATT_{axis}_{field}", default, unit, lo, hi, f"{axis_name}: {meaning}", eq))
+    return out
+
+
+def _position_specs() -> list[ParamSpec]:
+    table = {"X": (5.9594, 0.1642, 4.5), "Y": (5.9594, 0.1642, 4.5), "Z": (20.0, 1.0, 10.0)}
+    out = []
+    for axis, (k1, k2, xi) in table.items():
+        a = axis.lower()
+        out.append(_f(f"POS_{axis}_K1", k1, "1/s", 0.0, 1000.0, f"{a}: backstepping gain K_{a}1", "eq 59"))
+        out.append(_f(f"POS_{axis}_K2", k2, "1/s", 0.0, 1000.0, f"{a}: sliding gain K_{a}2", "eq 62"))
+        out.append(_f(f"POS_{axis}_XI", xi, "m/s^2", 0.0, 1000.0, f"{a}: switching gain xi_{a}", "eq 63"))
+    return out
+
+
+SPECS: tuple[ParamSpec, ...] = tuple(
+    [
+        _f("VEH_MASS", _V.mass_kg, "kg", 0.01, 100.0, "controller's model: mass m", "Table 1"),
+        _f("VEH_JX", _V.jx_kg_m2, "kg m^2", 1e-6, 10.0, "controller's model: inertia J_x", "Table 1"),
+        _f("VEH_JY", _V.jy_kg_m2, "kg m^2", 1e-6, 10.0, "controller's model: inertia J_y", "Table 1"),
+        _f("VEH_JZ", _V.jz_kg_m2, "kg m^2", 1e-6, 10.0, "controller's model: inertia J_z", "Table 1"),
+        _f("VEH_ARM", _V.arm_m, "m", 0.01, 5.0, "controller's model: arm length l", "Table 1"),
+        _f("VEH_B", _V.thrust_coeff_n_s2, "N s^2", 1e-9, 1e-2, "controller's model: thrust factor b", "Table 1"),
+        _f("VEH_D", _V.drag_coeff_n_m_s2, "N m s^2", 1e-11, 1e-3, "controller's model: drag factor d", "Table 1"),
+        _f("VEH_JR", _V.rotor_inertia_kg_m2, "kg m^2", 0.0, 1.0, "controller's model: rotor inertia J_r", "Table 1"),
+        _f("VEH_G", _V.gravity_m_s2, "m/s^2", 1.0, 30.0, "controller's model: gravity g", "Table 1"),
+        *_attitude_specs(),
+        _i("ATT_BOUNDED", 1, "bool", 0, 1, "1: adaptive gains projected to [0, A*_MAX]; 0: the paper's unbounded law", "eq 52"),
+        *_position_specs(),
+        _f("POS_EPS", 1.0, "m/s", 1e-3, 100.0, "boundary layer of tanh(S/eps) (1: the paper's tanh(S))", "eqs 63-66"),
+        _f("POS_RATE_HZ", 1000.0, "Hz", 10.0, 1000.0, "position loop rate (attitude runs at 1 kHz)"),
+        _i("SAF_ENABLE", 1, "bool", 0, 1, "large-error safety: nabla_z floor, tilt limit, atan2, eq 66 guard"),
+        _f("SAF_NZ_MIN", 1.0, "m/s^2", 0.0, 9.0, "floor on nabla_z (vertical acceleration demand incl. g)", "eq 17"),
+        _f("SAF_TILT_MAX", math.radians(45.0), "rad", 0.05, 1.5, "tilt limit applied to nabla_x, nabla_y", "eqs 15-16"),
+        _f("SAF_COS_MIN", 0.5, "-", 0.05, 1.0, "guard of eq 66: C_phi C_theta is taken at least this", "eq 66"),
+        _i("DEC_YAW_MEAS", 0, "bool", 0, 1, "decoupling uses 0: psi_d (the paper) or 1: the measured psi", "eqs 15-16"),
+        _i("CF_ENABLE", 1, "bool", 0, 1, "command filter on phi_d, theta_d (0: derivatives taken as zero)"),
+        _f("CF_WN", 20.0, "rad/s", 1.0, 200.0, "command filter natural frequency"),
+        _f("CF_ZETA", 0.7, "-", 0.1, 2.0, "command filter damping ratio"),
+        _f("MIX_W_MIN", 0.0, "rad/s", 0.0, 5000.0, "lowest rotor speed the mixer commands in flight"),
+        _f("MIX_W_MAX", 10000.0, "rad/s", 10.0, 10000.0, "highest rotor speed the mixer commands"),
+        _f("MIX_W_IDLE", 130.0, "rad/s", 0.0, 5000.0, "rotor speed while armed and landed"),
+        _f("LND_ALT_MAX", 0.05, "m", 0.0, 1.0, "land detector: height above home below which the vehicle may be landed"),
+        _f("LND_VEL_MAX", 0.1, "m/s", 0.0, 2.0, "land detector: speed below which the vehicle may be landed"),
+        _f("LND_TIME", 0.2, "s", 0.0, 10.0, "land detector: how long both must hold"),
+        _f("FS_HOLD_T", 0.1, "s", 0.0, 5.0, "invalid sensor sample: how long the last output is held"),
+        _f("FS_THR_FRAC", 0.8, "-", 0.0, 1.0, "failsafe without valid samples: thrust as a fraction of the weight"),
+        _f("FS_DESC_SPD", 0.5, "m/s", 0.1, 5.0, "failsafe with valid samples: descent speed"),
+        _i("CTL_EQ66_LIT", 0, "bool", 0, 1, "1: eq 66 with the paper's printed leading minus (it cannot fly)", "eq 66"),
+    ]
+)
+
+P = enum.IntEnum("P", [(spec.name, i) for i, spec in enumerate(SPECS)])  # type: ignore[misc]
+N_P = len(SPECS)
+SPEC_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SPECS}
+
+#: Offsets inside one attitude axis block (roll, pitch, yaw blocks follow each other).
+ATT_BLOCK = len(_ATT_FIELDS)
+ATT_BASE = (int(P["ATT_R_ALPHA"]), int(P["ATT_P_ALPHA"]), int(P["ATT_Y_ALPHA"]))
+ATT_OFFSET = {field[0]: k for k, field in enumerate(_ATT_FIELDS)}
+
+
+class ParamSet(Mapping[str, float]):
+    """An immutable, validated assignment of values to every declared parameter."""
+
+    __slots__ = ("_values",)
+
+    def __init__(self, values: Mapping[str, float] | None = None) -> None:
+        merged = {spec.name: spec.default for spec in SPECS}
+        for name, value in (values or {}).items():
+            merged[name] = _checked(name, value)
+        _check_cross(merged)
+        self._values = merged
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def replace(self, **values: float) -> ParamSet:
+        merged = dict(self._values)
+        merged.update(values)
+        return ParamSet(merged)
+
+    def to_array(self) -> np.ndarray:
+        """The flat float64 array the compiled controller reads (layout :data:`P`)."""
+        return np.array([self._values[spec.name] for spec in SPECS], dtype=np.float64)
+
+    def matching(self, vehicle: Vehicle) -> ParamSet:
+        """These parameters with the mixer's rotor limits set to ``vehicle``'s."""
+        w_max = min(vehicle.omega_max_rad_s, SPEC_BY_NAME["MIX_W_MAX"].maximum)
+        return self.replace(MIX_W_MIN=f32(vehicle.omega_min_rad_s), MIX_W_MAX=f32(w_max))
+
+
+def _checked(name: str, value: float) -> float:
+    spec = SPEC_BY_NAME.get(name)
+    if spec is None:
+        raise ConfigError(f"unknown parameter {name!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ConfigError(f"parameter {name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"parameter {name} must be finite, got {v!r}")
+    if spec.integer and v != round(v):
+        raise ConfigError(f"parameter {name} must be an integer, got {v!r}")
+    if not (spec.minimum <= v <= spec.maximum):
+        raise ConfigError(
+            f"parameter {name} = {v!r} is outside its range [{spec.minimum:g}, {spec.maximum:g}] {spec.unit}"
+        )
+    return v
+
+
+def _check_cross(values: dict[str, float]) -> None:
+    for axis, _ in _AXES:
+        p = values[f"ATT_{axis}_P"]
+        q = values[f"ATT_{axis}_Q"]
+        if p % 2 == 0 or q % 2 == 0 or not p < q:
+            raise ConfigError(
+                f"parameters ATT_{axis}_P = {p:g} and ATT_{axis}_Q = {q:g} must be odd with P < Q (eq 24)"
+            )
+    if values["MIX_W_MAX"] <= values["MIX_W_MIN"]:
+        raise ConfigError("parameter MIX_W_MAX must exceed MIX_W_MIN")
+
+
+DEFAULTS = ParamSet()

@@ -1,0 +1,1 @@
+"""quadfcu ground side: a MAVLink client, trajectories and the quadgcs command (later)."""

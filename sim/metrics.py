@@ -1,0 +1,104 @@
+"""Flight metrics, accumulated tick by tick inside the compiled loop.
+
+ISE (eq 79) is ``sum e^2 dt`` over the flight for e = reference - true state, per axis
+x, y, z and psi (psi on the error wrapped into (-pi, pi]); IAE likewise with |e|. Also
+the largest tilt (the angle between body z and world z, rad), the time with any rotor
+at a limit (s), the peak rotor speed (rad/s) and the largest position error after a
+settling time (m).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+from .jit import dependency, jit_for
+from .state import R, X
+from .vehicle import VP
+
+kernel = jit_for(globals())
+_dyn = dependency(globals(), "sim.dynamics")
+wrap_pi = _dyn.wrap_pi
+
+
+class M(enum.IntEnum):
+    ISE_X = 0
+    ISE_Y = 1
+    ISE_Z = 2
+    ISE_PSI = 3
+    IAE_X = 4
+    IAE_Y = 5
+    IAE_Z = 6
+    IAE_PSI = 7
+    MAX_TILT = 8
+    T_AT_LIMIT = 9
+    PEAK_W = 10
+    MAX_ERR_LATE = 11
+    T_LATE = 12  # input: the settling time after which MAX_ERR_LATE counts
+    NONFINITE = 13  # 1 once the state stopped being finite
+
+
+N_M = len(M)
+_W1 = int(X.W1)
+
+
+@kernel
+def accumulate(m, x, ref, w_cmd, vp, t, dt):
+    """Add tick (t, dt) of plant state ``x`` against reference row ``ref``."""
+    ex = ref[R.X] - x[X.PX]
+    ey = ref[R.Y] - x[X.PY]
+    ez = ref[R.Z] - x[X.PZ]
+    epsi = wrap_pi(ref[R.PSI] - x[X.PSI])
+    if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(ez) and math.isfinite(epsi)):
+        m[M.NONFINITE] = 1.0
+        return
+    m[M.ISE_X] += ex * ex * dt
+    m[M.ISE_Y] += ey * ey * dt
+    m[M.ISE_Z] += ez * ez * dt
+    m[M.ISE_PSI] += epsi * epsi * dt
+    m[M.IAE_X] += abs(ex) * dt
+    m[M.IAE_Y] += abs(ey) * dt
+    m[M.IAE_Z] += abs(ez) * dt
+    m[M.IAE_PSI] += abs(epsi) * dt
+    c = math.cos(x[X.PHI]) * math.cos(x[X.THETA])
+    tilt = math.acos(min(max(c, -1.0), 1.0))
+    if tilt > m[M.MAX_TILT]:
+        m[M.MAX_TILT] = tilt
+    w_min = vp[VP.W_MIN]
+    w_max = vp[VP.W_MAX]
+    at_limit = False
+    for i in range(4):
+        w = w_cmd[i]
+        if w >= w_max or w <= w_min:
+            at_limit = True
+        w = min(max(w, w_min), w_max)
+        if w > m[M.PEAK_W]:
+            m[M.PEAK_W] = w
+    if at_limit:
+        m[M.T_AT_LIMIT] += dt
+    if t >= m[M.T_LATE]:
+        err = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if err > m[M.MAX_ERR_LATE]:
+            m[M.MAX_ERR_LATE] = err
+
+
+def new_metrics(settle_s: float = 5.0) -> np.ndarray:
+    m = np.zeros(N_M)
+    m[M.T_LATE] = settle_s
+    return m
+
+
+def summary(m: np.ndarray) -> dict[str, object]:
+    """The metrics as a plain dict (SI units; angles in rad)."""
+    return {
+        "ise": {"x": float(m[M.ISE_X]), "y": float(m[M.ISE_Y]), "z": float(m[M.ISE_Z]), "psi": float(m[M.ISE_PSI])},
+        "iae": {"x": float(m[M.IAE_X]), "y": float(m[M.IAE_Y]), "z": float(m[M.IAE_Z]), "psi": float(m[M.IAE_PSI])},
+        "max_tilt_rad": float(m[M.MAX_TILT]),
+        "time_at_rotor_limit_s": float(m[M.T_AT_LIMIT]),
+        "peak_rotor_speed_rad_s": float(m[M.PEAK_W]),
+        "max_position_error_after_settle_m": float(m[M.MAX_ERR_LATE]),
+        "settle_time_s": float(m[M.T_LATE]),
+        "state_finite": bool(m[M.NONFINITE] == 0.0),
+    }
