@@ -39,10 +39,11 @@ def varpi(e, e_dot, p_over_q, rho):
     if ae > rho:
         mag = ae**p_over_q
         value = mag if e >= 0.0 else -mag
-        slope = p_over_q * ae ** (p_over_q - 1.0)
+        slope = p_over_q * mag / ae  # p/q |e|^(p/q - 1)
     else:
-        l1 = (2.0 - p_over_q) * rho ** (p_over_q - 1.0)
-        l2 = (p_over_q - 1.0) * rho ** (p_over_q - 2.0)
+        rho_pq = rho**p_over_q
+        l1 = (2.0 - p_over_q) * rho_pq / rho  # eq 33
+        l2 = (p_over_q - 1.0) * rho_pq / (rho * rho)  # eq 34
         value = l1 * e + l2 * e * ae
         slope = l1 + 2.0 * l2 * ae
     return value, slope * e_dot

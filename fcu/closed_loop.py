@@ -143,8 +143,7 @@ def fly(x, vp, dp, cp, cs, refs, dt, metrics, log, log_every, status_seen):
     """
     sample = np.empty(N_S)
     w = np.zeros(4)
-    work = np.empty((5, N_RIGID))
-    speeds = np.empty((3, 4))
+    work = np.empty(N_RIGID)
     n_log = log.shape[0]
     seen = 0
     for k in range(refs.shape[0]):
@@ -157,7 +156,7 @@ def fly(x, vp, dp, cp, cs, refs, dt, metrics, log, log_every, status_seen):
             j = k // log_every
             if j < n_log:
                 _log_row(log[j], t, x, refs[k], cs, status)
-        plant_step(x, t, dt, w, vp, dp, work, speeds)
+        plant_step(x, t, dt, w, vp, dp, work)
     status_seen[0] = seen
 
 
@@ -170,4 +169,4 @@ def fly_batch(xs, vps, dps, cps, css, refs, dt, metrics, status_seen):
         fly(xs[i], vps[i], dps[i], cps[i], css[i], refs, dt, metrics[i], empty_log, 1, status_seen[i])
 
 
-__all__ = ["DT_S", "L", "LOG_UNITS", "N_L", "fly", "fly_batch", "X"]
+__all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch"]

@@ -44,6 +44,7 @@ _att = dependency(globals(), "fcu.attitude")
 _cf = dependency(globals(), "fcu.cmdfilter")
 _mix = dependency(globals(), "fcu.mixer")
 euler_drift = _dyn.euler_drift
+rho_coefficients = _dyn.rho_coefficients
 wrap_pi = _dyn.wrap_pi
 position_demand = _pos.position_demand
 collective_thrust = _pos.collective_thrust
@@ -376,9 +377,8 @@ def tick(cp, cs, sample, ref, dt, w_out):
     dphi = sample[S.DPHI]
     dtheta = sample[S.DTHETA]
     dpsi = sample[S.DPSI]
-    f_phi, f_theta, f_psi = euler_drift(
-        dphi, dtheta, dpsi, w_tilde, cp[P.VEH_JX], cp[P.VEH_JY], cp[P.VEH_JZ], cp[P.VEH_JR]
-    )
+    rho = rho_coefficients(cp[P.VEH_JX], cp[P.VEH_JY], cp[P.VEH_JZ], cp[P.VEH_JR], cp[P.VEH_MASS])
+    f_phi, f_theta, f_psi = euler_drift(dphi, dtheta, dpsi, w_tilde, rho)
     e_phi = phi_c - sample[S.PHI]
     ed_phi = dphi_c - dphi
     e_th = th_c - sample[S.THETA]

@@ -38,11 +38,14 @@ PositionDemand = namedtuple(
 
 
 @kernel
-def bsmc_virtual(p_ref, v_ref, a_ref, p, v, k1, k2, xi, eps):
-    """Eqs 57, 59, 64-66 for one axis: the virtual control (m/s^2, without g) and S."""
+def bsmc_virtual(p_ref, v_ref, a_ref, p, v, k1, k2, xi, inv_eps):
+    """Eqs 57, 59, 64-66 for one axis: the virtual control (m/s^2, without g) and S.
+
+    ``inv_eps`` is 1 / eps, the inverse boundary-layer width (s/m).
+    """
     e = p_ref - p
     s = v - v_ref - k1 * e
-    nabla = e + a_ref - k1 * (s + k1 * e) - k2 * s - xi * math.tanh(s / eps)
+    nabla = e + a_ref - k1 * (s + k1 * e) - k2 * s - xi * math.tanh(s * inv_eps)
     return nabla, s
 
 
@@ -67,13 +70,13 @@ def position_demand(cp, ref_x, ref_y, ref_z, ref_vx, ref_vy, ref_vz, ref_ax, ref
                     px, vx, py, vy, pz, vz, psi):
     """The whole position stage: BSMC, safety, decoupling. ``psi`` (rad) is the heading
     the decoupling uses (psi_d as in the paper, or the measured one)."""
-    eps = cp[P.POS_EPS]
+    inv_eps = 1.0 / cp[P.POS_EPS]
     nabla_x, _ = bsmc_virtual(ref_x, ref_vx, ref_ax, px, vx,
-                              cp[P.POS_X_K1], cp[P.POS_X_K2], cp[P.POS_X_XI], eps)
+                              cp[P.POS_X_K1], cp[P.POS_X_K2], cp[P.POS_X_XI], inv_eps)
     nabla_y, _ = bsmc_virtual(ref_y, ref_vy, ref_ay, py, vy,
-                              cp[P.POS_Y_K1], cp[P.POS_Y_K2], cp[P.POS_Y_XI], eps)
+                              cp[P.POS_Y_K1], cp[P.POS_Y_K2], cp[P.POS_Y_XI], inv_eps)
     nabla_z, _ = bsmc_virtual(ref_z, ref_vz, ref_az, pz, vz,
-                              cp[P.POS_Z_K1], cp[P.POS_Z_K2], cp[P.POS_Z_XI], eps)
+                              cp[P.POS_Z_K1], cp[P.POS_Z_K2], cp[P.POS_Z_XI], inv_eps)
     nabla_z += cp[P.VEH_G]
     safe = cp[P.SAF_ENABLE] != 0.0
     if safe:

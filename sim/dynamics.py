@@ -32,6 +32,7 @@ kernel = jit_for(globals())
 
 _XORSHIFT_MASK = 0xFFFFFFFF
 _GUST0 = int(DP.GUST0)
+_INV_TWO_PI = 1.0 / (2.0 * math.pi)
 _W1 = int(X.W1)
 
 
@@ -39,7 +40,7 @@ _W1 = int(X.W1)
 def wrap_pi(angle_rad):
     """``angle_rad`` wrapped into (-pi, pi]."""
     two_pi = 2.0 * math.pi
-    wrapped = angle_rad - two_pi * math.floor((angle_rad + math.pi) / two_pi)
+    wrapped = angle_rad - two_pi * math.floor((angle_rad + math.pi) * _INV_TWO_PI)
     if wrapped <= -math.pi:
         wrapped += two_pi
     elif wrapped > math.pi:
@@ -58,22 +59,36 @@ def wrench_from_squares(s1, s2, s3, s4, b, d, arm):
 
 
 @kernel
-def euler_drift(dphi, dtheta, dpsi, w_tilde, jx, jy, jz, jr):
+def rho_coefficients(jx, jy, jz, jr, m):
+    """The coefficients of eq 12 from the inertias (kg m^2) and the mass (kg):
+    (rho_1phi, rho_2phi, rho_3phi, rho_1theta, rho_2theta, rho_3theta, rho_1psi, rho_2psi, 1/m)."""
+    return (
+        (jy - jz) / jx, jr / jx, 1.0 / jx,
+        (jz - jx) / jy, jr / jy, 1.0 / jy,
+        (jx - jy) / jz, 1.0 / jz, 1.0 / m,
+    )
+
+
+@kernel
+def euler_drift(dphi, dtheta, dpsi, w_tilde, rho):
     """Eq 12, rows 2, 4, 6 without input and disturbance (rad/s^2).
 
-    ``w_tilde = w2 + w4 - w1 - w3`` (rad/s) is the rotors' net speed.
+    ``w_tilde = w2 + w4 - w1 - w3`` (rad/s) is the rotors' net speed and ``rho`` the
+    tuple of :func:`rho_coefficients`.
     """
-    f_phi = (jy - jz) / jx * dtheta * dpsi - jr / jx * dtheta * w_tilde
-    f_theta = (jz - jx) / jy * dphi * dpsi + jr / jy * dphi * w_tilde
-    f_psi = (jx - jy) / jz * dphi * dtheta
+    f_phi = rho[0] * dtheta * dpsi - rho[1] * dtheta * w_tilde
+    f_theta = rho[3] * dphi * dpsi + rho[4] * dphi * w_tilde
+    f_psi = rho[6] * dphi * dtheta
     return f_phi, f_theta, f_psi
 
 
 @kernel
-def disturbance_accel(dp, t, vx, vy, vz):
-    """The disturbance accelerations at time t (s) for world velocity (vx, vy, vz) m/s.
+def disturbance_at(dp, t):
+    """The time-dependent part of the disturbance at t (s).
 
-    Returns (D_x, D_y, D_z) m/s^2 and (D_phi, D_theta, D_psi) rad/s^2.
+    Returns the accelerations (D_x, D_y, D_z) m/s^2 and (D_phi, D_theta, D_psi) rad/s^2,
+    then the wind velocity (m/s, world) and the drag rate k (1/s); the drag
+    ``k (wind - v)`` depends on the vehicle's velocity and is added by the caller.
     """
     dx = 0.0
     dy = 0.0
@@ -91,71 +106,108 @@ def disturbance_accel(dp, t, vx, vy, vz):
         dphi = rot
         dtheta = rot
         dpsi = rot
-    k = dp[DP.DRAG]
-    if k != 0.0:
-        wx = dp[DP.WIND_X]
-        wy = dp[DP.WIND_Y]
-        wz = dp[DP.WIND_Z]
-        if dp[DP.GUST_ON] != 0.0:
-            base = _GUST0
-            for j in range(N_GUST):
-                i = base + 3 * j
-                wx += dp[i] * math.sin(dp[i + 1] * t + dp[i + 2])
-                i = base + 3 * (N_GUST + j)
-                wy += dp[i] * math.sin(dp[i + 1] * t + dp[i + 2])
-                i = base + 3 * (2 * N_GUST + j)
-                wz += dp[i] * math.sin(dp[i + 1] * t + dp[i + 2])
-        dx += k * (wx - vx)
-        dy += k * (wy - vy)
-        dz += k * (wz - vz)
-    return dx, dy, dz, dphi, dtheta, dpsi
+    wx = dp[DP.WIND_X]
+    wy = dp[DP.WIND_Y]
+    wz = dp[DP.WIND_Z]
+    if dp[DP.GUST_ON] != 0.0:
+        base = _GUST0
+        for j in range(N_GUST):
+            i = base + 3 * j
+            wx += dp[i] * math.sin(dp[i + 1] * t + dp[i + 2])
+            i = base + 3 * (N_GUST + j)
+            wy += dp[i] * math.sin(dp[i + 1] * t + dp[i + 2])
+            i = base + 3 * (2 * N_GUST + j)
+            wz += dp[i] * math.sin(dp[i + 1] * t + dp[i + 2])
+    return dx, dy, dz, dphi, dtheta, dpsi, wx, wy, wz, dp[DP.DRAG]
 
 
 @kernel
-def derivative(x, w1, w2, w3, w4, vp, dp, t, out):
-    """Eq 12: the time derivative of the 12 rigid-body states, written into ``out``."""
-    phi = x[X.PHI]
+def sincos_near(angle, base, sin_base, cos_base):
+    """(sin, cos) of ``angle``, given those of a nearby ``base``.
+
+    Within 0.01 rad the angle-addition formula with the Taylor series of the small
+    increment (exact to double precision there) replaces two library calls; the RK4
+    stages of one step always lie this close unless the vehicle spins above 10 rad/s.
+    """
+    d = angle - base
+    if abs(d) > 0.01:
+        return math.sin(angle), math.cos(angle)
+    d2 = d * d
+    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
+    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
+    return sin_base * cd + cos_base * sd, cos_base * cd - sin_base * sd
+
+
+@kernel
+def derivative(x, w1, w2, w3, w4, vp, rho, dist, trig):
+    """Eq 12: the time derivative of the 12 rigid-body states, as a 12-tuple.
+
+    ``rho`` is :func:`rho_coefficients` of the airframe, ``dist`` is
+    :func:`disturbance_at` at this time and ``trig`` holds
+    (sin phi, cos phi, sin theta, cos theta, sin psi, cos psi) of ``x``.
+    """
     dphi = x[X.DPHI]
-    theta = x[X.THETA]
     dtheta = x[X.DTHETA]
-    psi = x[X.PSI]
     dpsi = x[X.DPSI]
     u1, u_phi, u_theta, u_psi = wrench_from_squares(
         w1 * w1, w2 * w2, w3 * w3, w4 * w4, vp[VP.B], vp[VP.D], vp[VP.L]
     )
-    w_tilde = w2 + w4 - w1 - w3
-    f_phi, f_theta, f_psi = euler_drift(
-        dphi, dtheta, dpsi, w_tilde, vp[VP.JX], vp[VP.JY], vp[VP.JZ], vp[VP.JR]
+    f_phi, f_theta, f_psi = euler_drift(dphi, dtheta, dpsi, w2 + w4 - w1 - w3, rho)
+    d_x, d_y, d_z, d_phi, d_theta, d_psi, wind_x, wind_y, wind_z, drag = dist
+    vx = x[X.VX]
+    vy = x[X.VY]
+    vz = x[X.VZ]
+    if drag != 0.0:
+        d_x += drag * (wind_x - vx)
+        d_y += drag * (wind_y - vy)
+        d_z += drag * (wind_z - vz)
+    sphi, cphi, sth, cth, spsi, cpsi = trig
+    a = u1 * rho[8]
+    return (
+        dphi,
+        f_phi + rho[2] * u_phi + d_phi,
+        dtheta,
+        f_theta + rho[5] * u_theta + d_theta,
+        dpsi,
+        f_psi + rho[7] * u_psi + d_psi,
+        vx,
+        a * (cphi * sth * cpsi + sphi * spsi) + d_x,
+        vy,
+        a * (cphi * sth * spsi - sphi * cpsi) + d_y,
+        vz,
+        a * (cphi * cth) - vp[VP.G] + d_z,
     )
-    d_x, d_y, d_z, d_phi, d_theta, d_psi = disturbance_accel(
-        dp, t, x[X.VX], x[X.VY], x[X.VZ]
-    )
-    cphi = math.cos(phi)
-    sphi = math.sin(phi)
-    cth = math.cos(theta)
-    sth = math.sin(theta)
-    cpsi = math.cos(psi)
-    spsi = math.sin(psi)
-    a = u1 / vp[VP.M]
-    out[X.PHI] = dphi
-    out[X.DPHI] = f_phi + u_phi / vp[VP.JX] + d_phi
-    out[X.THETA] = dtheta
-    out[X.DTHETA] = f_theta + u_theta / vp[VP.JY] + d_theta
-    out[X.PSI] = dpsi
-    out[X.DPSI] = f_psi + u_psi / vp[VP.JZ] + d_psi
-    out[X.PX] = x[X.VX]
-    out[X.VX] = a * (cphi * sth * cpsi + sphi * spsi) + d_x
-    out[X.PY] = x[X.VY]
-    out[X.VY] = a * (cphi * sth * spsi - sphi * cpsi) + d_y
-    out[X.PZ] = x[X.VZ]
-    out[X.VZ] = a * (cphi * cth) - vp[VP.G] + d_z
+
+
+@kernel
+def state_trig(x):
+    """(sin phi, cos phi, sin theta, cos theta, sin psi, cos psi) of state ``x``."""
+    phi = x[X.PHI]
+    theta = x[X.THETA]
+    psi = x[X.PSI]
+    return math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi)
+
+
+@kernel
+def _stage_trig(tmp, x, trig):
+    s1, c1 = sincos_near(tmp[X.PHI], x[X.PHI], trig[0], trig[1])
+    s2, c2 = sincos_near(tmp[X.THETA], x[X.THETA], trig[2], trig[3])
+    s3, c3 = sincos_near(tmp[X.PSI], x[X.PSI], trig[4], trig[5])
+    return s1, c1, s2, c2, s3, c3
+
+
+@kernel
+def state_derivative(x, w1, w2, w3, w4, vp, dp, t):
+    """Eq 12 at state ``x`` and time t, all inputs explicit (for reference integrators)."""
+    rho = rho_coefficients(vp[VP.JX], vp[VP.JY], vp[VP.JZ], vp[VP.JR], vp[VP.M])
+    return derivative(x, w1, w2, w3, w4, vp, rho, disturbance_at(dp, t), state_trig(x))
 
 
 @kernel
 def _lift_exceeds_weight(x, w1, w2, w3, w4, vp, dp, t):
     """True when the vertical acceleration from thrust and disturbance beats gravity."""
     u1 = vp[VP.B] * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)
-    d_z = disturbance_accel(dp, t, x[X.VX], x[X.VY], x[X.VZ])[2]
+    d_z = disturbance_at(dp, t)[2]
     vertical = u1 / vp[VP.M] * math.cos(x[X.PHI]) * math.cos(x[X.THETA]) + d_z
     return vertical > vp[VP.G]
 
@@ -177,33 +229,48 @@ def _settle_on_ground(x, zg):
 def rk4_step(x, t, h, wa, wb, wc, vp, dp, work):
     """One classical RK4 step of eq 12 over [t, t + h].
 
-    ``wa``, ``wb``, ``wc`` are the four rotor speeds (rad/s) at t, t + h/2 and t + h.
-    ``work`` is a (5, 12) scratch array. Only the 12 rigid-body states are touched.
+    ``wa``, ``wb``, ``wc`` are 4-tuples of rotor speeds (rad/s) at t, t + h/2 and t + h.
+    ``work`` is a scratch array of 12 for the stage states. Only the 12 rigid-body
+    states of ``x`` are touched.
     """
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    tmp = work[4]
-    derivative(x, wa[0], wa[1], wa[2], wa[3], vp, dp, t, k1)
+    d_a = disturbance_at(dp, t)
+    d_b = disturbance_at(dp, t + 0.5 * h)
+    d_c = disturbance_at(dp, t + h)
+    trig = state_trig(x)
+    rho = rho_coefficients(vp[VP.JX], vp[VP.JY], vp[VP.JZ], vp[VP.JR], vp[VP.M])
+    k1 = derivative(x, wa[0], wa[1], wa[2], wa[3], vp, rho, d_a, trig)
     for i in range(N_RIGID):
-        tmp[i] = x[i] + 0.5 * h * k1[i]
-    derivative(tmp, wb[0], wb[1], wb[2], wb[3], vp, dp, t + 0.5 * h, k2)
+        work[i] = x[i] + 0.5 * h * k1[i]
+    k2 = derivative(work, wb[0], wb[1], wb[2], wb[3], vp, rho, d_b, _stage_trig(work, x, trig))
     for i in range(N_RIGID):
-        tmp[i] = x[i] + 0.5 * h * k2[i]
-    derivative(tmp, wb[0], wb[1], wb[2], wb[3], vp, dp, t + 0.5 * h, k3)
+        work[i] = x[i] + 0.5 * h * k2[i]
+    k3 = derivative(work, wb[0], wb[1], wb[2], wb[3], vp, rho, d_b, _stage_trig(work, x, trig))
     for i in range(N_RIGID):
-        tmp[i] = x[i] + h * k3[i]
-    derivative(tmp, wc[0], wc[1], wc[2], wc[3], vp, dp, t + h, k4)
+        work[i] = x[i] + h * k3[i]
+    k4 = derivative(work, wc[0], wc[1], wc[2], wc[3], vp, rho, d_c, _stage_trig(work, x, trig))
     for i in range(N_RIGID):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @kernel
-def plant_step(x, t, h, w_cmd, vp, dp, work, speeds):
+def _motor(x, i, w_cmd, w_min, w_max, tau, decay_half, decay_full):
+    """Rotor i's speed (rad/s) at t, t + h/2, t + h under its clipped command."""
+    c = w_cmd[i]
+    if not (c >= w_min):  # also catches NaN: a rotor cannot spin at NaN
+        c = w_min
+    if c > w_max:
+        c = w_max
+    if tau > 0.0:
+        w0 = x[_W1 + i]
+        return w0, c + (w0 - c) * decay_half, c + (w0 - c) * decay_full
+    return c, c, c
+
+
+@kernel
+def plant_step(x, t, h, w_cmd, vp, dp, work):
     """Advance the plant state ``x`` (layout X) from t to t + h under rotor command ``w_cmd``.
 
-    ``work``: (5, 12) scratch; ``speeds``: (3, 4) scratch for the stage rotor speeds.
+    ``work``: a scratch array of 12.
     """
     w_min = vp[VP.W_MIN]
     w_max = vp[VP.W_MAX]
@@ -213,40 +280,29 @@ def plant_step(x, t, h, w_cmd, vp, dp, work, speeds):
     if tau > 0.0:
         decay_half = math.exp(-0.5 * h / tau)
         decay_full = math.exp(-h / tau)
-    for i in range(4):
-        c = w_cmd[i]
-        if not (c >= w_min):  # also catches NaN: a rotor cannot spin at NaN
-            c = w_min
-        if c > w_max:
-            c = w_max
-        if tau > 0.0:
-            w0 = x[_W1 + i]
-            speeds[0, i] = w0
-            speeds[1, i] = c + (w0 - c) * decay_half
-            speeds[2, i] = c + (w0 - c) * decay_full
-        else:
-            speeds[0, i] = c
-            speeds[1, i] = c
-            speeds[2, i] = c
+    a1, b1, c1 = _motor(x, 0, w_cmd, w_min, w_max, tau, decay_half, decay_full)
+    a2, b2, c2 = _motor(x, 1, w_cmd, w_min, w_max, tau, decay_half, decay_full)
+    a3, b3, c3 = _motor(x, 2, w_cmd, w_min, w_max, tau, decay_half, decay_full)
+    a4, b4, c4 = _motor(x, 3, w_cmd, w_min, w_max, tau, decay_half, decay_full)
     zg = vp[VP.GROUND_Z]
-    wa = speeds[0]
     resting = (
         x[X.PZ] <= zg
         and x[X.VZ] <= 0.0
-        and not _lift_exceeds_weight(x, wa[0], wa[1], wa[2], wa[3], vp, dp, t)
+        and not _lift_exceeds_weight(x, a1, a2, a3, a4, vp, dp, t)
     )
     if resting:
         _settle_on_ground(x, zg)
     else:
-        rk4_step(x, t, h, speeds[0], speeds[1], speeds[2], vp, dp, work)
+        rk4_step(x, t, h, (a1, a2, a3, a4), (b1, b2, b3, b4), (c1, c2, c3, c4), vp, dp, work)
         if x[X.PZ] < zg:
-            wc = speeds[2]
             x[X.PZ] = zg
             x[X.VZ] = 0.0
-            if not _lift_exceeds_weight(x, wc[0], wc[1], wc[2], wc[3], vp, dp, t + h):
+            if not _lift_exceeds_weight(x, c1, c2, c3, c4, vp, dp, t + h):
                 _settle_on_ground(x, zg)
-    for i in range(4):
-        x[_W1 + i] = speeds[2, i]
+    x[X.W1] = c1
+    x[X.W2] = c2
+    x[X.W3] = c3
+    x[X.W4] = c4
 
 
 @kernel

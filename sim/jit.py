@@ -40,7 +40,7 @@ def jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
         return _identity
     import numba
 
-    return numba.njit(cache=True, nogil=True)  # type: ignore[no-any-return]
+    return numba.njit(cache=True, nogil=True, error_model="numpy")  # type: ignore[no-any-return]
 
 
 def parallel_jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
@@ -49,7 +49,7 @@ def parallel_jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
         return _identity
     import numba
 
-    return numba.njit(cache=True, nogil=True, parallel=True)  # type: ignore[no-any-return]
+    return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")  # type: ignore[no-any-return]
 
 
 def is_plain(module_globals: dict[str, Any]) -> bool:

@@ -32,7 +32,7 @@ class M(enum.IntEnum):
     IAE_Y = 5
     IAE_Z = 6
     IAE_PSI = 7
-    MAX_TILT = 8
+    MIN_COS_TILT = 8  # the largest tilt is its arccos
     T_AT_LIMIT = 9
     PEAK_W = 10
     MAX_ERR_LATE = 11
@@ -62,10 +62,9 @@ def accumulate(m, x, ref, w_cmd, vp, t, dt):
     m[M.IAE_Y] += abs(ey) * dt
     m[M.IAE_Z] += abs(ez) * dt
     m[M.IAE_PSI] += abs(epsi) * dt
-    c = math.cos(x[X.PHI]) * math.cos(x[X.THETA])
-    tilt = math.acos(min(max(c, -1.0), 1.0))
-    if tilt > m[M.MAX_TILT]:
-        m[M.MAX_TILT] = tilt
+    c = math.cos(x[X.PHI]) * math.cos(x[X.THETA])  # cosine of the tilt
+    if c < m[M.MIN_COS_TILT]:
+        m[M.MIN_COS_TILT] = c
     w_min = vp[VP.W_MIN]
     w_max = vp[VP.W_MAX]
     at_limit = False
@@ -87,6 +86,7 @@ def accumulate(m, x, ref, w_cmd, vp, t, dt):
 def new_metrics(settle_s: float = 5.0) -> np.ndarray:
     m = np.zeros(N_M)
     m[M.T_LATE] = settle_s
+    m[M.MIN_COS_TILT] = 1.0
     return m
 
 
@@ -95,7 +95,7 @@ def summary(m: np.ndarray) -> dict[str, object]:
     return {
         "ise": {"x": float(m[M.ISE_X]), "y": float(m[M.ISE_Y]), "z": float(m[M.ISE_Z]), "psi": float(m[M.ISE_PSI])},
         "iae": {"x": float(m[M.IAE_X]), "y": float(m[M.IAE_Y]), "z": float(m[M.IAE_Z]), "psi": float(m[M.IAE_PSI])},
-        "max_tilt_rad": float(m[M.MAX_TILT]),
+        "max_tilt_rad": float(np.arccos(np.clip(m[M.MIN_COS_TILT], -1.0, 1.0))),
         "time_at_rotor_limit_s": float(m[M.T_AT_LIMIT]),
         "peak_rotor_speed_rad_s": float(m[M.PEAK_W]),
         "max_position_error_after_settle_m": float(m[M.MAX_ERR_LATE]),

@@ -1,0 +1,349 @@
+"""``quadfcu``: the vehicle side.
+
+    quadfcu fly SCENARIO [options]   fly a scenario headless, lock-step; print ISE tables,
+                                     write CSV logs, PNG plots and (optionally) JSON
+    quadfcu scenarios                list the scenarios
+    quadfcu params                   list the declared controller parameters
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sim import scenarios as scenario_mod
+from sim.disturbance import KINDS, Disturbance
+from sim.vehicle import ConfigError
+
+from .closed_loop import LOG_UNITS, L
+from .params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet
+
+EXAMPLES = """\
+examples:
+  quadfcu fly paper-test2 --uncertainty=-0.3,0,0.3
+  quadfcu fly paper-test2 --rotor-limit 1.8 --out results/limited --json results/limited.json
+  quadfcu fly paper-test1 --param POS_RATE_HZ=250
+  quadfcu fly yaw --disturbance gusts --seed 3
+
+--uncertainty takes a comma-separated list of fractions (or percentages) by which the
+plant's m, J_x, J_y, J_z are scaled; write it with '=' so that a leading minus is not
+read as an option: --uncertainty=-0.3,0,0.3 or --uncertainty=-30%,0%,30%.
+"""
+
+
+def _fraction(text: str) -> float:
+    t = text.strip()
+    try:
+        value = float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a fraction or percentage: {text!r}") from None
+    return value
+
+
+def _uncertainties(text: str) -> list[float]:
+    parts = [p for p in text.split(",") if p.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError("give at least one uncertainty, e.g. --uncertainty=-0.3,0,0.3")
+    values = [_fraction(p) for p in parts]
+    for v in values:
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"uncertainty must be finite, got {v!r}")
+        if v <= -1.0:
+            raise argparse.ArgumentTypeError(
+                f"uncertainty {v:+.0%} is at or below -100%: mass and inertia would vanish or turn negative"
+            )
+    return values
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def _non_negative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v >= 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return v
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    name = name.strip().upper()
+    if name not in SPEC_BY_NAME:
+        raise argparse.ArgumentTypeError(f"unknown parameter {name!r} (see 'quadfcu params')")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"parameter {name}: not a number: {value!r}") from None
+
+
+def _vector3(text: str) -> tuple[float, float, float]:
+    try:
+        parts = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z, got {text!r}") from None
+    if len(parts) != 3 or not all(math.isfinite(p) for p in parts):
+        raise argparse.ArgumentTypeError(f"expected three finite numbers X,Y,Z, got {text!r}")
+    return parts  # type: ignore[return-value]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="quadfcu",
+        description="quadfcu: a quadrotor flight-controller emulator (BSMC position + ANFTSMC attitude).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    fly = sub.add_parser(
+        "fly",
+        help="fly a scenario headless and lock-step; print ISE tables, write CSV, PNG plots and JSON",
+        description="Fly a scenario headless in lock-step (1 kHz control, RK4 plant), once per "
+        "uncertainty case. Prints the ISE per axis beside the paper's Table 3 where the paper has "
+        "figures, and writes a CSV log per case and PNG plots of all cases into --out.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    fly.add_argument("scenario", help=f"one of: {', '.join(scenario_mod.SCENARIOS)}")
+    fly.add_argument(
+        "--uncertainty", type=_uncertainties, default=None, metavar="LIST",
+        help="comma-separated fractions scaling the plant's m and J, e.g. --uncertainty=-0.3,0,0.3 "
+        "(default: -0.3,0,0.3 for paper-test2, 0 otherwise)",
+    )
+    fly.add_argument("--out", type=Path, default=None, metavar="DIR",
+                     help="output folder for CSV logs and PNG plots (default: quadfcu-out/SCENARIO)")
+    fly.add_argument("--json", type=Path, default=None, metavar="PATH",
+                     help="also write the figures as JSON: {'cases': [{'uncertainty', 'ise': {x,y,z,psi}, ...}]}")
+    fly.add_argument("--setpoint-rate", type=_positive, default=None, metavar="HZ",
+                     help="sample the reference at HZ as a ground station streaming setpoints would, held to "
+                     "first order with its velocity and acceleration feed-forward (default: every tick)")
+    fly.add_argument("--rotor-limit", type=_non_negative, default=0.0, metavar="K",
+                     help="rotor speed limit as a multiple of the nominal hover speed (about 648 rad/s); the "
+                     "minimum becomes 0.15x hover. 0 (default): the paper's unlimited rotors")
+    fly.add_argument("--motor-tau", type=_non_negative, default=0.0, metavar="S",
+                     help="first-order motor time constant in s (default 0: rotors follow at once)")
+    fly.add_argument("--disturbance", choices=KINDS, default=None,
+                     help="replace the scenario's disturbance (paper: eqs 77-78)")
+    fly.add_argument("--wind", type=_vector3, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
+                     help="wind velocity m/s (world north-west-up) for --disturbance wind or gusts")
+    fly.add_argument("--seed", type=int, default=0, help="seed of the random gusts and sensor noise")
+    fly.add_argument("--noise", type=_non_negative, default=0.0, metavar="K",
+                     help="sensor noise scale: K x (1 cm, 2 cm/s, 0.2 deg, 1 deg/s) standard deviations")
+    fly.add_argument("--literal-x4", action="store_true",
+                     help="paper-test2: keep the fourth x piece as printed (-2.5 - 0.1 t, jumps at 35 s)")
+    fly.add_argument("--paper-literal", action="store_true",
+                     help="the paper's controller literally: large-error safety off, unbounded adaptation")
+    fly.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                     help="set a controller parameter (repeatable; see 'quadfcu params')")
+    fly.add_argument("--duration", type=_positive, default=None, metavar="S", help="fly only the first S seconds")
+    fly.add_argument("--log-rate", type=_positive, default=100.0, metavar="HZ",
+                     help="rows per second in the CSV logs and plots (default 100; 1000 logs every tick)")
+    fly.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    sub.add_parser("scenarios", help="list the scenarios")
+    sub.add_parser("params", help="list the controller parameters with default, unit, range and meaning")
+    return parser
+
+
+def _scenario_from(args: argparse.Namespace):
+    if args.scenario == "paper-test2":
+        scenario = scenario_mod.paper_test2(literal=args.literal_x4)
+    else:
+        if args.literal_x4:
+            raise ConfigError("--literal-x4 applies to paper-test2 only")
+        scenario = scenario_mod.get(args.scenario)
+    if args.disturbance is not None:
+        scenario = scenario.replace(disturbance=Disturbance(kind=args.disturbance, wind_m_s=args.wind, seed=args.seed))
+    vehicle = scenario.vehicle
+    if args.rotor_limit:
+        if args.rotor_limit <= 1.0:
+            raise ConfigError(f"--rotor-limit {args.rotor_limit:g}: the limit must exceed the hover speed (K > 1)")
+        vehicle = vehicle.with_rotor_limits(args.rotor_limit)
+    if args.motor_tau or args.noise:
+        import dataclasses
+
+        vehicle = dataclasses.replace(
+            vehicle,
+            motor_tau_s=args.motor_tau,
+            noise_pos_m=0.01 * args.noise,
+            noise_vel_m_s=0.02 * args.noise,
+            noise_att_rad=math.radians(0.2) * args.noise,
+            noise_rate_rad_s=math.radians(1.0) * args.noise,
+        )
+    return scenario.replace(vehicle=vehicle)
+
+
+def _params_from(args: argparse.Namespace, scenario) -> ParamSet:
+    params = DEFAULTS.matching(scenario.vehicle)
+    if args.paper_literal:
+        params = params.replace(SAF_ENABLE=0, ATT_BOUNDED=0)
+    if args.param:
+        params = params.replace(**dict(args.param))
+    return params
+
+
+def _columns(log: np.ndarray) -> dict[str, np.ndarray]:
+    return {m.name: log[:, int(m)] for m in L}
+
+
+def _write_csv(path: Path, log: np.ndarray) -> None:
+    header = ",".join(f"{m.name.lower()}_{LOG_UNITS[m.name].replace(' ', '').replace('/', '_per_')}" for m in L)
+    with path.open("w", buffering=1 << 20) as fh:
+        fh.write(header + "\n")
+        np.savetxt(fh, log, delimiter=",", fmt="%.9g")
+
+
+def _status_names(status) -> list[str]:
+    return [flag.name for flag in type(status) if flag in status and flag.name]
+
+
+def _label(u: float) -> str:
+    return "nominal" if u == 0.0 else f"{u:+.0%}"
+
+
+def _print_tables(scenario, results, console) -> None:
+    from rich.table import Table
+
+    paper = scenario.paper_ise
+    table = Table(title=f"ISE (eq 79) - {scenario.name}, 0-{results[0].log[-1, L.T]:.0f} s")
+    table.add_column("axis")
+    for r in results:
+        table.add_column(f"ours {_label(r.uncertainty)}", justify="right")
+    if paper:
+        table.add_column("paper Table 3", justify="right")
+    for axis in ("x", "y", "z", "psi"):
+        row = [axis] + [f"{r.ise[axis]:.4f}" for r in results]
+        if paper:
+            row.append(f"{paper[axis]:.4f}")
+        table.add_row(*row)
+    console.print(table)
+    other = Table(title="other metrics")
+    other.add_column("metric")
+    for r in results:
+        other.add_column(_label(r.uncertainty), justify="right")
+    rows = [
+        ("IAE x/y/z [m s]", lambda m: "/".join(f"{m['iae'][a]:.3f}" for a in ("x", "y", "z"))),
+        ("IAE psi [rad s]", lambda m: f"{m['iae']['psi']:.3f}"),
+        ("max tilt [deg]", lambda m: f"{math.degrees(m['max_tilt_rad']):.1f}"),
+        ("time at rotor limit [s]", lambda m: f"{m['time_at_rotor_limit_s']:.2f}"),
+        ("peak rotor speed [rad/s]", lambda m: f"{m['peak_rotor_speed_rad_s']:.0f}"),
+        (f"max error after {results[0].metrics['settle_time_s']:.0f} s [m]",
+         lambda m: f"{m['max_position_error_after_settle_m']:.3f}"),
+    ]
+    for name, fmt in rows:
+        other.add_row(name, *[fmt(r.metrics) for r in results])
+    console.print(other)
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from .flight import DT_S, fly_scenario
+
+    console = Console(highlight=False)
+    scenario = _scenario_from(args)
+    params = _params_from(args, scenario)
+    cases = args.uncertainty
+    if cases is None:
+        cases = [-0.3, 0.0, 0.3] if scenario.name == "paper-test2" else [0.0]
+    out_dir = args.out if args.out is not None else Path("quadfcu-out") / scenario.name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log_every = max(1, int(round(1.0 / (args.log_rate * DT_S))))
+    t_start = time.perf_counter()
+    fly_scenario(scenario, params, duration_s=0.01, setpoint_rate_hz=args.setpoint_rate)  # compile/load kernels
+    t_ready = time.perf_counter()
+    results = []
+    sim_time = 0.0
+    for u in cases:
+        t0 = time.perf_counter()
+        r = fly_scenario(scenario.replace(uncertainty=u), params, setpoint_rate_hz=args.setpoint_rate,
+                         log_every=log_every, duration_s=args.duration)
+        sim_time += time.perf_counter() - t0
+        results.append(r)
+    console.print(f"[bold]{scenario.name}[/]: {scenario.description}")
+    _print_tables(scenario, results, console)
+    files = []
+    for r in results:
+        path = out_dir / f"{scenario.name}_{_label(r.uncertainty).replace('%', 'pct')}.csv"
+        _write_csv(path, r.log)
+        files.append(path)
+    if not args.no_plots:
+        from sim.plots import plot_all
+
+        files += plot_all([_columns(r.log) for r in results], [_label(r.uncertainty) for r in results],
+                          out_dir, scenario.name)
+    for r in results:
+        if not r.metrics["state_finite"]:
+            console.print(f"[red]warning[/]: case {_label(r.uncertainty)}: the state stopped being finite")
+    summary = {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "duration_s": float(results[0].log[-1, L.T] + DT_S * log_every) if len(results[0].log) else 0.0,
+        "setpoint_rate_hz": args.setpoint_rate,
+        "rotor_limit_over_hover": args.rotor_limit or None,
+        "paper_table3": scenario.paper_ise,
+        "cases": [
+            {"uncertainty": r.uncertainty, **r.metrics, "status_seen": _status_names(r.status_seen)}
+            for r in results
+        ],
+        "timing_s": {"load_or_compile": t_ready - t_start, "simulation": sim_time},
+        "params_changed": {k: v for k, v in params.items() if v != DEFAULTS[k]},
+    }
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+        files.append(args.json)
+    console.print(
+        f"simulation {sim_time * 1000:.0f} ms for {len(results)} case(s); kernels ready in "
+        f"{t_ready - t_start:.2f} s; wrote {len(files)} files to {out_dir}"
+        + (f" and {args.json}" if args.json else "")
+    )
+    return 0
+
+
+def cmd_scenarios(_: argparse.Namespace) -> int:
+    for name in scenario_mod.SCENARIOS:
+        s = scenario_mod.get(name)
+        print(f"{name:12s} {s.duration_s:5.0f} s  {s.description}")
+    return 0
+
+
+def cmd_params(_: argparse.Namespace) -> int:
+    for spec in SPECS:
+        rng = f"[{spec.minimum:g}, {spec.maximum:g}]"
+        print(f"{spec.name:16s} {spec.default:<12.7g} {spec.unit:14s} {rng:18s} {spec.meaning}"
+              + (f" ({spec.eq})" if spec.eq else ""))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = {"fly": cmd_fly, "scenarios": cmd_scenarios, "params": cmd_params}[args.command]
+    try:
+        return handler(args)
+    except ConfigError as exc:
+        print(f"quadfcu: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,151 @@
+"""PNG plots of one or more flights (the cases of one scenario overlaid).
+
+A flight is given as a mapping from log column name (``T``, ``X``, ``REF_X`` ... as in
+the flight log) to an array; angles in rad are shown in degrees.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+Flight = Mapping[str, np.ndarray]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _finish(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=100)
+    _plt().close(fig)
+    return path
+
+
+def _lines(ax, flights, labels, column, scale=1.0, ref=None):
+    for (label, f) in zip(labels, flights):
+        ax.plot(f["T"], f[column] * scale, lw=1.1, label=label)
+    if ref is not None:
+        f = flights[0]
+        ax.plot(f["T"], f[ref] * scale, "k--", lw=1.0, label="reference")
+
+
+def plot_position(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
+    for ax, (col, name, scale) in zip(
+        axes, (("X", "x [m]", 1.0), ("Y", "y [m]", 1.0), ("Z", "z [m]", 1.0), ("PSI", "psi [deg]", np.degrees(1.0)))
+    ):
+        _lines(ax, flights, labels, col, scale, ref="REF_" + col)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title("Position and heading tracking (world north-west-up)")
+    axes[-1].set_xlabel("t [s]")
+    return _finish(fig, path)
+
+
+def plot_attitude(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, layout="constrained")
+    deg = np.degrees(1.0)
+    for ax, (col, ref, name) in zip(
+        axes, (("PHI", "PHI_C", "phi [deg]"), ("THETA", "THETA_C", "theta [deg]"), ("PSI", "PSI_D", "psi [deg]"))
+    ):
+        _lines(ax, flights, labels, col, deg)
+        ax.plot(flights[0]["T"], flights[0][ref] * deg, "k--", lw=0.9, label="command")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title("Attitude and its command (command filter output; psi_d unwrapped)")
+    axes[-1].set_xlabel("t [s]")
+    return _finish(fig, path)
+
+
+def plot_wrench(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
+    for ax, (col, name) in zip(
+        axes,
+        (
+            ("U1_ACH", "U1 [N]"),
+            ("U_PHI_ACH", "U_phi [N m]"),
+            ("U_THETA_ACH", "U_theta [N m]"),
+            ("U_PSI_ACH", "U_psi [N m]"),
+        ),
+    ):
+        _lines(ax, flights, labels, col)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title("Thrust and torques delivered by the mixer")
+    axes[-1].set_xlabel("t [s]")
+    return _finish(fig, path)
+
+
+def plot_rotors(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
+    for i, ax in enumerate(axes):
+        _lines(ax, flights, labels, f"W{i + 1}")
+        ax.set_ylabel(f"w{i + 1} [rad/s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title("Rotor speeds (1 front, 2 left, 3 rear, 4 right)")
+    axes[-1].set_xlabel("t [s]")
+    return _finish(fig, path)
+
+
+def plot_adaptive(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    plt = _plt()
+    fig, axes = plt.subplots(3, 3, figsize=(11, 7.5), sharex=True, layout="constrained")
+    for r, axis in enumerate(("PHI", "THETA", "PSI")):
+        for c in range(3):
+            ax = axes[r, c]
+            _lines(ax, flights, labels, f"A{c + 1}_{axis}")
+            ax.set_title(f"a{c + 1}_hat ({axis.lower()})", fontsize=9)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize=7)
+    for c in range(3):
+        axes[-1, c].set_xlabel("t [s]")
+    fig.suptitle("Adaptive gains (eq 52)")
+    return _finish(fig, path)
+
+
+def plot_path(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    plt = _plt()
+    fig = plt.figure(figsize=(8, 7), layout="constrained")
+    ax = fig.add_subplot(projection="3d")
+    for label, f in zip(labels, flights):
+        ax.plot(f["X"], f["Y"], f["Z"], lw=1.1, label=label)
+    f = flights[0]
+    ax.plot(f["REF_X"], f["REF_Y"], f["REF_Z"], "k--", lw=1.0, label="reference")
+    ax.set_xlabel("x north [m]")
+    ax.set_ylabel("y west [m]")
+    ax.set_zlabel("z up [m]")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("3D path")
+    return _finish(fig, path)
+
+
+PLOTS = {
+    "position": plot_position,
+    "attitude": plot_attitude,
+    "thrust_torques": plot_wrench,
+    "rotor_speeds": plot_rotors,
+    "adaptive_gains": plot_adaptive,
+    "path_3d": plot_path,
+}
+
+
+def plot_all(flights: Sequence[Flight], labels: Sequence[str], out_dir: Path, prefix: str) -> list[Path]:
+    """Every plot of :data:`PLOTS` into ``out_dir`` as ``<prefix>_<name>.png``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return [fn(flights, labels, out_dir / f"{prefix}_{name}.png") for name, fn in PLOTS.items()]
