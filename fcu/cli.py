@@ -156,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--log-rate", type=_positive, default=100.0, metavar="HZ",
                      help="rows per second in the CSV logs and plots (default 100; 1000 logs every tick)")
     fly.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    fly.add_argument("--no-csv", action="store_true", help="skip the CSV logs")
     sub.add_parser("scenarios", help="list the scenarios")
     sub.add_parser("params", help="list the controller parameters with default, unit, range and meaning")
     return parser
@@ -279,7 +280,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     console.print(f"[bold]{scenario.name}[/]: {scenario.description}")
     _print_tables(scenario, results, console)
     files = []
-    for r in results:
+    for r in results if not args.no_csv else []:
         path = out_dir / f"{scenario.name}_{_label(r.uncertainty).replace('%', 'pct')}.csv"
         _write_csv(path, r.log)
         files.append(path)

@@ -133,7 +133,10 @@ ATT_OFFSET = {field[0]: k for k, field in enumerate(_ATT_FIELDS)}
 
 
 class ParamSet(Mapping[str, float]):
-    """An immutable, validated assignment of values to every declared parameter."""
+    """An immutable, validated assignment of values to every declared parameter.
+
+    Values are stored rounded to float32, as they would arrive over MAVLink.
+    """
 
     __slots__ = ("_values",)
 
@@ -174,7 +177,7 @@ def _checked(name: str, value: float) -> float:
         raise ConfigError(f"unknown parameter {name!r}")
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ConfigError(f"parameter {name} must be a number, got {value!r}")
-    v = float(value)
+    v = f32(float(value))  # parameters travel as MAVLink float32: store what would arrive
     if not math.isfinite(v):
         raise ConfigError(f"parameter {name} must be finite, got {v!r}")
     if spec.integer and v != round(v):
