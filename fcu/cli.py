@@ -62,24 +62,24 @@ def _uncertainties(text: str) -> list[float]:
     return values
 
 
-def _positive(text: str) -> float:
+def _number(text: str, strictly_positive: bool) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    ok = math.isfinite(v) and (v > 0.0 if strictly_positive else v >= 0.0)
+    if not ok:
+        bound = ">" if strictly_positive else ">="
+        raise argparse.ArgumentTypeError(f"must be a finite number {bound} 0, got {text!r}")
     return v
+
+
+def _positive(text: str) -> float:
+    return _number(text, True)
 
 
 def _non_negative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v >= 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return v
+    return _number(text, False)
 
 
 def _param(text: str) -> tuple[str, float]:

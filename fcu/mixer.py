@@ -48,15 +48,23 @@ def inverse(u1, u_phi, u_theta, u_psi, b, d, arm):
 
 @kernel
 def _yaw_room(c, r, y, s_min, s_max):
-    """Largest k in [0, 1] with c + r_i + k y_i inside [s_min, s_max] for every rotor."""
-    k = 1.0
+    """Largest k in [0, 1] with c + r_i + k y_i inside [s_min, s_max] for every rotor,
+    or -1 when no such k exists at this collective."""
+    k_lo = 0.0
+    k_hi = 1.0
     for i in range(4):
         base = c + r[i]
         if y[i] > 0.0:
-            k = min(k, (s_max - base) / y[i])
+            k_lo = max(k_lo, (s_min - base) / y[i])
+            k_hi = min(k_hi, (s_max - base) / y[i])
         elif y[i] < 0.0:
-            k = min(k, (s_min - base) / y[i])
-    return max(k, 0.0)
+            k_lo = max(k_lo, (s_max - base) / y[i])
+            k_hi = min(k_hi, (s_min - base) / y[i])
+        elif base < s_min or base > s_max:
+            return -1.0
+    if k_lo > k_hi:
+        return -1.0
+    return k_hi
 
 
 @kernel
@@ -85,12 +93,13 @@ def mix(u1, u_phi, u_theta, u_psi, b, d, arm, w_min, w_max):
         c = c_new
         yaw_scale = 0.0
     else:
-        c_lo = s_min - r_min
-        c_hi = s_max - r_max
-        if c < c_lo or c > c_hi:
-            c = min(max(c, c_lo), c_hi)
-            shifted = True
         yaw_scale = _yaw_room(c, r, y, s_min, s_max)
+        if yaw_scale < 0.0:
+            # no yaw fits at the commanded collective: shift it into the range roll and
+            # pitch leave (where zero yaw fits), then keep what yaw still fits there
+            c = min(max(c, s_min - r_min), s_max - r_max)
+            shifted = True
+            yaw_scale = max(_yaw_room(c, r, y, s_min, s_max), 0.0)
     s1 = c + r[0] + yaw_scale * y[0]
     s2 = c + r[1] + yaw_scale * y[1]
     s3 = c + r[2] + yaw_scale * y[2]

@@ -13,14 +13,23 @@ Python that numba can compile. A kernel module decorates its functions with
 
 A kernel module that calls kernels of another module imports it with
 :func:`dependency`, so a plain twin only ever calls plain twins.
+
+Numba's on-disk cache checks only the file of the function it caches, not the files of
+the kernels that function calls (and inlines); an edited mixer would leave a stale
+compiled controller behind. So the compiled kernels are cached in a folder named after a
+digest of all kernel sources: ``$QUADFCU_CACHE_DIR`` (or ``$NUMBA_CACHE_DIR``, or
+``~/.cache/quadfcu``) ``/kernels-<digest>``. Any change of any source gives a fresh folder.
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
+import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from types import ModuleType
 from typing import Any, TypeVar
 
@@ -34,12 +43,44 @@ def _identity(fn: F) -> F:
     return fn
 
 
+_cache_ready = False
+
+
+def kernel_digest() -> str:
+    """A digest of every source file of the packages that hold kernels."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for package in (here, here.parent / "fcu"):
+        for path in sorted(package.glob("*.py")):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where the compiled kernels of these sources are cached."""
+    base = os.environ.get("QUADFCU_CACHE_DIR") or os.environ.get("NUMBA_CACHE_DIR")
+    root = Path(base) if base else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "quadfcu"
+    return root / f"kernels-{kernel_digest()}"
+
+
+def _prepare_cache() -> None:
+    global _cache_ready
+    if _cache_ready:
+        return
+    import numba
+
+    numba.config.CACHE_DIR = str(cache_dir())
+    _cache_ready = True
+
+
 def jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
     """The kernel decorator for the module whose ``globals()`` is given."""
     if module_globals.get(_PLAIN_FLAG, False):
         return _identity
     import numba
 
+    _prepare_cache()
     return numba.njit(cache=True, nogil=True, error_model="numpy")  # type: ignore[no-any-return]
 
 
@@ -49,6 +90,7 @@ def parallel_jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
         return _identity
     import numba
 
+    _prepare_cache()
     return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")  # type: ignore[no-any-return]
 
 

@@ -29,78 +29,52 @@ def _finish(fig, path: Path) -> Path:
     return path
 
 
-def _lines(ax, flights, labels, column, scale=1.0, ref=None):
-    for (label, f) in zip(labels, flights):
+def _lines(ax, flights, labels, column, scale=1.0):
+    for label, f in zip(labels, flights):
         ax.plot(f["T"], f[column] * scale, lw=1.1, label=label)
-    if ref is not None:
-        f = flights[0]
-        ax.plot(f["T"], f[ref] * scale, "k--", lw=1.0, label="reference")
+
+
+_DEG = float(np.degrees(1.0))
+
+
+def _stacked(flights, labels, path, title, rows, dashed_label="reference") -> Path:
+    """One panel per row ``(column, y label, scale, dashed column or None)``."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.25 * len(rows)), sharex=True, layout="constrained")
+    for ax, (col, name, scale, dashed) in zip(axes, rows):
+        _lines(ax, flights, labels, col, scale)
+        if dashed is not None:
+            ax.plot(flights[0]["T"], flights[0][dashed] * scale, "k--", lw=1.0, label=dashed_label)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t [s]")
+    return _finish(fig, path)
 
 
 def plot_position(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
-    plt = _plt()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
-    for ax, (col, name, scale) in zip(
-        axes, (("X", "x [m]", 1.0), ("Y", "y [m]", 1.0), ("Z", "z [m]", 1.0), ("PSI", "psi [deg]", np.degrees(1.0)))
-    ):
-        _lines(ax, flights, labels, col, scale, ref="REF_" + col)
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title("Position and heading tracking (world north-west-up)")
-    axes[-1].set_xlabel("t [s]")
-    return _finish(fig, path)
+    rows = [("X", "x [m]", 1.0, "REF_X"), ("Y", "y [m]", 1.0, "REF_Y"), ("Z", "z [m]", 1.0, "REF_Z"),
+            ("PSI", "psi [deg]", _DEG, "REF_PSI")]
+    return _stacked(flights, labels, path, "Position and heading tracking (world north-west-up)", rows)
 
 
 def plot_attitude(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
-    plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, layout="constrained")
-    deg = np.degrees(1.0)
-    for ax, (col, ref, name) in zip(
-        axes, (("PHI", "PHI_C", "phi [deg]"), ("THETA", "THETA_C", "theta [deg]"), ("PSI", "PSI_D", "psi [deg]"))
-    ):
-        _lines(ax, flights, labels, col, deg)
-        ax.plot(flights[0]["T"], flights[0][ref] * deg, "k--", lw=0.9, label="command")
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title("Attitude and its command (command filter output; psi_d unwrapped)")
-    axes[-1].set_xlabel("t [s]")
-    return _finish(fig, path)
+    rows = [("PHI", "phi [deg]", _DEG, "PHI_C"), ("THETA", "theta [deg]", _DEG, "THETA_C"),
+            ("PSI", "psi [deg]", _DEG, "PSI_D")]
+    title = "Attitude and its command (command filter output; psi_d unwrapped)"
+    return _stacked(flights, labels, path, title, rows, dashed_label="command")
 
 
 def plot_wrench(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
-    plt = _plt()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
-    for ax, (col, name) in zip(
-        axes,
-        (
-            ("U1_ACH", "U1 [N]"),
-            ("U_PHI_ACH", "U_phi [N m]"),
-            ("U_THETA_ACH", "U_theta [N m]"),
-            ("U_PSI_ACH", "U_psi [N m]"),
-        ),
-    ):
-        _lines(ax, flights, labels, col)
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title("Thrust and torques delivered by the mixer")
-    axes[-1].set_xlabel("t [s]")
-    return _finish(fig, path)
+    rows = [("U1_ACH", "U1 [N]", 1.0, None), ("U_PHI_ACH", "U_phi [N m]", 1.0, None),
+            ("U_THETA_ACH", "U_theta [N m]", 1.0, None), ("U_PSI_ACH", "U_psi [N m]", 1.0, None)]
+    return _stacked(flights, labels, path, "Thrust and torques delivered by the mixer", rows)
 
 
 def plot_rotors(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
-    plt = _plt()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
-    for i, ax in enumerate(axes):
-        _lines(ax, flights, labels, f"W{i + 1}")
-        ax.set_ylabel(f"w{i + 1} [rad/s]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title("Rotor speeds (1 front, 2 left, 3 rear, 4 right)")
-    axes[-1].set_xlabel("t [s]")
-    return _finish(fig, path)
+    rows = [(f"W{i}", f"w{i} [rad/s]", 1.0, None) for i in range(1, 5)]
+    return _stacked(flights, labels, path, "Rotor speeds (1 front, 2 left, 3 rear, 4 right)", rows)
 
 
 def plot_adaptive(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:

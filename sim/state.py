@@ -37,27 +37,11 @@ N_X = len(X)
 N_RIGID = 12  # entries integrated by RK4
 
 
-class S(enum.IntEnum):
-    """Sensor sample array: what the controller is allowed to see.
-
-    Angles in rad with yaw wrapped into (-pi, pi] as an attitude estimator reports it;
-    Euler-angle rates in rad/s; position in m and velocity in m/s, world north-west-up.
-    """
-
-    PHI = 0
-    DPHI = 1
-    THETA = 2
-    DTHETA = 3
-    PSI = 4
-    DPSI = 5
-    PX = 6
-    VX = 7
-    PY = 8
-    VY = 9
-    PZ = 10
-    VZ = 11
-
-
+#: Sensor sample array: what the controller is allowed to see; the first twelve entries of
+#: :class:`X`. Angles in rad with yaw wrapped into (-pi, pi] as an attitude estimator
+#: reports it; Euler-angle rates in rad/s; position in m and velocity in m/s, world
+#: north-west-up.
+S = enum.IntEnum("S", [(m.name, int(m)) for m in X if int(m) < N_RIGID])  # type: ignore[misc]
 N_S = len(S)
 
 
