@@ -23,6 +23,7 @@ from sim.disturbance import KINDS, Disturbance
 from sim.vehicle import ConfigError
 
 from .closed_loop import LOG_UNITS, L
+from .controller import Status
 from .params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet
 
 EXAMPLES = """\
@@ -292,6 +293,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
     for r in results:
         if not r.metrics["state_finite"]:
             console.print(f"[red]warning[/]: case {_label(r.uncertainty)}: the state stopped being finite")
+        if Status.SAMPLE_INVALID in r.status_seen:
+            console.print(f"[red]warning[/]: case {_label(r.uncertainty)}: invalid sensor samples were received"
+                          + (", the failsafe engaged" if Status.FAILSAFE in r.status_seen else ""))
     summary = {
         "scenario": scenario.name,
         "description": scenario.description,
