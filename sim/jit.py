@@ -70,7 +70,7 @@ def _prepare_cache() -> None:
         return
     import numba
 
-    numba.config.CACHE_DIR = str(cache_dir())
+    numba.config.CACHE_DIR = str(cache_dir())  # type: ignore[attr-defined]
     _cache_ready = True
 
 
@@ -81,7 +81,7 @@ def jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
     import numba
 
     _prepare_cache()
-    return numba.njit(cache=True, nogil=True, error_model="numpy")  # type: ignore[no-any-return]
+    return numba.njit(cache=True, nogil=True, error_model="numpy")  # type: ignore[return-value]
 
 
 def parallel_jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
@@ -91,7 +91,7 @@ def parallel_jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
     import numba
 
     _prepare_cache()
-    return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")  # type: ignore[no-any-return]
+    return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")  # type: ignore[return-value]
 
 
 def is_plain(module_globals: dict[str, Any]) -> bool:
