@@ -17,8 +17,8 @@ A kernel module that calls kernels of another module imports it with
 Numba's on-disk cache checks only the file of the function it caches, not the files of
 the kernels that function calls (and inlines); an edited mixer would leave a stale
 compiled controller behind. So the compiled kernels are cached in a folder named after a
-digest of all kernel sources: ``$QUADFCU_CACHE_DIR`` (or ``$NUMBA_CACHE_DIR``, or
-``~/.cache/quadfcu``) ``/kernels-<digest>``. Any change of any source gives a fresh folder.
+digest of all kernel modules: ``$QUADFCU_CACHE_DIR`` (or ``$NUMBA_CACHE_DIR``, or
+``~/.cache/quadfcu``) ``/kernels-<digest>``. Any change of a kernel module gives a fresh folder.
 """
 
 from __future__ import annotations
@@ -47,13 +47,15 @@ _cache_ready = False
 
 
 def kernel_digest() -> str:
-    """A digest of every source file of the packages that hold kernels."""
+    """A digest of every kernel module (and this file) of the packages that hold kernels."""
     h = hashlib.sha256()
     here = Path(__file__).resolve().parent
     for package in (here, here.parent / "fcu"):
         for path in sorted(package.glob("*.py")):
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
+            text = path.read_bytes()
+            if path.name == "jit.py" or b"jit_for(globals())" in text:
+                h.update(path.name.encode())
+                h.update(text)
     return h.hexdigest()[:16]
 
 

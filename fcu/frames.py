@@ -1,0 +1,321 @@
+"""The one place where the inside frames meet MAVLink's: positions, attitudes, rates, forces, geodesy.
+
+Inside (plant, controller, logs) there is one right-handed set of frames:
+
+* world **north-west-up** (NWU): x north, y west, z up, gravity along -z;
+* body **forward-left-up** (FLU);
+* attitude: the Euler angles (phi, theta, psi) of the paper's eq 2, rotations about body
+  x, y, z in ZYX order, ``R = Rz(psi) Ry(theta) Rx(phi)`` taking body FLU vectors to world
+  NWU; their time derivatives (phi', theta', psi') are the angular state (assumption 5).
+  Positive theta puts the nose down (and, by eq 6, accelerates the vehicle north); positive
+  psi turns the nose counter-clockwise seen from above, from north towards west.
+
+MAVLink speaks **north-east-down** (LOCAL_NED) and body **forward-right-down** (FRD), with
+roll, pitch, yaw and the ATTITUDE_QUATERNION (w, x, y, z) describing the rotation body
+FRD -> NED.
+
+Why NED = (x, -y, -z): going from NWU to NED keeps north and flips the other two axes,
+which is the rotation by pi about the north axis, ``T = diag(1, -1, -1)``. Flipping only
+z would be a mirror, turning a right-handed frame into a left-handed one. The body frames
+are related by the same rotation about the forward axis (FLU -> FRD: ``(x, -y, -z)``).
+So the attitude matrix MAVLink wants is ``T R T``, and since conjugation by a rotation
+about x leaves ``Rx(phi)`` alone and reverses ``Ry`` and ``Rz``,
+``T Rz(psi) Ry(theta) Rx(phi) T = Rz(-psi) Ry(-theta) Rx(phi)``: the FRD Euler angles
+are ``(roll, pitch, yaw) = (phi, -theta, -psi)``, in the same ZYX order. Vectors given in
+the body frame (angular rates, specific force) change as ``(x, -y, -z)`` too.
+
+Geodesy: a local position (n, e, d) about a home point is mapped onto the WGS-84
+ellipsoid by the ellipsoidal azimuthal equidistant projection centred at home, the
+ellipsoidal form of PX4's ``map_projection``: the horizontal distance ``hypot(n, e)`` and
+the azimuth ``atan2(e, n)`` are those of the geodesic from home (Vincenty's direct and
+inverse solutions, accurate to well below a millimetre at these ranges and exact inverses
+of each other up to rounding). Altitude is flat-earth, as in PX4: ``alt = home_alt - d``.
+The projection is undefined with home at a pole.
+
+All functions are pure (math only) and take and return plain floats, SI units and
+radians, except where a name says degrees.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "WGS84_A_M",
+    "WGS84_F",
+    "body_rates_frd",
+    "euler_from_quaternion_frd",
+    "euler_rates_from_body_frd",
+    "flu_euler_from_frd",
+    "frd_euler_from_flu",
+    "global_from_local_ned",
+    "heading_ned_deg",
+    "local_ned_from_global",
+    "ned_from_nwu",
+    "nwu_from_ned",
+    "quaternion_frd",
+    "rotation_nwu_from_flu",
+    "specific_force_frd",
+    "wrap_pi",
+]
+
+#: WGS-84 semi-major axis (m) and flattening.
+WGS84_A_M = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+_B_M = WGS84_A_M * (1.0 - WGS84_F)
+_EP2 = (WGS84_A_M * WGS84_A_M - _B_M * _B_M) / (_B_M * _B_M)  # second eccentricity squared
+
+_TWO_PI = 2.0 * math.pi
+_MAX_ITER = 50
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """``angle_rad`` wrapped into (-pi, pi]."""
+    wrapped = math.remainder(angle_rad, _TWO_PI)  # in [-pi, pi]
+    return math.pi if wrapped <= -math.pi else wrapped
+
+
+# ---------------------------------------------------------------- positions, velocities
+
+
+def ned_from_nwu(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """A world NWU vector (position m, velocity m/s, ...) in NED: ``(x, -y, -z)``."""
+    return float(x), -float(y), -float(z)
+
+
+def nwu_from_ned(n: float, e: float, d: float) -> tuple[float, float, float]:
+    """A NED vector in world NWU: ``(n, -e, -d)``."""
+    return float(n), -float(e), -float(d)
+
+
+# ---------------------------------------------------------------- attitude
+
+
+def frd_euler_from_flu(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
+    """Inside Euler angles (rad) to MAVLink (roll, pitch, yaw) rad: ``(phi, -theta, -psi)``, yaw in (-pi, pi]."""
+    return float(phi), -float(theta), wrap_pi(-psi)
+
+
+def flu_euler_from_frd(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
+    """MAVLink (roll, pitch, yaw) rad to inside (phi, theta, psi) rad, psi in (-pi, pi]."""
+    return float(roll), -float(pitch), wrap_pi(-yaw)
+
+
+def rotation_nwu_from_flu(phi: float, theta: float, psi: float) -> np.ndarray:
+    """The paper's eq 2: ``R = Rz(psi) Ry(theta) Rx(phi)``, body FLU vectors to world NWU (3x3)."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    return np.array(
+        [
+            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+            [-st, ct * sf, ct * cf],
+        ]
+    )
+
+
+def quaternion_frd(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z) of ATTITUDE_QUATERNION from FRD Euler angles (rad).
+
+    Hamilton convention, rotation body FRD -> NED, ``q = q_z(yaw) q_y(pitch) q_x(roll)``.
+    """
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def euler_from_quaternion_frd(q) -> tuple[float, float, float]:
+    """FRD (roll, pitch, yaw) rad of a quaternion (w, x, y, z) body FRD -> NED; yaw in (-pi, pi].
+
+    ``q`` need not be normalised; pitch is in [-pi/2, pi/2], roll in [-pi, pi].
+    """
+    w, x, y, z = (float(c) for c in q)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, wrap_pi(yaw)
+
+
+def heading_ned_deg(psi: float) -> float:
+    """Compass heading in degrees, [0, 360) (north 0, east 90), of the inside yaw ``psi`` (rad)."""
+    heading = math.degrees(-psi) % 360.0
+    return 0.0 if heading >= 360.0 else heading  # a tiny negative angle rounds up to 360
+
+
+# ---------------------------------------------------------------- rates, forces
+
+
+def body_rates_frd(
+    phi: float, theta: float, psi: float, dphi: float, dtheta: float, dpsi: float
+) -> tuple[float, float, float]:
+    """Body angular rates (p, q, r) rad/s in FRD from the inside Euler angles (rad) and their rates (rad/s).
+
+    The paper's eq 4 gives the FLU body rates
+    ``p = phi' - S_theta psi'``, ``q = C_phi theta' + C_theta S_phi psi'``,
+    ``r = -S_phi theta' + C_phi C_theta psi'``; FRD is then ``(p, -q, -r)``.
+    ``psi`` does not enter (it is taken for a uniform signature).
+    """
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    p = dphi - st * dpsi
+    q = cf * dtheta + ct * sf * dpsi
+    r = -sf * dtheta + cf * ct * dpsi
+    return p, -q, -r
+
+
+def euler_rates_from_body_frd(
+    phi: float, theta: float, psi: float, p: float, q: float, r: float
+) -> tuple[float, float, float]:
+    """The inverse of :func:`body_rates_frd`: inside Euler-angle rates (rad/s) from FRD body rates (rad/s).
+
+    Singular at ``cos(theta) = 0`` (gimbal lock).
+    """
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    q_flu, r_flu = -q, -r
+    dpsi = (sf * q_flu + cf * r_flu) / ct
+    dtheta = cf * q_flu - sf * r_flu
+    dphi = p + st * dpsi
+    return dphi, dtheta, dpsi
+
+
+def specific_force_frd(
+    phi: float, theta: float, psi: float, ax: float, ay: float, az: float, g: float
+) -> tuple[float, float, float]:
+    """Accelerometer reading (m/s^2, body FRD) for the world NWU acceleration (ax, ay, az) m/s^2.
+
+    ``f = R^T (a - g_vec)`` with ``g_vec = (0, 0, -g)`` and R of eq 2, then FLU -> FRD.
+    At rest and level this is ``(0, 0, -g)``; in free fall it is zero.
+    """
+    rot = rotation_nwu_from_flu(phi, theta, psi)
+    f_flu = rot.T @ np.array([ax, ay, az + g], dtype=float)
+    return float(f_flu[0]), -float(f_flu[1]), -float(f_flu[2])
+
+
+# ---------------------------------------------------------------- geodesy (WGS-84)
+
+
+def _reduced_latitude(lat_rad: float) -> tuple[float, float]:
+    """(sin U, cos U) of the reduced latitude, ``tan U = (1 - f) tan lat``."""
+    u = math.atan2((1.0 - WGS84_F) * math.sin(lat_rad), math.cos(lat_rad))
+    return math.sin(u), math.cos(u)
+
+
+def _vincenty_ab(cos2_alpha: float) -> tuple[float, float]:
+    u2 = cos2_alpha * _EP2
+    a = 1.0 + u2 / 16384.0 * (4096.0 + u2 * (-768.0 + u2 * (320.0 - 175.0 * u2)))
+    b = u2 / 1024.0 * (256.0 + u2 * (-128.0 + u2 * (74.0 - 47.0 * u2)))
+    return a, b
+
+
+def _delta_sigma(b: float, sin_s: float, cos_s: float, cos_2sm: float) -> float:
+    c2 = cos_2sm * cos_2sm
+    return b * sin_s * (
+        cos_2sm
+        + b / 4.0 * (cos_s * (-1.0 + 2.0 * c2) - b / 6.0 * cos_2sm * (-3.0 + 4.0 * sin_s * sin_s) * (-3.0 + 4.0 * c2))
+    )
+
+
+def _lambda_correction(
+    cos2_alpha: float, sin_alpha: float, sigma: float, sin_s: float, cos_s: float, cos_2sm: float
+) -> float:
+    """Vincenty's lambda - L: longitude on the auxiliary sphere minus longitude on the ellipsoid."""
+    c = WGS84_F / 16.0 * cos2_alpha * (4.0 + WGS84_F * (4.0 - 3.0 * cos2_alpha))
+    return (1.0 - c) * WGS84_F * sin_alpha * (
+        sigma + c * sin_s * (cos_2sm + c * cos_s * (-1.0 + 2.0 * cos_2sm * cos_2sm))
+    )
+
+
+def global_from_local_ned(
+    n: float, e: float, d: float, home_lat_deg: float, home_lon_deg: float, home_alt_m: float
+) -> tuple[float, float, float]:
+    """Latitude (deg), longitude (deg, in (-180, 180]) and altitude (m) of the local NED point (n, e, d) m.
+
+    The horizontal distance and azimuth from home are those of the WGS-84 geodesic
+    (Vincenty's direct solution); the altitude is ``home_alt_m - d``.
+    """
+    s = math.hypot(n, e)
+    alt = home_alt_m - d
+    if s == 0.0:
+        return float(home_lat_deg), float(home_lon_deg), alt
+    alpha1 = math.atan2(e, n)
+    sin_a1, cos_a1 = math.sin(alpha1), math.cos(alpha1)
+    sin_u1, cos_u1 = _reduced_latitude(math.radians(home_lat_deg))
+    sigma1 = math.atan2(sin_u1, cos_u1 * cos_a1)
+    sin_alpha = cos_u1 * sin_a1
+    cos2_alpha = 1.0 - sin_alpha * sin_alpha
+    a_coef, b_coef = _vincenty_ab(cos2_alpha)
+    sigma0 = s / (_B_M * a_coef)
+    sigma = sigma0
+    for _ in range(_MAX_ITER):
+        cos_2sm = math.cos(2.0 * sigma1 + sigma)
+        new = sigma0 + _delta_sigma(b_coef, math.sin(sigma), math.cos(sigma), cos_2sm)
+        done = abs(new - sigma) <= 1e-15
+        sigma = new
+        if done:
+            break
+    sin_s, cos_s = math.sin(sigma), math.cos(sigma)
+    cos_2sm = math.cos(2.0 * sigma1 + sigma)
+    tmp = sin_u1 * sin_s - cos_u1 * cos_s * cos_a1
+    lat2 = math.atan2(
+        sin_u1 * cos_s + cos_u1 * sin_s * cos_a1,
+        (1.0 - WGS84_F) * math.sqrt(sin_alpha * sin_alpha + tmp * tmp),
+    )
+    lam = math.atan2(sin_s * sin_a1, cos_u1 * cos_s - sin_u1 * sin_s * cos_a1)
+    dlon = lam - _lambda_correction(cos2_alpha, sin_alpha, sigma, sin_s, cos_s, cos_2sm)
+    lon = math.degrees(wrap_pi(math.radians(home_lon_deg) + dlon))
+    return math.degrees(lat2), lon, alt
+
+
+def local_ned_from_global(
+    lat_deg: float, lon_deg: float, alt_m: float, home_lat_deg: float, home_lon_deg: float, home_alt_m: float
+) -> tuple[float, float, float]:
+    """Local NED position (n, e, d) m of a point given by latitude, longitude (deg) and altitude (m).
+
+    The inverse of :func:`global_from_local_ned` (Vincenty's inverse solution).
+    """
+    d = home_alt_m - alt_m
+    sin_u1, cos_u1 = _reduced_latitude(math.radians(home_lat_deg))
+    sin_u2, cos_u2 = _reduced_latitude(math.radians(lat_deg))
+    big_l = wrap_pi(math.radians(lon_deg - home_lon_deg))
+    # sin(U2 - U1), written out to keep its precision when the points are close
+    sin_du = sin_u2 * cos_u1 - cos_u2 * sin_u1
+    lam = big_l
+    sin_s = cos_s = sigma = sin_alpha = cos2_alpha = cos_2sm = 0.0
+    for _ in range(_MAX_ITER):
+        sin_l, cos_l = math.sin(lam), math.cos(lam)
+        half = math.sin(0.5 * lam)
+        north = sin_du + 2.0 * sin_u1 * cos_u2 * half * half  # cos U1 sin U2 - sin U1 cos U2 cos lam
+        east = cos_u2 * sin_l
+        sin_s = math.hypot(east, north)
+        if sin_s == 0.0:
+            return 0.0, 0.0, d
+        cos_s = sin_u1 * sin_u2 + cos_u1 * cos_u2 * cos_l
+        sigma = math.atan2(sin_s, cos_s)
+        sin_alpha = cos_u1 * cos_u2 * sin_l / sin_s
+        cos2_alpha = 1.0 - sin_alpha * sin_alpha
+        cos_2sm = cos_s - 2.0 * sin_u1 * sin_u2 / cos2_alpha if cos2_alpha != 0.0 else 0.0
+        new = big_l + _lambda_correction(cos2_alpha, sin_alpha, sigma, sin_s, cos_s, cos_2sm)
+        done = abs(new - lam) <= 1e-15
+        lam = new
+        if done:
+            break
+    sin_l, cos_l = math.sin(lam), math.cos(lam)
+    half = math.sin(0.5 * lam)
+    north = sin_du + 2.0 * sin_u1 * cos_u2 * half * half
+    east = cos_u2 * sin_l
+    a_coef, b_coef = _vincenty_ab(cos2_alpha)
+    s = _B_M * a_coef * (sigma - _delta_sigma(b_coef, sin_s, cos_s, cos_2sm))
+    alpha1 = math.atan2(east, north)
+    return s * math.cos(alpha1), s * math.sin(alpha1), d
