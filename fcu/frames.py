@@ -42,6 +42,8 @@ import math
 
 import numpy as np
 
+from sim.dynamics import wrap_pi  # the one definition (a compiled kernel, callable from Python)
+
 __all__ = [
     "WGS84_A_M",
     "WGS84_F",
@@ -67,14 +69,7 @@ WGS84_F = 1.0 / 298.257223563
 _B_M = WGS84_A_M * (1.0 - WGS84_F)
 _EP2 = (WGS84_A_M * WGS84_A_M - _B_M * _B_M) / (_B_M * _B_M)  # second eccentricity squared
 
-_TWO_PI = 2.0 * math.pi
 _MAX_ITER = 50
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """``angle_rad`` wrapped into (-pi, pi]."""
-    wrapped = math.remainder(angle_rad, _TWO_PI)  # in [-pi, pi]
-    return math.pi if wrapped <= -math.pi else wrapped
 
 
 # ---------------------------------------------------------------- positions, velocities
