@@ -303,7 +303,9 @@ def test_quaternion_round_trips(roll, pitch, yaw, scale):
     assert -math.pi < yaw2 <= math.pi
     assert pitch2 == pytest.approx(pitch, abs=1e-7)
     assert _angle_diff(roll2, roll) < 1e-7 and _angle_diff(yaw2, yaw) < 1e-7
-    np.testing.assert_allclose(quaternion_frd(roll2, pitch2, yaw2), q, atol=1e-12)
+    q2 = np.array(quaternion_frd(roll2, pitch2, yaw2))
+    sign = 1.0 if float(np.dot(q2, q)) >= 0.0 else -1.0  # q and -q are the same rotation
+    np.testing.assert_allclose(sign * q2, q, atol=1e-12)
 
 
 # ------------------------------------------------------------------------ body rates
