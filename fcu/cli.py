@@ -158,6 +158,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="rows per second in the CSV logs and plots (default 100; 1000 logs every tick)")
     fly.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     fly.add_argument("--no-csv", action="store_true", help="skip the CSV logs")
+    serve = sub.add_parser(
+        "serve",
+        help="run a simulated vehicle whose flight controller speaks MAVLink like PX4 SITL",
+        description="Serve a simulated quadrotor over MAVLink (UDP and serial), as PX4 SITL does.",
+    )
+    from .serve import add_arguments
+
+    add_arguments(serve)
     sub.add_parser("scenarios", help="list the scenarios")
     sub.add_parser("params", help="list the controller parameters with default, unit, range and meaning")
     return parser
@@ -322,6 +330,12 @@ def cmd_fly(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    from .serve import run
+
+    return run(args)
+
+
 def cmd_scenarios(_: argparse.Namespace) -> int:
     for name in scenario_mod.SCENARIOS:
         s = scenario_mod.get(name)
@@ -340,7 +354,7 @@ def cmd_params(_: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handler = {"fly": cmd_fly, "scenarios": cmd_scenarios, "params": cmd_params}[args.command]
+    handler = {"fly": cmd_fly, "serve": cmd_serve, "scenarios": cmd_scenarios, "params": cmd_params}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

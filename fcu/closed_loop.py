@@ -23,10 +23,12 @@ parallel_kernel = parallel_jit_for(globals())
 _dyn = dependency(globals(), "sim.dynamics")
 _met = dependency(globals(), "sim.metrics")
 _ctl = dependency(globals(), "fcu.controller")
+_shp = dependency(globals(), "fcu.shaping")
 sense = _dyn.sense
 plant_step = _dyn.plant_step
 accumulate = _met.accumulate
 tick = _ctl.tick
+shape_step = _shp.step
 
 DT_S = 1e-3  # the attitude (and plant) step: 1 kHz
 
@@ -169,4 +171,30 @@ def fly_batch(xs, vps, dps, cps, css, refs, dt, metrics, status_seen):
         fly(xs[i], vps[i], dps[i], cps[i], css[i], refs, dt, metrics[i], empty_log, 1, status_seen[i])
 
 
-__all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch"]
+@kernel
+def fly_target(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen):
+    """Fly ``n`` ticks from time t0 towards a target through the reference shaper
+    (:mod:`fcu.shaping`): per tick, shape, sense, control, step the plant.
+
+    ``ref`` receives the last reference row, ``last_v`` the velocity before the last
+    plant step; ``status_seen`` the OR of the controller's and the shaper's status bits.
+    """
+    sample = np.empty(N_S)
+    w = np.zeros(4)
+    work = np.empty(N_RIGID)
+    seen = 0
+    shaped = 0
+    for k in range(n):
+        t = t0 + k * dt
+        shaped |= shape_step(sh, target, lim, dt, ref)
+        sense(x, vp, sample)
+        seen |= tick(cp, cs, sample, ref, dt, w)
+        last_v[0] = x[X.VX]
+        last_v[1] = x[X.VY]
+        last_v[2] = x[X.VZ]
+        plant_step(x, t, dt, w, vp, dp, work)
+    status_seen[0] = seen
+    status_seen[1] = shaped
+
+
+__all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch", "fly_target"]

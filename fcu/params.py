@@ -119,6 +119,28 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("FS_THR_FRAC", 0.8, "-", 0.0, 1.0, "failsafe without valid samples: thrust as a fraction of the weight"),
         _f("FS_DESC_SPD", 0.5, "m/s", 0.1, 5.0, "failsafe with valid samples: descent speed"),
         _i("CTL_EQ66_LIT", 0, "bool", 0, 1, "1: eq 66 with the paper's printed leading minus (it cannot fly)", "eq 66"),
+        # reference shaping and the commander (PX4's names and units, so ground tools set them)
+        _i("SHP_ENABLE", 1, "bool", 0, 1, "shape setpoints and targets through the MPC_* limits (0: pass through)"),
+        _f("MPC_XY_CRUISE", 5.0, "m/s", 0.5, 20.0, "horizontal cruise speed of shaped references"),
+        _f("MPC_Z_VEL_MAX_UP", 3.0, "m/s", 0.5, 8.0, "fastest climb of shaped references"),
+        _f("MPC_Z_VEL_MAX_DN", 1.5, "m/s", 0.5, 4.0, "fastest descent of shaped references"),
+        _f("MPC_TKO_SPEED", 1.5, "m/s", 0.5, 5.0, "climb speed of a takeoff"),
+        _f("MPC_LAND_SPEED", 0.7, "m/s", 0.2, 2.0, "descent speed of a landing"),
+        _f("MPC_ACC_HOR", 3.0, "m/s^2", 0.5, 15.0, "horizontal acceleration of shaped references"),
+        _f("MPC_ACC_UP_MAX", 4.0, "m/s^2", 0.5, 15.0, "upward acceleration of shaped references"),
+        _f("MPC_ACC_DOWN_MAX", 3.0, "m/s^2", 0.5, 15.0, "downward acceleration of shaped references"),
+        _f("MPC_JERK_AUTO", 4.0, "m/s^3", 0.5, 80.0, "jerk of shaped references"),
+        _f("MPC_TILTMAX_AIR", 45.0, "deg", 20.0, 89.0, "tilt limit of shaped references (horizontal accel <= g tan)"),
+        _f("MPC_YAWRAUTO_MAX", 45.0, "deg/s", 5.0, 360.0, "yaw rate of shaped references"),
+        _f("MPC_YAWRAUTO_ACC", 60.0, "deg/s^2", 5.0, 1000.0, "yaw acceleration of shaped references"),
+        _f("SHP_YAW_JERK", 240.0, "deg/s^3", 10.0, 10000.0, "yaw jerk of shaped references (ddpsi stays continuous)"),
+        _f("MIS_TAKEOFF_ALT", 2.5, "m", 0.5, 100.0, "takeoff altitude above home when none is given"),
+        _f("COM_OF_LOSS_T", 1.0, "s", 0.1, 60.0, "offboard setpoints older than this: hold position"),
+        _f("COM_DISARM_LAND", 2.0, "s", 0.0, 20.0, "disarm this long after landing (0: never)"),
+        _f("COM_DISARM_PRFLT", 10.0, "s", 0.0, 60.0, "disarm when armed this long without taking off (0: never)"),
+        _f("RTL_RETURN_ALT", 60.0, "m", 0.0, 500.0, "return altitude above home of RTL"),
+        _f("GF_MAX_HOR_DIST", 0.0, "m", 0.0, 10000.0, "geofence: horizontal distance from home (0: off)"),
+        _f("GF_MAX_VER_DIST", 0.0, "m", 0.0, 10000.0, "geofence: height above home (0: off)"),
     ]
 )
 

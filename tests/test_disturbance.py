@@ -61,7 +61,7 @@ def test_gusty_flight_test_2_stays_on_track():
 
 
 def test_bad_disturbances_are_refused():
-    with pytest.raises(ConfigError, match="disturbance.kind"):
+    with pytest.raises(ConfigError, match=r"disturbance\.kind"):
         Disturbance(kind="storm")
     with pytest.raises(ConfigError, match="wind_m_s"):
         Disturbance(kind="wind", wind_m_s=(math.nan, 0.0, 0.0))

@@ -1,0 +1,593 @@
+"""The MAVLink edge of the emulator: it answers ground tools the way PX4 SITL does.
+
+Messages become calls on :class:`fcu.commander.Commander` and parameter changes on the
+vehicle; telemetry goes out as streams at per-link rates. Frames convert only in
+:mod:`fcu.frames` (through :class:`fcu.mavlink.telemetry.Context`). Time is the
+vehicle's simulated time: streams, timeouts and ``time_boot_ms`` all run on it.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import struct
+import time
+from collections.abc import Sequence
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim.vehicle import ConfigError
+
+from ..commander import Outcome, Refusal, Setpoint
+from ..modes import Flavor, mode_from_custom, px4_mode
+from ..params import SPEC_BY_NAME, SPECS
+from ..sitl import DT_S, SimVehicle
+from . import telemetry
+from .links import Link
+
+M = mavlink
+FORCE_MAGIC = 21196
+STATUSTEXT_CHUNK = 50
+
+_RESULT = {
+    None: M.MAV_RESULT_ACCEPTED,
+    Refusal.DENIED: M.MAV_RESULT_DENIED,
+    Refusal.TEMPORARILY_REJECTED: M.MAV_RESULT_TEMPORARILY_REJECTED,
+    Refusal.FAILED: M.MAV_RESULT_FAILED,
+}
+
+# SET_POSITION_TARGET type_mask bits (set = ignore)
+_IGN_X, _IGN_Y, _IGN_Z = 1, 2, 4
+_IGN_VX, _IGN_VY, _IGN_VZ = 8, 16, 32
+_IGN_AX, _IGN_AY, _IGN_AZ = 64, 128, 256
+_FORCE = 512
+_IGN_YAW, _IGN_YAW_RATE = 1024, 2048
+
+
+class LinkStreams:
+    """The stream table of one link: message name -> interval (s of simulated time)."""
+
+    def __init__(self, link: Link, rates_hz: dict[str, float]) -> None:
+        self.link = link
+        self.default_hz = dict(rates_hz)
+        self.interval_s: dict[str, float] = {k: 1.0 / v for k, v in rates_hz.items() if v > 0}
+        self.next_s: dict[str, float] = {}
+
+    def set_interval(self, name: str, interval_s: float | None) -> None:
+        if interval_s is None:
+            self.interval_s.pop(name, None)
+        else:
+            self.interval_s[name] = interval_s
+        self.next_s.pop(name, None)
+
+    def default(self, name: str) -> None:
+        hz = self.default_hz.get(name, 0.0)
+        self.set_interval(name, 1.0 / hz if hz > 0 else None)
+
+
+class MavlinkServer:
+    def __init__(
+        self,
+        vehicle: SimVehicle,
+        links: Sequence[tuple[Link, dict[str, float]]],
+        flavor: Flavor = Flavor.PX4,
+        system_id: int = 1,
+        component_id: int = 1,
+        home_lla: tuple[float, float, float] = (47.397742, 8.545594, 488.0),
+    ) -> None:
+        self.vehicle = vehicle
+        self.flavor = flavor
+        self.system_id = system_id
+        self.component_id = component_id
+        self.ctx = telemetry.Context(vehicle, flavor, home_lla)
+        self.streams = [LinkStreams(link, rates) for link, rates in links]
+        self.links = [s.link for s in self.streams]
+        self._next_heartbeat_s = 0.0
+        self._last_heartbeat_wall = 0.0
+        self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
+        self._recent_commands: dict[tuple[int, int, int], tuple[tuple[float, ...], int, float]] = {}
+        self._statustext_id = 0
+        self.foreign = 0
+        self._stopping = False
+        self._handlers = {
+            "HEARTBEAT": lambda link, msg: None,
+            "PARAM_REQUEST_LIST": self._param_request_list,
+            "PARAM_REQUEST_READ": self._param_request_read,
+            "PARAM_SET": self._param_set,
+            "COMMAND_LONG": self._command_long,
+            "COMMAND_INT": self._command_int,
+            "SET_MODE": self._set_mode_msg,
+            "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
+            "MISSION_REQUEST_LIST": self._mission_request_list,
+            "MISSION_COUNT": self._mission_count,
+            "MISSION_CLEAR_ALL": self._mission_clear_all,
+            "TIMESYNC": self._timesync,
+            "PING": self._ping,
+            "REQUEST_DATA_STREAM": self._request_data_stream,
+        }
+
+    # -- the loop ---------------------------------------------------------------------
+    def poll(self) -> int:
+        """Handle every message that has arrived; returns how many."""
+        n = 0
+        for link in self.links:
+            for msg in link.receive():
+                n += 1
+                self.handle(link, msg)
+        return n
+
+    def step(self, seconds: float) -> None:
+        """Lock-step: handle messages, fly ``seconds`` of simulated time in 10 ms chunks,
+        sending streams and events as they fall due."""
+        self.poll()
+        remaining = int(round(seconds / DT_S))
+        while remaining > 0:
+            n = min(remaining, 10)
+            self.vehicle.advance(n * DT_S)
+            remaining -= n
+            self._after_advance()
+            self.poll()
+
+    def run(self, speed: float = 1.0, duration_s: float | None = None) -> None:
+        """Real time (speed 1) or scaled (speed K): the simulated clock follows the wall
+        clock times ``speed``; messages are handled within a millisecond."""
+        wall0 = time.monotonic()
+        sim0 = self.vehicle.t_s
+        fds = [link.fileno() for link in self.links]
+        while not self._stopping:
+            now = time.monotonic()
+            goal = sim0 + speed * (now - wall0)
+            if duration_s is not None and goal >= sim0 + duration_s:
+                break
+            self.poll()
+            while self.vehicle.t_s + 0.5 * DT_S < goal and not self._stopping:
+                ticks = max(1, min(10, int((goal - self.vehicle.t_s) / DT_S)))
+                self.vehicle.advance(ticks * DT_S)
+                self._after_advance()
+                self.poll()
+            if now - self._last_heartbeat_wall >= 1.0:  # the 1 Hz wall-clock floor
+                self._send_all(telemetry.heartbeat(self.ctx))
+                self._last_heartbeat_wall = now
+            wait = max(0.0, min(0.001, (self.vehicle.t_s + DT_S - goal) / speed))
+            try:
+                select.select(fds, [], [], wait)
+            except (OSError, ValueError):
+                time.sleep(wait)
+
+    def stop(self) -> None:
+        self._stopping = True
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+    def _after_advance(self) -> None:
+        self._announce()
+        self._emit_streams()
+
+    # -- sending ----------------------------------------------------------------------
+    def _send_all(self, msg: M.MAVLink_message) -> None:
+        for link in self.links:
+            link.send(msg)
+
+    def _emit_streams(self) -> None:
+        t = self.vehicle.t_s
+        if t + 1e-9 >= self._next_heartbeat_s:
+            self._send_all(telemetry.heartbeat(self.ctx))
+            self._last_heartbeat_wall = time.monotonic()
+            self._next_heartbeat_s = t + 1.0
+        cache: dict[str, M.MAVLink_message] = {}
+        for streams in self.streams:
+            for name, interval in streams.interval_s.items():
+                due = streams.next_s.get(name, t)
+                if t + 1e-9 >= due:
+                    msg = cache.get(name)
+                    if msg is None:
+                        msg = cache[name] = telemetry.BUILDERS[name](self.ctx)
+                    streams.link.send(msg)
+                    nxt = due + interval
+                    streams.next_s[name] = nxt if nxt > t else t + interval
+
+    def _announce(self) -> None:
+        cmd = self.vehicle.commander
+        while cmd.events:
+            severity, text = cmd.events.pop(0)
+            self.statustext(severity, text)
+        if cmd.home_changed:
+            cmd.home_changed = False
+            self._send_all(telemetry.home_position(self.ctx))
+        state = (cmd.mode, cmd.armed)
+        if state != self._last_mode:
+            self._last_mode = state
+            self._send_all(telemetry.heartbeat(self.ctx))
+
+    def statustext(self, severity: int, text: str, link: Link | None = None) -> None:
+        """STATUSTEXT, split into 50-character chunks (with an id) when longer."""
+        data = text.encode("utf-8", "replace")
+        targets = [link] if link is not None else self.links
+        if len(data) <= STATUSTEXT_CHUNK:
+            chunks = [data]
+            msg_id = 0
+        else:
+            chunks = [data[i : i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
+            if len(chunks[-1]) == STATUSTEXT_CHUNK:
+                chunks.append(b"")
+            self._statustext_id = self._statustext_id % 65535 + 1
+            msg_id = self._statustext_id
+        for seq, chunk in enumerate(chunks):
+            msg = M.MAVLink_statustext_message(severity, chunk, msg_id, seq)
+            for target in targets:
+                target.send(msg)
+
+    # -- receiving ----------------------------------------------------------------------
+    def handle(self, link: Link, msg: M.MAVLink_message) -> None:
+        target_system = getattr(msg, "target_system", 0)
+        if target_system not in (0, self.system_id):
+            link.stats.dropped_foreign += 1
+            return
+        target_component = getattr(msg, "target_component", 0)
+        if target_component not in (0, self.component_id) and msg.get_type() != "PARAM_REQUEST_LIST":
+            link.stats.dropped_foreign += 1
+            return
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            return
+        try:
+            handler(link, msg)
+        except (ValueError, OverflowError, ConfigError) as exc:  # garbage fields: refuse, never crash
+            self.statustext(M.MAV_SEVERITY_WARNING, f"refused {msg.get_type()}: {exc}", link)
+
+    # -- parameters ----------------------------------------------------------------------
+    def _encode(self, name: str, value: float) -> tuple[float, int]:
+        spec = SPEC_BY_NAME[name]
+        if spec.integer:
+            iv = int(round(value))
+            if self.flavor is Flavor.PX4:
+                return struct.unpack("<f", struct.pack("<i", iv))[0], M.MAV_PARAM_TYPE_INT32
+            return float(iv), M.MAV_PARAM_TYPE_INT32
+        return float(value), M.MAV_PARAM_TYPE_REAL32
+
+    def _decode(self, name: str, value: float, param_type: int) -> float:
+        spec = SPEC_BY_NAME[name]
+        if spec.integer and param_type in (M.MAV_PARAM_TYPE_INT32, M.MAV_PARAM_TYPE_UINT32,
+                                           M.MAV_PARAM_TYPE_INT16, M.MAV_PARAM_TYPE_UINT16,
+                                           M.MAV_PARAM_TYPE_INT8, M.MAV_PARAM_TYPE_UINT8):
+            if self.flavor is Flavor.PX4:
+                return float(struct.unpack("<i", struct.pack("<f", value))[0])
+            return float(value)
+        return float(value)
+
+    def _param_value(self, link: Link, index: int) -> None:
+        spec = SPECS[index]
+        value, ptype = self._encode(spec.name, self.vehicle.params[spec.name])
+        link.send(M.MAVLink_param_value_message(spec.name.encode(), value, ptype, len(SPECS), index))
+
+    def _param_request_list(self, link: Link, msg) -> None:
+        for i in range(len(SPECS)):
+            self._param_value(link, i)
+
+    def _param_index(self, name: str) -> int:
+        for i, spec in enumerate(SPECS):
+            if spec.name == name:
+                return i
+        return -1
+
+    def _param_request_read(self, link: Link, msg) -> None:
+        index = int(msg.param_index)
+        if index < 0:
+            index = self._param_index(_param_id(msg.param_id))
+        if 0 <= index < len(SPECS):
+            self._param_value(link, index)
+        else:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {_param_id(msg.param_id)!r}", link)
+
+    def _param_set(self, link: Link, msg) -> None:
+        name = _param_id(msg.param_id)
+        index = self._param_index(name)
+        if index < 0:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"param set refused: unknown parameter {name!r}", link)
+            return
+        try:
+            value = self._decode(name, float(msg.param_value), int(msg.param_type))
+            self.vehicle.set_param(name, value)
+        except ConfigError as exc:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"param set refused: {exc}", link)
+        for target in self.links:  # PX4 broadcasts the new (or kept) value
+            self._param_value(target, index)
+
+    # -- commands -----------------------------------------------------------------------------
+    def _ack(self, link: Link, msg, command: int, result: int) -> None:
+        link.send(M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _command_long(self, link: Link, msg) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(link, msg, int(msg.command), params, int(msg.confirmation), frame=None)
+
+    def _command_int(self, link: Link, msg) -> None:
+        x = math.nan if msg.x == 0x7FFFFFFF else msg.x / 1e7
+        y = math.nan if msg.y == 0x7FFFFFFF else msg.y / 1e7
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z)
+        self._command(link, msg, int(msg.command), params, 0, frame=int(msg.frame))
+
+    def _command(self, link: Link, msg, command: int, params, confirmation: int, frame) -> None:
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), command)
+        now = self.vehicle.t_s
+        recent = self._recent_commands.get(key)
+        if confirmation > 0 and recent is not None and recent[0] == tuple(params) and now - recent[2] < 3.0:
+            self._ack(link, msg, command, recent[1])  # a retry: acknowledged again, carried out once
+            return
+        result = self._execute(link, command, params, frame)
+        self._recent_commands[key] = (tuple(params), result, now)
+        self._ack(link, msg, command, result)
+
+    def _outcome(self, link: Link, outcome: Outcome) -> int:
+        if not outcome.accepted and outcome.reason:
+            self.statustext(M.MAV_SEVERITY_WARNING, outcome.reason, link)
+        return _RESULT[outcome.refusal]
+
+    def _execute(self, link: Link, command: int, p, frame) -> int:
+        cmd = self.vehicle.commander
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(round(p[1])) == FORCE_MAGIC if math.isfinite(p[1]) else False
+            if p[0] == 1.0:
+                return self._outcome(link, cmd.arm(force))
+            if p[0] == 0.0:
+                return self._outcome(link, cmd.disarm(force))
+            return self._outcome(link, Outcome.denied(f"arm/disarm: param1 must be 0 or 1, got {p[0]!r}"))
+        if command == M.MAV_CMD_NAV_TAKEOFF:
+            alt = p[6]
+            rel = None
+            if math.isfinite(alt):
+                if self.flavor is Flavor.PX4:
+                    rel = alt - self.ctx.lla(cmd.home_m)[2]  # param7 is AMSL in PX4
+                else:
+                    rel = alt
+            return self._outcome(link, cmd.takeoff(rel))
+        if command == M.MAV_CMD_NAV_LAND:
+            return self._outcome(link, cmd.land())
+        if command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self._outcome(link, cmd.return_to_launch())
+        if command == M.MAV_CMD_DO_SET_MODE:
+            return self._outcome(link, self._set_mode(p[0], p[1], p[2]))
+        if command == M.MAV_CMD_DO_REPOSITION:
+            return self._outcome(link, self._reposition(p, frame))
+        if command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._message_interval(link, p[0], p[1])
+        if command == M.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(link, p[0])
+        if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            link.send(telemetry.autopilot_version(self.ctx))
+            return M.MAV_RESULT_ACCEPTED
+        return M.MAV_RESULT_UNSUPPORTED
+
+    def _set_mode(self, base_mode: float, main: float, sub: float) -> Outcome:
+        if not all(math.isfinite(v) for v in (base_mode, main, sub)):
+            return Outcome.denied("mode change refused: NaN in the mode")
+        if not int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return Outcome.denied("mode change refused: only custom modes are supported")
+        if self.flavor is Flavor.PX4:
+            mode = px4_mode(int(main), int(sub)) if 0 <= main < 256 and 0 <= sub < 256 else None
+        else:
+            mode = mode_from_custom(self.flavor, int(main)) if 0 <= main < 2**32 else None
+        if mode is None:
+            return Outcome.denied(f"mode change refused: mode {main:g}/{sub:g} is not supported")
+        return self.vehicle.commander.set_mode(mode)
+
+    def _set_mode_msg(self, link: Link, msg) -> None:
+        custom = int(msg.custom_mode)
+        if self.flavor is Flavor.PX4:
+            main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+        else:
+            main, sub = custom, 0
+        outcome = self._set_mode(float(msg.base_mode), float(main), float(sub))
+        if not outcome.accepted:
+            self.statustext(M.MAV_SEVERITY_WARNING, outcome.reason, link)
+        # PX4 answers SET_MODE with an ACK of DO_SET_MODE
+        link.send(M.MAVLink_command_ack_message(M.MAV_CMD_DO_SET_MODE, _RESULT[outcome.refusal], 0, 0,
+                                                msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _reposition(self, p, frame) -> Outcome:
+        cmd = self.vehicle.commander
+        yaw_deg, lat, lon, alt = p[3], p[4], p[5], p[6]
+        if not any(math.isfinite(v) for v in (yaw_deg, lat, lon, alt)):
+            return cmd.pause()
+        here = self.vehicle.position_m
+        here_lla = self.ctx.lla(here)
+        lat = lat if math.isfinite(lat) else here_lla[0]
+        lon = lon if math.isfinite(lon) else here_lla[1]
+        if math.isfinite(alt):
+            if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                alt = alt + self.ctx.lla(cmd.home_m)[2]
+        else:
+            alt = here_lla[2]
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return Outcome.denied("reposition refused: latitude or longitude out of range")
+        x, y, z = self.ctx.nwu_from_lla(lat, lon, alt)
+        yaw = -math.radians(yaw_deg) if math.isfinite(yaw_deg) else None
+        return cmd.reposition((x, y, z), yaw)
+
+    def _message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
+        name = telemetry.BUILDER_IDS.get(int(msg_id)) if math.isfinite(msg_id) else None
+        if name is None or name == "HEARTBEAT":
+            return M.MAV_RESULT_UNSUPPORTED if name is None else M.MAV_RESULT_DENIED
+        streams = next(s for s in self.streams if s.link is link)
+        if not math.isfinite(interval_us):
+            return M.MAV_RESULT_DENIED
+        if interval_us == -1:
+            streams.set_interval(name, None)
+        elif interval_us == 0:
+            streams.default(name)
+        elif interval_us > 0:
+            streams.set_interval(name, max(interval_us * 1e-6, DT_S))
+        else:
+            return M.MAV_RESULT_DENIED
+        return M.MAV_RESULT_ACCEPTED
+
+    def _request_message(self, link: Link, msg_id: float) -> int:
+        name = telemetry.BUILDER_IDS.get(int(msg_id)) if math.isfinite(msg_id) else None
+        if name is None:
+            return M.MAV_RESULT_UNSUPPORTED  # AVAILABLE_MODES, COMPONENT_METADATA, ...
+        link.send(telemetry.BUILDERS[name](self.ctx))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _request_data_stream(self, link: Link, msg) -> None:
+        if self.flavor is not Flavor.ARDUPILOT:
+            return
+        groups = {
+            M.MAV_DATA_STREAM_ALL: list(telemetry.RATES_NORMAL),
+            M.MAV_DATA_STREAM_EXTENDED_STATUS: ["SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE", "BATTERY_STATUS"],
+            M.MAV_DATA_STREAM_POSITION: ["GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"],
+            M.MAV_DATA_STREAM_EXTRA1: ["ATTITUDE"],
+            M.MAV_DATA_STREAM_EXTRA2: ["VFR_HUD"],
+            M.MAV_DATA_STREAM_RAW_SENSORS: ["HIGHRES_IMU"],
+            M.MAV_DATA_STREAM_RAW_CONTROLLER: ["SERVO_OUTPUT_RAW"],
+        }
+        names = groups.get(int(msg.req_stream_id), [])
+        streams = next(s for s in self.streams if s.link is link)
+        rate = float(msg.req_message_rate)
+        for name in names:
+            streams.set_interval(name, 1.0 / rate if msg.start_stop and rate > 0 else None)
+
+    # -- setpoints --------------------------------------------------------------------------
+    def _setpoint_local(self, link: Link, msg) -> None:
+        mask = int(msg.type_mask)
+        frame = int(msg.coordinate_frame)
+        if mask & _FORCE:
+            self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: force setpoints are not supported", link)
+            return
+        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                         M.MAV_FRAME_BODY_OFFSET_NED):
+            self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: frame {frame} is not supported", link)
+            return
+        use_xy = not mask & (_IGN_X | _IGN_Y)
+        use_z = not mask & _IGN_Z
+        use_vxy = not mask & (_IGN_VX | _IGN_VY)
+        use_vz = not mask & _IGN_VZ
+        use_a = not mask & (_IGN_AX | _IGN_AY | _IGN_AZ)
+        use_yaw = not mask & _IGN_YAW
+        use_rate = not mask & _IGN_YAW_RATE
+        used = []
+        if use_xy:
+            used += [msg.x, msg.y]
+        if use_z:
+            used.append(msg.z)
+        if use_vxy:
+            used += [msg.vx, msg.vy]
+        if use_vz:
+            used.append(msg.vz)
+        if use_a:
+            used += [msg.afx, msg.afy, msg.afz]
+        if use_yaw:
+            used.append(msg.yaw)
+        if use_rate:
+            used.append(msg.yaw_rate)
+        if not all(math.isfinite(v) for v in used):
+            self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
+            return
+        v = self.vehicle
+        heading = v.attitude_rad[2]
+        c, s = math.cos(heading), math.sin(heading)
+
+        def body_to_world(fwd: float, right: float) -> tuple[float, float]:
+            # body NED axes (forward, right) rotated by the heading into world NWU (x, y)
+            return fwd * c + right * s, fwd * s - right * c
+
+        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            px, py = body_to_world(msg.x, msg.y)
+            vx, vy = body_to_world(msg.vx, msg.vy)
+            ax, ay = body_to_world(msg.afx, msg.afy)
+            here = v.position_m
+            pos = (here[0] + px, here[1] + py, here[2] - msg.z)
+            vel = (vx, vy, -msg.vz)
+            acc = (ax, ay, -msg.afz)
+        else:
+            if frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+                here = v.position_m
+                dx, dy, dz = (msg.x, -msg.y, -msg.z)
+                pos = (here[0] + dx, here[1] + dy, here[2] + dz)
+            else:
+                pos = self.ctx.nwu((msg.x, msg.y, msg.z))
+            vel = (msg.vx, -msg.vy, -msg.vz)
+            acc = (msg.afx, -msg.afy, -msg.afz)
+        sp = Setpoint(
+            position_m=(pos[0] if use_xy else None, pos[1] if use_xy else None, pos[2] if use_z else None),
+            velocity_m_s=(vel[0] if use_vxy else None, vel[1] if use_vxy else None, vel[2] if use_vz else None),
+            acceleration_m_s2=acc if use_a else (0.0, 0.0, 0.0),
+            yaw_rad=-msg.yaw if use_yaw else None,
+            yaw_rate_rad_s=-msg.yaw_rate if use_rate and not use_yaw else None,
+        )
+        if not (use_xy or use_vxy) or not (use_z or use_vz):
+            # PX4 needs both a horizontal and a vertical part; hold what is missing
+            hx, hy, hz = v.position_m
+            sp.position_m = (
+                sp.position_m[0] if use_xy else (None if use_vxy else hx),
+                sp.position_m[1] if use_xy else (None if use_vxy else hy),
+                sp.position_m[2] if use_z else (None if use_vz else hz),
+            )
+        if sp.yaw_rad is None and sp.yaw_rate_rad_s is None:
+            sp.yaw_rad = v.commander.target.yaw_rad if v.commander.target.yaw_rad is not None else heading
+        self._geofence_or(link, sp)
+
+    def _setpoint_global(self, link: Link, msg) -> None:
+        mask = int(msg.type_mask)
+        if mask & _FORCE:
+            self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: force setpoints are not supported", link)
+            return
+        use_pos = not mask & (_IGN_X | _IGN_Y | _IGN_Z)
+        if not use_pos:
+            self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: global setpoints need a position", link)
+            return
+        values = [msg.alt, msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate]
+        if not all(math.isfinite(v) for v in values):
+            self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
+            return
+        alt = msg.alt
+        if int(msg.coordinate_frame) in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+            alt += self.ctx.lla(self.vehicle.commander.home_m)[2]
+        pos = self.ctx.nwu_from_lla(msg.lat_int / 1e7, msg.lon_int / 1e7, alt)
+        use_yaw = not mask & _IGN_YAW
+        sp = Setpoint(position_m=pos, yaw_rad=-msg.yaw if use_yaw else self.vehicle.attitude_rad[2])
+        self._geofence_or(link, sp)
+
+    def _geofence_or(self, link: Link, sp: Setpoint) -> None:
+        p = self.vehicle.params
+        home = self.vehicle.commander.home_m
+        x, y, z = sp.position_m
+        hor, ver = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
+        if hor > 0 and x is not None and y is not None and math.hypot(x - home[0], y - home[1]) > hor:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: outside the geofence ({hor:g} m)", link)
+            return
+        if ver > 0 and z is not None and z - home[2] > ver:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: above the geofence ({ver:g} m)", link)
+            return
+        self.vehicle.commander.offboard_setpoint(sp)
+
+    # -- missions (not flown here, but answered so that connection sequences complete) ----
+    def _mission_request_list(self, link: Link, msg) -> None:
+        link.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                  getattr(msg, "mission_type", 0)))
+
+    def _mission_count(self, link: Link, msg) -> None:
+        link.send(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                M.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0)))
+        self.statustext(M.MAV_SEVERITY_WARNING, "mission upload refused: missions are not supported", link)
+
+    def _mission_clear_all(self, link: Link, msg) -> None:
+        link.send(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
+
+    # -- time ----------------------------------------------------------------------------------
+    def _timesync(self, link: Link, msg) -> None:
+        if msg.tc1 == 0:
+            link.send(M.MAVLink_timesync_message(int(self.vehicle.t_s * 1e9), msg.ts1))
+
+    def _ping(self, link: Link, msg) -> None:
+        if msg.target_system == 0:
+            link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+
+def _param_id(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0].strip()

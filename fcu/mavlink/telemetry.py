@@ -1,0 +1,298 @@
+"""Telemetry messages built from the simulated vehicle (the frames convert here, through
+:mod:`fcu.frames`, and nowhere else on the way out)."""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .. import frames
+from ..commander import Landed
+from ..controller import CS
+from ..modes import Flavor, Mode, custom_mode
+from ..sitl import SimVehicle
+
+M = mavlink
+# sensor bits PX4 reports (present, enabled, healthy)
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+)
+
+#: PX4-like version word of a development build: major 1, minor 15, patch 0, type dev (0)
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0
+
+
+class Context:
+    """What the builders need beyond the vehicle."""
+
+    def __init__(self, vehicle: SimVehicle, flavor: Flavor, home_lla: tuple[float, float, float]) -> None:
+        self.vehicle = vehicle
+        self.flavor = flavor
+        self.home_lla = home_lla  # latitude deg, longitude deg, altitude m AMSL of the spawn point
+        self.origin_nwu = vehicle.position_m  # the local frame's origin (MAVLink LOCAL_NED 0,0,0)
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.vehicle.t_s * 1000.0) & 0xFFFFFFFF
+
+    @property
+    def time_usec(self) -> int:
+        return int(self.vehicle.t_s * 1e6)
+
+    def ned(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
+        o = self.origin_nwu
+        return frames.ned_from_nwu(nwu[0] - o[0], nwu[1] - o[1], nwu[2] - o[2])
+
+    def nwu(self, ned: tuple[float, float, float]) -> tuple[float, float, float]:
+        o = self.origin_nwu
+        x, y, z = frames.nwu_from_ned(*ned)
+        return (x + o[0], y + o[1], z + o[2])
+
+    def lla(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
+        return frames.global_from_local_ned(*self.ned(nwu), *self.home_lla)
+
+    def nwu_from_lla(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+        return self.nwu(frames.local_ned_from_global(lat, lon, alt, *self.home_lla))
+
+
+def base_mode(ctx: Context) -> int:
+    v = ctx.vehicle
+    mode = v.commander.mode
+    bits = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL):
+        bits |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+    elif mode is Mode.OFFBOARD:
+        bits |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+    else:
+        bits |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+    if v.commander.armed:
+        bits |= M.MAV_MODE_FLAG_SAFETY_ARMED
+    return bits
+
+
+def heartbeat(ctx: Context) -> M.MAVLink_message:
+    v = ctx.vehicle
+    autopilot = M.MAV_AUTOPILOT_PX4 if ctx.flavor is Flavor.PX4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    if v.failsafe:
+        status = M.MAV_STATE_CRITICAL
+    elif v.commander.armed:
+        status = M.MAV_STATE_ACTIVE
+    else:
+        status = M.MAV_STATE_STANDBY
+    return M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, autopilot, base_mode(ctx), custom_mode(ctx.flavor, v.commander.mode), status, 3
+    )
+
+
+def _attitude_frd(v: SimVehicle):
+    phi, theta, psi = v.attitude_rad
+    roll, pitch, yaw = frames.frd_euler_from_flu(phi, theta, psi)
+    p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
+    return roll, pitch, yaw, p, q, r
+
+
+def attitude(ctx: Context) -> M.MAVLink_message:
+    roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
+    return M.MAVLink_attitude_message(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
+
+
+def attitude_quaternion(ctx: Context) -> M.MAVLink_message:
+    roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
+    w, x, y, z = frames.quaternion_frd(roll, pitch, yaw)
+    return M.MAVLink_attitude_quaternion_message(ctx.time_boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
+
+
+def local_position_ned(ctx: Context) -> M.MAVLink_message:
+    v = ctx.vehicle
+    n, e, d = ctx.ned(v.position_m)
+    vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
+    return M.MAVLink_local_position_ned_message(ctx.time_boot_ms, n, e, d, vn, ve, vd)
+
+
+def _cdeg(value: float) -> int:
+    return int(round(value * 1e7))
+
+
+def global_position_int(ctx: Context) -> M.MAVLink_message:
+    v = ctx.vehicle
+    lat, lon, alt = ctx.lla(v.position_m)
+    rel = v.position_m[2] - v.commander.home_m[2]
+    vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
+    hdg = int(round(frames.heading_ned_deg(v.attitude_rad[2]) * 100.0)) % 36000
+    return M.MAVLink_global_position_int_message(
+        ctx.time_boot_ms, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), int(round(rel * 1000)),
+        _clip16(vn * 100), _clip16(ve * 100), _clip16(vd * 100), hdg,
+    )
+
+
+def _clip16(value: float) -> int:
+    return max(-32768, min(32767, int(round(value))))
+
+
+def gps_raw_int(ctx: Context) -> M.MAVLink_message:
+    v = ctx.vehicle
+    lat, lon, alt = ctx.lla(v.position_m)
+    vn, ve, _ = frames.ned_from_nwu(*v.velocity_m_s)
+    speed = math.hypot(vn, ve)
+    cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if speed > 0.2 else 65535
+    return M.MAVLink_gps_raw_int_message(
+        ctx.time_usec, M.GPS_FIX_TYPE_3D_FIX, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)),
+        80, 120, int(round(speed * 100)), cog, 12, int(round(alt * 1000)), 500, 800, 100, 0, 0,
+    )
+
+
+def sys_status(ctx: Context) -> M.MAVLink_message:
+    b = ctx.vehicle.battery
+    health = SENSORS if not ctx.vehicle.failsafe else SENSORS & ~M.MAV_SYS_STATUS_AHRS
+    return M.MAVLink_sys_status_message(
+        SENSORS, SENSORS, health, 200, int(b.voltage_v * 1000), int(b.current_a * 100),
+        int(round(b.remaining * 100)), 0, 0, 0, 0, 0, 0, 0, 0, 0,
+    )
+
+
+def extended_sys_state(ctx: Context) -> M.MAVLink_message:
+    landed: Landed = ctx.vehicle.commander.landed
+    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, int(landed))
+
+
+def home_position(ctx: Context) -> M.MAVLink_message:
+    home = ctx.vehicle.commander.home_m
+    lat, lon, alt = ctx.lla(home)
+    n, e, d = ctx.ned(home)
+    q = frames.quaternion_frd(0.0, 0.0, -ctx.vehicle.commander.home_yaw_rad)
+    return M.MAVLink_home_position_message(
+        _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), n, e, d, list(q), 0.0, 0.0, 0.0, ctx.time_usec
+    )
+
+
+def battery_status(ctx: Context) -> M.MAVLink_message:
+    b = ctx.vehicle.battery
+    cell_mv = int(b.voltage_v * 1000 / 4)
+    cells = [cell_mv] * 4 + [65535] * 6
+    return M.MAVLink_battery_status_message(
+        0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, cells, int(b.current_a * 100),
+        int(b.consumed_mah), -1, int(round(b.remaining * 100)), 0, M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0],
+        0, 0,
+    )
+
+
+def highres_imu(ctx: Context) -> M.MAVLink_message:
+    v = ctx.vehicle
+    phi, theta, psi = v.attitude_rad
+    g = v.vehicle.gravity_m_s2
+    fx, fy, fz = frames.specific_force_frd(phi, theta, psi, *v.acceleration_m_s2, g)
+    p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
+    _, _, alt = ctx.lla(v.position_m)
+    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+    return M.MAVLink_highres_imu_message(
+        ctx.time_usec, fx, fy, fz, p, q, r, 0.21, 0.0, 0.42, pressure_hpa, 0.0, alt, 25.0, 0x1FFF, 0
+    )
+
+
+def vfr_hud(ctx: Context) -> M.MAVLink_message:
+    v = ctx.vehicle
+    vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
+    _, _, alt = ctx.lla(v.position_m)
+    u1 = float(v.cs[CS.U1])  # the commanded thrust, N
+    w_max = v.vehicle.omega_max_rad_s
+    t_max = 4 * v.vehicle.thrust_coeff_n_s2 * w_max * w_max if math.isfinite(w_max) else 4 * u1 or 1.0
+    throttle = int(round(100 * max(0.0, min(1.0, u1 / t_max)))) if v.armed else 0
+    heading = int(round(frames.heading_ned_deg(v.attitude_rad[2]))) % 360
+    return M.MAVLink_vfr_hud_message(math.hypot(vn, ve), math.hypot(vn, ve), heading, throttle, alt, -vd)
+
+
+def servo_output_raw(ctx: Context) -> M.MAVLink_message:
+    """Rotor outputs as PWM (1000 us at rest, 2000 us at the rotor limit), motor order
+    1 front, 2 left, 3 rear, 4 right (the paper's)."""
+    v = ctx.vehicle
+    w_max = v.vehicle.omega_max_rad_s
+    if not math.isfinite(w_max):
+        w_max = 2.0 * v.vehicle.hover_omega_rad_s
+    pwm = [1000 + int(round(1000 * max(0.0, min(1.0, w / w_max)))) for w in v.rotor_speeds_rad_s]
+    return M.MAVLink_servo_output_raw_message(ctx.time_usec & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
+
+
+def position_target_local_ned(ctx: Context) -> M.MAVLink_message:
+    v = ctx.vehicle
+    ref = v.ref
+    n, e, d = ctx.ned((float(ref[0]), float(ref[1]), float(ref[2])))
+    vn, ve, vd = frames.ned_from_nwu(float(ref[3]), float(ref[4]), float(ref[5]))
+    an, ae, ad = frames.ned_from_nwu(float(ref[6]), float(ref[7]), float(ref[8]))
+    yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[9]))[2]
+    return M.MAVLink_position_target_local_ned_message(
+        ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw, -float(ref[10])
+    )
+
+
+def system_time(ctx: Context) -> M.MAVLink_message:
+    return M.MAVLink_system_time_message(int(time.time() * 1e6), ctx.time_boot_ms)
+
+
+def autopilot_version(ctx: Context) -> M.MAVLink_message:
+    caps = (
+        M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+        | (M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if ctx.flavor is Flavor.PX4
+           else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+    )
+    uid = struct.unpack("<Q", b"quadfcu1")[0]
+    return M.MAVLink_autopilot_version_message(
+        caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+    )
+
+
+BUILDERS: dict[str, Callable[[Context], M.MAVLink_message]] = {
+    "HEARTBEAT": heartbeat,
+    "ATTITUDE": attitude,
+    "ATTITUDE_QUATERNION": attitude_quaternion,
+    "LOCAL_POSITION_NED": local_position_ned,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "GPS_RAW_INT": gps_raw_int,
+    "SYS_STATUS": sys_status,
+    "EXTENDED_SYS_STATE": extended_sys_state,
+    "HOME_POSITION": home_position,
+    "BATTERY_STATUS": battery_status,
+    "HIGHRES_IMU": highres_imu,
+    "VFR_HUD": vfr_hud,
+    "SERVO_OUTPUT_RAW": servo_output_raw,
+    "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
+    "SYSTEM_TIME": system_time,
+    "AUTOPILOT_VERSION": autopilot_version,
+}
+
+#: message id -> name of every message a builder makes
+BUILDER_IDS = {getattr(M, f"MAVLINK_MSG_ID_{name}"): name for name in BUILDERS}
+
+#: PX4's stream rates (Hz) for a ground-station link ("normal") and an API link ("onboard")
+RATES_NORMAL = {
+    "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 1.0, "GLOBAL_POSITION_INT": 5.0,
+    "GPS_RAW_INT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
+    "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0,
+}
+RATES_ONBOARD = {
+    "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
+    "GPS_RAW_INT": 5.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
+    "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0,
+}

@@ -1,0 +1,96 @@
+"""Flight modes, and how each MAVLink dialect numbers them.
+
+Inside there is one set of modes (:class:`Mode`); the PX4 and ArduPilot flavors only
+differ in how ``custom_mode`` encodes them:
+
+* PX4: main mode in bits 16-23, sub mode in bits 24-31 of ``custom_mode``
+  (main: MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7;
+  AUTO sub modes: READY 1, TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6).
+* ArduPilot (ArduCopter): ``custom_mode`` is the mode number (STABILIZE 0, ALT_HOLD 2,
+  AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16).
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class Mode(enum.Enum):
+    HOLD = "hold"  # PX4 AUTO.LOITER, ArduPilot LOITER
+    TAKEOFF = "takeoff"  # PX4 AUTO.TAKEOFF (ArduPilot: GUIDED while taking off)
+    LAND = "land"  # PX4 AUTO.LAND, ArduPilot LAND
+    RTL = "rtl"  # PX4 AUTO.RTL, ArduPilot RTL
+    OFFBOARD = "offboard"  # PX4 OFFBOARD, ArduPilot GUIDED
+    POSITION = "position"  # PX4 POSCTL, ArduPilot POSHOLD: holds position without sticks
+
+
+class Flavor(enum.Enum):
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
+PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+
+_PX4_OF_MODE = {
+    Mode.HOLD: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["LOITER"]),
+    Mode.TAKEOFF: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["TAKEOFF"]),
+    Mode.LAND: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["LAND"]),
+    Mode.RTL: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["RTL"]),
+    Mode.OFFBOARD: (PX4_MAIN["OFFBOARD"], 0),
+    Mode.POSITION: (PX4_MAIN["POSCTL"], 0),
+}
+_MODE_OF_PX4 = {v: k for k, v in _PX4_OF_MODE.items()}
+
+ARDUPILOT_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
+                     "POSHOLD": 16}
+_AP_OF_MODE = {
+    Mode.HOLD: ARDUPILOT_NUMBERS["LOITER"],
+    Mode.TAKEOFF: ARDUPILOT_NUMBERS["GUIDED"],
+    Mode.LAND: ARDUPILOT_NUMBERS["LAND"],
+    Mode.RTL: ARDUPILOT_NUMBERS["RTL"],
+    Mode.OFFBOARD: ARDUPILOT_NUMBERS["GUIDED"],
+    Mode.POSITION: ARDUPILOT_NUMBERS["POSHOLD"],
+}
+_MODE_OF_AP = {
+    ARDUPILOT_NUMBERS["LOITER"]: Mode.HOLD,
+    ARDUPILOT_NUMBERS["LAND"]: Mode.LAND,
+    ARDUPILOT_NUMBERS["RTL"]: Mode.RTL,
+    ARDUPILOT_NUMBERS["GUIDED"]: Mode.OFFBOARD,
+    ARDUPILOT_NUMBERS["POSHOLD"]: Mode.POSITION,
+}
+
+
+def custom_mode(flavor: Flavor, mode: Mode) -> int:
+    """HEARTBEAT.custom_mode for ``mode``."""
+    if flavor is Flavor.PX4:
+        main, sub = _PX4_OF_MODE[mode]
+        return (main << 16) | (sub << 24)
+    return _AP_OF_MODE[mode]
+
+
+def px4_mode(main: int, sub: int) -> Mode | None:
+    """The mode of a PX4 main/sub pair, None when this emulator does not fly it."""
+    if main == PX4_MAIN["AUTO"] and sub == 0:
+        sub = PX4_AUTO_SUB["LOITER"]
+    if main != PX4_MAIN["AUTO"]:
+        sub = 0
+    return _MODE_OF_PX4.get((main, sub))
+
+
+def mode_from_custom(flavor: Flavor, value: int) -> Mode | None:
+    """The mode a SET_MODE / DO_SET_MODE custom mode asks for, None when unsupported."""
+    if not 0 <= value < 2**32:
+        return None
+    if flavor is Flavor.PX4:
+        return px4_mode((value >> 16) & 0xFF, (value >> 24) & 0xFF)
+    return _MODE_OF_AP.get(value)
+
+
+def mode_name(flavor: Flavor, mode: Mode) -> str:
+    if flavor is Flavor.PX4:
+        main, sub = _PX4_OF_MODE[mode]
+        if main == PX4_MAIN["AUTO"]:
+            return "AUTO." + next(k for k, v in PX4_AUTO_SUB.items() if v == sub)
+        return next(k for k, v in PX4_MAIN.items() if v == main)
+    return next(k for k, v in ARDUPILOT_NUMBERS.items() if v == _AP_OF_MODE[mode])

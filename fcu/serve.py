@@ -1,0 +1,95 @@
+"""``quadfcu serve``: a simulated quadrotor whose flight controller speaks MAVLink as
+PX4 SITL does (defaults: telemetry to 127.0.0.1:14550 for QGroundControl/MAVProxy and
+to 127.0.0.1:14540 for MAVSDK)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+
+from sim import scenarios
+from sim.vehicle import ConfigError
+
+from .mavlink.links import Link, UdpOutLink, parse_link
+from .mavlink.server import MavlinkServer
+from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
+from .modes import Flavor
+from .params import DEFAULTS
+from .sitl import SimVehicle
+
+GCS_PORT = 14550
+API_PORT = 14540
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--link", action="append", default=[], metavar="SPEC",
+                   help="add a link: udpout:HOST:PORT, udpin:ADDR:PORT or serial:DEVICE:BAUD (repeatable); "
+                   "a udpout to a default port replaces that default")
+    p.add_argument("--no-default-links", action="store_true",
+                   help=f"do not open the default links to 127.0.0.1:{GCS_PORT} and 127.0.0.1:{API_PORT}+N")
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="instance N: system id 1+N and API port 14540+N, as PX4 SITL does (default 0)")
+    p.add_argument("--flavor", choices=[f.value for f in Flavor], default="px4",
+                   help="mode numbers and parameter encoding of PX4 (default) or ArduPilot")
+    p.add_argument("--scenario", default=None, help=f"spawn as in a scenario ({', '.join(scenarios.SCENARIOS)})")
+    p.add_argument("--speed", type=float, default=1.0, metavar="K",
+                   help="simulated seconds per wall-clock second (default 1: real time)")
+    p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
+                   help="geodetic position of the spawn point (deg, deg, m AMSL)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--home {text!r}: expected LAT,LON,ALT") from None
+    if not (-90.0 < lat < 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
+        raise ConfigError(f"--home {text!r}: latitude or longitude out of range")
+    return lat, lon, alt
+
+
+def build(args: argparse.Namespace) -> MavlinkServer:
+    if not 0 <= args.instance <= 200:
+        raise ConfigError(f"--instance {args.instance}: must be within 0-200")
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise ConfigError(f"--speed {args.speed}: must be a number > 0")
+    system_id = 1 + args.instance
+    flavor = Flavor(args.flavor)
+    home = _home(args.home)
+    scenario = scenarios.get(args.scenario) if args.scenario else None
+    vehicle = SimVehicle(scenario) if scenario else SimVehicle(params=DEFAULTS)
+    links: list[tuple[Link, dict[str, float]]] = []
+    extra = [parse_link(spec, system_id, 1) for spec in args.link]
+    taken = {(lk.remote[0], lk.remote[1]) for lk in extra if isinstance(lk, UdpOutLink)}
+    if not args.no_default_links:
+        for port, rates in ((GCS_PORT, RATES_NORMAL), (API_PORT + args.instance, RATES_ONBOARD)):
+            if ("127.0.0.1", port) not in taken:
+                links.append((UdpOutLink("127.0.0.1", port, system_id, 1), rates))
+    links += [(lk, RATES_NORMAL) for lk in extra]
+    if not links:
+        raise ConfigError("no links: give --link or drop --no-default-links")
+    return MavlinkServer(vehicle, links, flavor, system_id=system_id, component_id=1, home_lla=home)
+
+
+def run(args: argparse.Namespace) -> int:
+    server = build(args)
+    signal.signal(signal.SIGTERM, lambda *_: server.stop())
+    names = ", ".join(link.name for link in server.links)
+    print(f"quadfcu serve: system {server.system_id}, flavor {server.flavor.value}, speed {args.speed:g}x, "
+          f"links {names}", flush=True)
+    try:
+        server.run(speed=args.speed, duration_s=args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    return 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="quadfcu serve")
+    add_arguments(parser)
+    sys.exit(run(parser.parse_args()))

@@ -1,0 +1,245 @@
+"""The simulated vehicle: plant, controller, reference shaper and commander in one object.
+
+It advances in lock-step (:meth:`SimVehicle.advance`); a clock (real time, scaled, or a
+caller) decides when. Everything is in the inside frame (world north-west-up, SI units);
+the MAVLink edge converts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from sim import dynamics
+from sim.scenarios import Scenario
+from sim.state import N_R, N_S, X
+from sim.vehicle import PAPER_VEHICLE, ConfigError, Vehicle
+
+from . import closed_loop, controller, shaping
+from .commander import Commander, Setpoint, VehicleState
+from .controller import CS, Status
+from .params import DEFAULTS, SPEC_BY_NAME, ParamSet
+
+DT_S = closed_loop.DT_S
+
+
+@dataclasses.dataclass
+class Battery:
+    """A simple pack: 4S, 5 Ah; the current follows the thrust."""
+
+    capacity_mah: float = 5000.0
+    full_v: float = 16.8
+    empty_v: float = 14.0
+    consumed_mah: float = 0.0
+    current_a: float = 0.0
+
+    def update(self, thrust_over_weight: float, armed: bool, dt_s: float) -> None:
+        self.current_a = (2.0 + 14.0 * max(thrust_over_weight, 0.0) ** 1.5) if armed else 0.3
+        self.consumed_mah += self.current_a * dt_s / 3.6
+
+    @property
+    def remaining(self) -> float:
+        return max(0.0, 1.0 - self.consumed_mah / self.capacity_mah)
+
+    @property
+    def voltage_v(self) -> float:
+        return self.empty_v + (self.full_v - self.empty_v) * self.remaining
+
+
+class SimVehicle:
+    """One simulated quadrotor with its flight controller."""
+
+    def __init__(
+        self,
+        scenario: Scenario | None = None,
+        params: ParamSet = DEFAULTS,
+        vehicle: Vehicle | None = None,
+    ) -> None:
+        if scenario is not None:
+            self.vehicle = scenario.plant_vehicle
+            position = scenario.initial_position_m
+            attitude = scenario.initial_attitude_rad
+            self.dp = scenario.disturbance.to_array()
+            nominal = scenario.vehicle
+        else:
+            self.vehicle = vehicle or PAPER_VEHICLE.with_rotor_limits(1.8)
+            position = (0.0, 0.0, self.vehicle.ground_z_m)
+            attitude = (0.0, 0.0, 0.0)
+            self.dp = np.zeros(len(dynamics_dp_layout()))
+            nominal = self.vehicle
+        self.params = params.matching(nominal) if params is DEFAULTS else params
+        self.vp = self.vehicle.to_array()
+        self.x = dynamics.initial_state(position_m=position, attitude_rad=attitude)
+        self.cp = self.params.to_array()
+        self.cs = controller.new_state()
+        self.sh = np.zeros(shaping.N_SH)
+        self.target = np.zeros(shaping.N_TG)
+        self.lim = np.zeros(shaping.N_LIM)
+        self.ref = np.zeros(N_R)
+        self.last_v = np.zeros(3)
+        self.status = np.zeros(2, dtype=np.int64)
+        self.t_s = 0.0
+        self.ticks = 0
+        self.battery = Battery()
+        self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
+        self._sample = np.empty(N_S)
+        shaping.reset(self.sh, *position, 0.0, 0.0, 0.0, attitude[2])
+        self.ref[:] = self.sh[:N_R]
+        self._set_limits()
+
+    # -- parameters ---------------------------------------------------------------
+    def set_param(self, name: str, value: float) -> ParamSet:
+        """Set one parameter (validated; effective at the next tick)."""
+        if name not in SPEC_BY_NAME:
+            raise ConfigError(f"unknown parameter {name!r}")
+        params = self.params.replace(**{name: value})
+        self.params = params
+        self.cp[:] = params.to_array()
+        self.commander.params = params
+        self._set_limits()
+        return params
+
+    def _set_limits(self, target: Setpoint | None = None) -> None:
+        p = self.params
+        lim = self.lim
+        up = p["MPC_Z_VEL_MAX_UP"]
+        down = p["MPC_Z_VEL_MAX_DN"]
+        if target is not None and target.max_climb_m_s is not None:
+            up = min(up, target.max_climb_m_s)
+        if target is not None and target.max_descent_m_s is not None:
+            down = min(down, target.max_descent_m_s)
+        lim[shaping.LIM.CRUISE_XY] = p["MPC_XY_CRUISE"]
+        lim[shaping.LIM.VEL_UP] = up
+        lim[shaping.LIM.VEL_DN] = down
+        lim[shaping.LIM.ACC_XY] = p["MPC_ACC_HOR"]
+        lim[shaping.LIM.ACC_UP] = p["MPC_ACC_UP_MAX"]
+        lim[shaping.LIM.ACC_DN] = p["MPC_ACC_DOWN_MAX"]
+        lim[shaping.LIM.JERK] = p["MPC_JERK_AUTO"]
+        lim[shaping.LIM.TILT] = math.radians(p["MPC_TILTMAX_AIR"])
+        lim[shaping.LIM.YAW_RATE] = math.radians(p["MPC_YAWRAUTO_MAX"])
+        lim[shaping.LIM.YAW_ACC] = math.radians(p["MPC_YAWRAUTO_ACC"])
+        lim[shaping.LIM.YAW_JERK] = math.radians(p["SHP_YAW_JERK"])
+        lim[shaping.LIM.SHAPING] = p["SHP_ENABLE"]
+
+    # -- state -----------------------------------------------------------------------
+    @property
+    def position_m(self) -> tuple[float, float, float]:
+        return (float(self.x[X.PX]), float(self.x[X.PY]), float(self.x[X.PZ]))
+
+    @property
+    def velocity_m_s(self) -> tuple[float, float, float]:
+        return (float(self.x[X.VX]), float(self.x[X.VY]), float(self.x[X.VZ]))
+
+    @property
+    def attitude_rad(self) -> tuple[float, float, float]:
+        return (float(self.x[X.PHI]), float(self.x[X.THETA]), float(self.x[X.PSI]))
+
+    @property
+    def euler_rates_rad_s(self) -> tuple[float, float, float]:
+        return (float(self.x[X.DPHI]), float(self.x[X.DTHETA]), float(self.x[X.DPSI]))
+
+    @property
+    def acceleration_m_s2(self) -> tuple[float, float, float]:
+        """World acceleration over the last tick (0 at rest on the ground)."""
+        v = self.velocity_m_s
+        return tuple((v[i] - self.last_v[i]) / DT_S for i in range(3))  # type: ignore[return-value]
+
+    @property
+    def rotor_speeds_rad_s(self) -> tuple[float, float, float, float]:
+        return tuple(float(w) for w in self.x[X.W1 : X.W4 + 1])  # type: ignore[return-value]
+
+    @property
+    def on_ground(self) -> bool:
+        return bool(self.cs[CS.ON_GROUND] != 0.0) or not self.armed
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.cs[CS.ARMED] != 0.0)
+
+    @property
+    def failsafe(self) -> bool:
+        return bool(self.cs[CS.FAILSAFE] != 0.0)
+
+    def vehicle_state(self) -> VehicleState:
+        landed = self.x[X.PZ] <= self.vehicle.ground_z_m + 1e-9 and abs(self.x[X.VZ]) < 1e-6
+        return VehicleState(
+            t_s=self.t_s,
+            position_m=self.position_m,
+            velocity_m_s=self.velocity_m_s,
+            yaw_rad=float(self.x[X.PSI]),
+            armed=self.armed,
+            on_ground=bool(self.cs[CS.ON_GROUND] != 0.0) if self.armed else bool(landed),
+        )
+
+    # -- time --------------------------------------------------------------------------
+    def advance(self, seconds: float) -> None:
+        """Fly ``seconds`` of simulated time (whole 1 ms ticks), the commander updating
+        every 10 ms."""
+        n_total = int(round(seconds / DT_S))
+        while n_total > 0:
+            n = min(n_total, 10)
+            self._update_commander()
+            closed_loop.fly_target(
+                self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim,
+                self.t_s, DT_S, n, self.ref, self.last_v, self.status,
+            )
+            self.ticks += n
+            self.t_s = self.ticks * DT_S
+            u1 = self.cs[CS.U1_ACH]
+            self.battery.update(u1 / (self.vehicle.mass_kg * self.vehicle.gravity_m_s2), self.armed, n * DT_S)
+            n_total -= n
+
+    def _update_commander(self) -> None:
+        cmd = self.commander
+        was_armed = self.armed
+        target = cmd.update(self.vehicle_state())
+        if cmd.armed and not was_armed:
+            dynamics.sense(self.x, self.vp, self._sample)
+            controller.arm(self.cp, self.cs, self._sample, cmd.home_m[2], True)
+            shaping.reset(self.sh, *self.position_m, 0.0, 0.0, 0.0, float(self.x[X.PSI]))
+        elif was_armed and not cmd.armed:
+            controller.disarm(self.cs)
+        if not cmd.armed:
+            shaping.reset(self.sh, *self.position_m, *self.velocity_m_s, float(self.x[X.PSI]))
+        self._write_target(target)
+
+    def _write_target(self, sp: Setpoint) -> None:
+        tg = self.target
+        tg[:] = 0.0
+        px, py, pz = sp.position_m
+        vx, vy, vz = sp.velocity_m_s
+        if px is not None and py is not None:
+            tg[shaping.TG.POS_XY] = 1.0
+            tg[shaping.TG.X] = px
+            tg[shaping.TG.Y] = py
+        elif vx is not None and vy is not None:
+            tg[shaping.TG.VEL_XY] = 1.0
+            tg[shaping.TG.VX] = vx
+            tg[shaping.TG.VY] = vy
+        if pz is not None:
+            tg[shaping.TG.POS_Z] = 1.0
+            tg[shaping.TG.Z] = pz
+        elif vz is not None:
+            tg[shaping.TG.VEL_Z] = 1.0
+            tg[shaping.TG.VZ] = vz
+        tg[shaping.TG.AX], tg[shaping.TG.AY], tg[shaping.TG.AZ] = sp.acceleration_m_s2
+        if sp.yaw_rad is not None:
+            tg[shaping.TG.YAW] = 1.0
+            tg[shaping.TG.PSI] = sp.yaw_rad
+        elif sp.yaw_rate_rad_s is not None:
+            tg[shaping.TG.YAW_RATE] = 1.0
+            tg[shaping.TG.DPSI] = sp.yaw_rate_rad_s
+        self._set_limits(sp)
+
+    @property
+    def controller_status(self) -> Status:
+        return Status(int(self.status[0]))
+
+
+def dynamics_dp_layout():
+    from sim.disturbance import DP, N_DP
+
+    del DP
+    return range(N_DP)
