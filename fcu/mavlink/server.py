@@ -87,6 +87,7 @@ class MavlinkServer:
         self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
         self._recent_commands: dict[tuple[int, int, int], tuple[tuple[float, ...], int, float]] = {}
         self._statustext_id = 0
+        self._after_ack: list[M.MAVLink_message] = []
         self.foreign = 0
         self._stopping = False
         self._handlers = {
@@ -317,9 +318,13 @@ class MavlinkServer:
         if confirmation > 0 and recent is not None and recent[0] == tuple(params) and now - recent[2] < 3.0:
             self._ack(link, msg, command, recent[1])  # a retry: acknowledged again, carried out once
             return
+        self._after_ack = []
         result = self._execute(link, command, params, frame)
         self._recent_commands[key] = (tuple(params), result, now)
         self._ack(link, msg, command, result)
+        for reply in self._after_ack:  # what a command asked for follows its ACK
+            link.send(reply)
+        self._after_ack = []
 
     def _outcome(self, link: Link, outcome: Outcome) -> int:
         if not outcome.accepted and outcome.reason:
@@ -357,7 +362,7 @@ class MavlinkServer:
         if command == M.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(link, p[0])
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            link.send(telemetry.autopilot_version(self.ctx))
+            self._after_ack.append(telemetry.autopilot_version(self.ctx))
             return M.MAV_RESULT_ACCEPTED
         return M.MAV_RESULT_UNSUPPORTED
 
@@ -428,7 +433,7 @@ class MavlinkServer:
         name = telemetry.BUILDER_IDS.get(int(msg_id)) if math.isfinite(msg_id) else None
         if name is None:
             return M.MAV_RESULT_UNSUPPORTED  # AVAILABLE_MODES, COMPONENT_METADATA, ...
-        link.send(telemetry.BUILDERS[name](self.ctx))
+        self._after_ack.append(telemetry.BUILDERS[name](self.ctx))
         return M.MAV_RESULT_ACCEPTED
 
     def _request_data_stream(self, link: Link, msg) -> None:
