@@ -1,0 +1,252 @@
+"""MAVLink behaviour in lock-step (real sockets, simulated time driven by the test)."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from fcu.commander import Landed
+from fcu.modes import Flavor, Mode
+from fcu.sitl import SimVehicle
+
+from .lockstep import M, Rig
+
+POS_YAW = 0b1000_1111_1000  # use x, y, z, yaw
+VEL_YAW = 0b1000_1100_0111  # use vx, vy, vz, yaw
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    yield r
+    r.close()
+
+
+def _offboard(rig, send, seconds, check=None):
+    """Stream a setpoint at 20 Hz (simulated) for ``seconds``, offboard engaged after 0.2 s."""
+    engaged = False
+    for k in range(int(seconds / 0.05)):
+        send()
+        rig.step(0.05)
+        if k == 4 and not engaged:
+            ack = rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+            assert ack.result == M.MAV_RESULT_ACCEPTED
+            engaged = True
+        if check is not None:
+            check()
+
+
+def test_body_ned_forward_setpoint_at_heading_90_moves_east(rig):
+    rig.take_off()
+    gcs = rig.gcs
+    # turn to heading 90 deg (east) first
+    _offboard(rig, lambda: gcs.mav.set_position_target_local_ned_send(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW, 0, 0, -2.5, 0, 0, 0, 0, 0, 0, math.radians(90), 0), 6.0)
+    start = rig.vehicle.position_m
+    # fly forward in the body frame at 1 m/s for 3 s
+    _offboard(rig, lambda: gcs.mav.set_position_target_local_ned_send(
+        0, 1, 1, M.MAV_FRAME_BODY_NED, VEL_YAW, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, math.radians(90), 0), 3.0)
+    end = rig.vehicle.position_m
+    moved_north = end[0] - start[0]
+    moved_west = end[1] - start[1]
+    assert moved_west < -2.0  # east is -y in north-west-up
+    assert abs(moved_north) < 0.2
+    local = gcs.last("LOCAL_POSITION_NED")
+    assert local.y > 2.0  # NED: east positive
+
+
+@pytest.mark.parametrize("yaw_deg", [90.0, 180.0, -170.0])
+def test_yaw_commands_take_the_short_way_and_hold_position(rig, yaw_deg):
+    rig.take_off()
+    gcs = rig.gcs
+    if yaw_deg == -170.0:  # start from 170 deg: -170 is a 20 deg turn through 180
+        _offboard(rig, lambda: gcs.mav.set_position_target_local_ned_send(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW, 0, 0, -2.5, 0, 0, 0, 0, 0, 0, math.radians(170), 0), 8.0)
+    start_psi = rig.vehicle.attitude_rad[2]
+    worst = [0.0]
+    psis = []
+
+    def check():
+        x, y, z = rig.vehicle.position_m
+        worst[0] = max(worst[0], math.sqrt(x * x + y * y + (z - 2.5) ** 2))
+        psis.append(rig.vehicle.attitude_rad[2])
+
+    _offboard(rig, lambda: gcs.mav.set_position_target_local_ned_send(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW, 0, 0, -2.5, 0, 0, 0, 0, 0, 0, math.radians(yaw_deg), 0), 8.0,
+        check)
+    turned = np.degrees(np.array(psis) - start_psi)
+    expected = {90.0: -90.0, 180.0: -180.0, -170.0: -20.0}[yaw_deg]  # NED yaw is -psi
+    # monotonic the short way (or +-180 for 180 deg), no excursion the other way
+    if yaw_deg == 180.0:
+        assert abs(abs(turned[-1]) - 180.0) < 1.0
+    else:
+        assert turned[-1] == pytest.approx(expected, abs=1.0)
+        assert np.all(np.sign(turned[np.abs(turned) > 1.0]) == np.sign(expected))
+    assert worst[0] < 0.3
+    att = rig.gcs.last("ATTITUDE")
+    assert math.degrees(att.yaw) == pytest.approx(yaw_deg, abs=1.5) or abs(abs(math.degrees(att.yaw)) - 180) < 1.5
+
+
+def test_landed_states_and_auto_disarm(rig):
+    states = []
+
+    def record():
+        ext = rig.gcs.take("EXTENDED_SYS_STATE")
+        for e in ext:
+            if not states or states[-1] != e.landed_state:
+                states.append(e.landed_state)
+
+    rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    for _ in range(200):
+        rig.step(0.05)
+        record()
+    rig.command(M.MAV_CMD_NAV_LAND)
+    assert rig.until(lambda: (record(), not rig.vehicle.commander.armed)[1], 30)
+    for _ in range(20):
+        rig.step(0.05)
+        record()
+    assert states == [Landed.ON_GROUND, Landed.TAKEOFF, Landed.IN_AIR, Landed.LANDING, Landed.ON_GROUND]
+    assert rig.vehicle.position_m[2] == 0.0
+
+
+def test_armed_on_the_ground_without_takeoff_disarms_after_com_disarm_prflt(rig):
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert rig.vehicle.commander.armed
+    t_armed = rig.vehicle.t_s
+    assert rig.until(lambda: not rig.vehicle.commander.armed, 15)
+    assert rig.vehicle.t_s - t_armed == pytest.approx(10.0, abs=0.1)
+    assert any("no takeoff" in t for t in rig.gcs.texts())
+
+
+def test_takeoff_altitude_is_amsl_in_px4_and_relative_in_ardupilot():
+    for flavor, param7, want in ((Flavor.PX4, 488.0 + 4.0, 4.0), (Flavor.ARDUPILOT, 3.0, 3.0)):
+        rig = Rig(flavor)
+        try:
+            rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, param7)
+            rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            assert rig.until(lambda r=rig: r.vehicle.commander.mode is Mode.HOLD and r.vehicle.t_s > 1.0, 30)
+            assert rig.vehicle.position_m[2] == pytest.approx(want, abs=0.1)
+        finally:
+            rig.close()
+
+
+def test_ardupilot_flavor_modes_and_parameter_encoding():
+    rig = Rig(Flavor.ARDUPILOT)
+    try:
+        hb = rig.gcs.last("HEARTBEAT")
+        assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 5  # LOITER
+        rig.take_off()
+        for number, mode in ((4, Mode.OFFBOARD), (5, Mode.HOLD), (6, Mode.RTL), (9, Mode.LAND)):
+            if number == 4:  # GUIDED wants setpoints streaming, as offboard does
+                for _ in range(5):
+                    rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW,
+                                                                   0, 0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
+                    rig.step(0.05)
+            rig.gcs.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+            rig.step(0.05)
+            assert rig.vehicle.commander.mode is mode, number
+            assert rig.gcs.last("HEARTBEAT").custom_mode == number
+        rig.gcs.mav.param_request_read_send(1, 1, b"CF_ENABLE", -1)
+        rig.step(0.05)
+        pv = [m for m in rig.gcs.take("PARAM_VALUE") if m.param_id == "CF_ENABLE"][-1]
+        assert pv.param_type == M.MAV_PARAM_TYPE_INT32 and pv.param_value == 1.0  # C cast
+    finally:
+        rig.close()
+
+
+def test_set_message_interval_changes_a_stream(rig):
+    def count(kind, seconds):
+        rig.gcs.take(kind)
+        rig.step(seconds)
+        return len(rig.gcs.take(kind))
+
+    base = count("LOCAL_POSITION_NED", 2.0)
+    assert base == pytest.approx(60, abs=2)  # 30 Hz on an onboard link
+    ack = rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    assert count("LOCAL_POSITION_NED", 2.0) == pytest.approx(20, abs=1)
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1)
+    assert count("LOCAL_POSITION_NED", 1.0) == 0
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0)
+    assert count("LOCAL_POSITION_NED", 1.0) == pytest.approx(30, abs=1)
+
+
+def test_reposition_and_return_to_launch(rig):
+    rig.take_off()
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    north_5m = here[0] + 5.0 / 111_320.0
+    rig.gcs.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, math.nan,
+                                 int(north_5m * 1e7), int(here[1] * 1e7), math.nan)
+    rig.step(0.05)
+    ack = [a for a in rig.gcs.take("COMMAND_ACK") if a.command == M.MAV_CMD_DO_REPOSITION][-1]
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    assert rig.until(lambda: abs(rig.vehicle.position_m[0] - 5.0) < 0.05, 20)
+    rig.vehicle.set_param("RTL_RETURN_ALT", 4.0)
+    ack = rig.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    top = [0.0]
+    assert rig.until(lambda: (top.__setitem__(0, max(top[0], rig.vehicle.position_m[2])),
+                              not rig.vehicle.commander.armed)[1], 60)
+    x, y, z = rig.vehicle.position_m
+    assert abs(x) < 0.1 and abs(y) < 0.1 and z == 0.0
+    assert top[0] == pytest.approx(4.0, abs=0.15)
+
+
+def test_two_instances_fly_without_cross_talk():
+    a = Rig(system_id=1)
+    b = Rig(system_id=2)
+    try:
+        # a command to system 2 sent on system 1's link is ignored there
+        ack = a.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2)
+        assert ack is None and not a.vehicle.commander.armed
+        b.take_off()
+        assert b.vehicle.position_m[2] == pytest.approx(2.5, abs=0.1)
+        a.step(1.0)
+        assert a.vehicle.position_m[2] == 0.0 and not a.vehicle.commander.armed
+        assert b.gcs.last("HEARTBEAT").get_srcSystem() == 2
+    finally:
+        a.close()
+        b.close()
+
+
+def test_serial_link_through_a_pseudo_terminal():
+    import tty
+
+    from fcu.mavlink.links import SerialLink
+    from fcu.mavlink.server import MavlinkServer
+    from fcu.mavlink.telemetry import RATES_NORMAL
+
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    link = SerialLink(os.ttyname(slave), 57600, 1, 1)
+    server = MavlinkServer(SimVehicle(), [(link, RATES_NORMAL)])
+    client = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    client.robust_parsing = True
+    try:
+        server.step(1.5)
+        os.set_blocking(master, False)
+        data = b""
+        try:
+            while True:
+                chunk = os.read(master, 65536)
+                if not chunk:
+                    break
+                data += chunk
+        except BlockingIOError:
+            pass
+        msgs = [m for m in client.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+        assert any(m.get_type() == "HEARTBEAT" for m in msgs)
+        # a command down the serial line
+        cmd = client.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        os.write(master, cmd.pack(client))
+        server.step(0.05)
+        assert server.vehicle.commander.armed
+    finally:
+        server.close()
+        os.close(master)
+        os.close(slave)
