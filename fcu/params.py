@@ -141,6 +141,18 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("RTL_RETURN_ALT", 60.0, "m", 0.0, 500.0, "return altitude above home of RTL"),
         _f("GF_MAX_HOR_DIST", 0.0, "m", 0.0, 10000.0, "geofence: horizontal distance from home (0: off)"),
         _f("GF_MAX_VER_DIST", 0.0, "m", 0.0, 10000.0, "geofence: height above home (0: off)"),
+        # what QGroundControl reads on connect to call a PX4 vehicle ready (no effect here)
+        _i("SYS_AUTOSTART", 10016, "-", 0, 9999999, "airframe id (10016: a SITL quadrotor); compatibility only"),
+        _i("SYS_HITL", 0, "-", 0, 0, "hardware in the loop: off; compatibility only"),
+        _i("CAL_GYRO0_ID", 1310988, "-", 0, 16777215, "gyro calibration id (non-zero: calibrated); compatibility only"),
+        _i("CAL_ACC0_ID", 1310988, "-", 0, 16777215, "accelerometer calibration id; compatibility only"),
+        _i("CAL_MAG0_ID", 197388, "-", 0, 16777215, "magnetometer calibration id; compatibility only"),
+        _i("SENS_BOARD_ROT", 0, "-", 0, 0, "board rotation: none; compatibility only"),
+        _i("COM_RC_IN_MODE", 1, "-", 0, 4, "RC input: 1 = joystick / no RC checks; compatibility only"),
+        _i("COM_ARM_WO_GPS", 1, "-", 0, 1, "arming without GPS allowed; compatibility only"),
+        _i("NAV_RCL_ACT", 0, "-", 0, 6, "RC loss action: none (no RC); compatibility only"),
+        _i("NAV_DLL_ACT", 0, "-", 0, 6, "data link loss action: none; compatibility only"),
+        _i("BAT1_N_CELLS", 4, "-", 1, 16, "cells of the simulated battery (4S); compatibility only"),
     ]
 )
 

@@ -19,7 +19,7 @@ def test_default_is_float32_exact_and_in_range(spec):
     assert float(np.float32(spec.minimum)) == spec.minimum
     assert float(np.float32(spec.maximum)) == spec.maximum
     assert spec.minimum <= v <= spec.maximum
-    assert spec.minimum < spec.maximum
+    assert spec.minimum < spec.maximum or "compatibility only" in spec.meaning  # fixed values are read-only
     if spec.integer:
         assert v == round(v)
 
