@@ -167,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_arguments(serve)
     sub.add_parser("scenarios", help="list the scenarios")
-    sub.add_parser("params", help="list the controller parameters with default, unit, range and meaning")
+    params = sub.add_parser("params", help="list the parameters with default, unit, range and meaning")
+    params.add_argument("--markdown", action="store_true", help="as a Markdown table (as in docs/mavlink.md)")
     return parser
 
 
@@ -343,7 +344,16 @@ def cmd_scenarios(_: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_params(_: argparse.Namespace) -> int:
+def cmd_params(args: argparse.Namespace) -> int:
+    if getattr(args, "markdown", False):
+        print("| id | type | default | unit | range | meaning |")
+        print("|---|---|---|---|---|---|")
+        for spec in SPECS:
+            kind = "INT32" if spec.integer else "REAL32"
+            eq = f" ({spec.eq})" if spec.eq else ""
+            print(f"| `{spec.name}` | {kind} | {spec.default:.7g} | {spec.unit} | "
+                  f"{spec.minimum:g} .. {spec.maximum:g} | {spec.meaning}{eq} |")
+        return 0
     for spec in SPECS:
         rng = f"[{spec.minimum:g}, {spec.maximum:g}]"
         print(f"{spec.name:16s} {spec.default:<12.7g} {spec.unit:14s} {rng:18s} {spec.meaning}"

@@ -16,7 +16,7 @@ from .mavlink.links import Link, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
 from .modes import Flavor
-from .params import DEFAULTS
+from .params import DEFAULTS, load_params_file
 from .sitl import SimVehicle
 
 GCS_PORT = 14550
@@ -39,6 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
                    help="geodetic position of the spawn point (deg, deg, m AMSL)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+    p.add_argument("--params", default=None, metavar="FILE",
+                   help="load parameters: 'NAME VALUE' lines or a QGroundControl .params file")
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -60,7 +62,8 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     flavor = Flavor(args.flavor)
     home = _home(args.home)
     scenario = scenarios.get(args.scenario) if args.scenario else None
-    vehicle = SimVehicle(scenario) if scenario else SimVehicle(params=DEFAULTS)
+    params = load_params_file(args.params) if args.params else DEFAULTS
+    vehicle = SimVehicle(scenario, params=params) if scenario else SimVehicle(params=params)
     links: list[tuple[Link, dict[str, float]]] = []
     extra = [parse_link(spec, system_id, 1) for spec in args.link]
     taken = {(lk.remote[0], lk.remote[1]) for lk in extra if isinstance(lk, UdpOutLink)}

@@ -69,7 +69,8 @@ class SimVehicle:
             attitude = (0.0, 0.0, 0.0)
             self.dp = np.zeros(len(dynamics_dp_layout()))
             nominal = self.vehicle
-        self.params = params.matching(nominal) if params is DEFAULTS else params
+        untouched = all(params[k] == DEFAULTS[k] for k in ("MIX_W_MIN", "MIX_W_MAX"))
+        self.params = params.matching(nominal) if untouched else params  # the mixer knows the rotors
         self.vp = self.vehicle.to_array()
         self.x = dynamics.initial_state(position_m=position, attitude_rad=attitude)
         self.cp = self.params.to_array()

@@ -250,3 +250,26 @@ def test_serial_link_through_a_pseudo_terminal():
         server.close()
         os.close(master)
         os.close(slave)
+
+
+def test_params_file_and_its_refusals(tmp_path):
+    from fcu.params import load_params_file
+    from sim.vehicle import ConfigError
+
+    good = tmp_path / "good.params"
+    good.write_text("# saved by a ground station\nMPC_XY_CRUISE 3.5\n1\t1\tMIS_TAKEOFF_ALT\t4.0\t9\n")
+    params = load_params_file(str(good))
+    assert params["MPC_XY_CRUISE"] == 3.5 and params["MIS_TAKEOFF_ALT"] == 4.0
+    rig = Rig(vehicle=SimVehicle(params=params))
+    try:
+        rig.take_off()
+        assert rig.vehicle.position_m[2] == pytest.approx(4.0, abs=0.1)
+        assert rig.vehicle.params["MIX_W_MAX"] == pytest.approx(rig.vehicle.vehicle.omega_max_rad_s, rel=1e-6)
+    finally:
+        rig.close()
+    for text, needle in (("MPC_XY_CRUISE 300\n", "outside its range"), ("NOPE 1\n", ":1: unknown parameter"),
+                         ("MPC_XY_CRUISE fast\n", "not a number"), ("a b c\n", "expected")):
+        bad = tmp_path / "bad.params"
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=needle):
+            load_params_file(str(bad))

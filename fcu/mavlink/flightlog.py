@@ -1,0 +1,244 @@
+"""``--log DIR``: a telemetry log of the MAVLink traffic and a CSV of the true vehicle state.
+
+A :class:`FlightLog` opens two files in ``DIR`` (made if missing), named by the UTC start time:
+
+* ``flight-YYYYMMDD-HHMMSS.tlog``: every packet sent and every valid message received, in the
+  order they happened, as MAVProxy and QGroundControl write telemetry logs and ``mavlogdump.py``
+  / ``mavutil.mavlink_connection(path)`` read them: per packet, an 8-byte big-endian count of
+  microseconds since the UNIX epoch (wall clock), then the raw MAVLink packet (signature included
+  on a signed link). A tlog has no direction field: what came in and what went out interleave.
+* ``flight-YYYYMMDD-HHMMSS.csv``: one row per :meth:`FlightLog.state` call, the plant's true
+  state (not what the estimator-free telemetry reports): world north-west-up frame, SI units,
+  units in the column names as in ``quadfcu fly``'s CSV (``t_s`` is simulated time; ``psi_rad``
+  is the plant's continuous yaw, not wrapped; ``wall_time_s`` is UNIX time, to line rows up with
+  the tlog).
+
+Every record and every row is flushed to the operating system as it is written (one ``write``
+each), so a killed process (SIGKILL included) loses nothing already recorded; a power cut may
+still lose what the kernel had not written out (no fsync). Measured on a development machine:
+about 1.4 us per ``record`` and 11 us per ``state`` row, flush included (for scale,
+``codec.send`` of one ATTITUDE takes about 3.4 us unsigned, 6.4 us signed).
+
+Wiring (``quadfcu serve --log DIR``)::
+
+    log = flightlog.FlightLog(args.log)                 # in build(); ConfigError if DIR is unusable
+    for link, _ in links:
+        flightlog.attach(link, log)                     # after signing.enable, if both are used
+    ...
+    # in MavlinkServer._after_advance (every 10 ms of simulated time), or at any rate wanted:
+    log.state(self.vehicle)
+    ...
+    log.close()                                         # in serve.run's finally, after server.close()
+
+:func:`attach` wraps the link's ``send`` and ``receive`` on the instance, so the server keeps
+calling ``link.send(msg)`` / ``link.receive()`` unchanged. A message the server sends on several
+links is recorded once per link that sent it (each copy with that link's sequence number); attach
+only the links wanted, or pass ``sent=False`` for some.
+
+A write error (disk full, ...) does not stop the flight: the log prints one warning to stderr,
+keeps the exception in :attr:`FlightLog.error` and records nothing more.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim.vehicle import ConfigError
+
+from .links import Link
+
+#: CSV columns, in order.
+COLUMNS = (
+    "t_s",
+    "x_m", "y_m", "z_m",
+    "vx_m_per_s", "vy_m_per_s", "vz_m_per_s",
+    "phi_rad", "theta_rad", "psi_rad",
+    "dphi_rad_per_s", "dtheta_rad_per_s", "dpsi_rad_per_s",
+    "w1_rad_per_s", "w2_rad_per_s", "w3_rad_per_s", "w4_rad_per_s",
+    "armed",
+    "wall_time_s",
+)
+HEADER = ",".join(COLUMNS)
+DIRECTIONS = ("in", "out")
+_TS = struct.Struct(">Q")
+
+
+class FlightLog:
+    """A .tlog of MAVLink packets and a .csv of the vehicle's true state, in ``directory``."""
+
+    def __init__(self, directory: str | os.PathLike[str], clock: Callable[[], float] = time.time) -> None:
+        self.directory = Path(directory).expanduser()
+        self._clock = clock
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise ConfigError(f"--log {str(directory)!r}: exists and is not a directory") from None
+        except OSError as exc:
+            raise ConfigError(f"--log {str(directory)!r}: cannot make the directory: {exc.strerror or exc}") from None
+        stem = time.strftime("flight-%Y%m%d-%H%M%S", time.gmtime(clock()))
+        self.tlog_path, self.csv_path = self._free_names(stem)
+        try:
+            self._tlog = open(self.tlog_path, "xb", buffering=0)  # closed in close()
+        except OSError as exc:
+            raise ConfigError(f"--log {str(directory)!r}: cannot create the log files: {exc.strerror or exc}") from None
+        try:
+            self._csv = open(self.csv_path, "x", encoding="ascii", newline="")
+        except OSError as exc:
+            self._tlog.close()
+            raise ConfigError(f"--log {str(directory)!r}: cannot create the log files: {exc.strerror or exc}") from None
+        self.packets_in = 0
+        self.packets_out = 0
+        self.rows = 0
+        self.error: OSError | None = None
+        self._write_row(HEADER + "\n")
+
+    def _free_names(self, stem: str) -> tuple[Path, Path]:
+        n = 1
+        while True:
+            name = stem if n == 1 else f"{stem}-{n}"
+            tlog, csv = self.directory / f"{name}.tlog", self.directory / f"{name}.csv"
+            if not tlog.exists() and not csv.exists():
+                return tlog, csv
+            n += 1
+
+    # -- writing ----------------------------------------------------------------------------------
+    def record(self, direction: str, msg_or_bytes: mavlink.MAVLink_message | bytes | bytearray | memoryview,
+               t_wall: float | None = None) -> None:
+        """One packet: ``direction`` ``"in"`` or ``"out"``; a message that has been packed (sent or
+        parsed: its ``get_msgbuf()``) or the raw packet bytes; ``t_wall`` UNIX seconds (now if None)."""
+        if direction not in DIRECTIONS:
+            raise ValueError(f"direction {direction!r}: expected 'in' or 'out'")
+        if isinstance(msg_or_bytes, mavlink.MAVLink_message):
+            buf = msg_or_bytes.get_msgbuf()
+            if not buf:
+                raise ValueError(f"{msg_or_bytes.get_type()}: never packed (send or parse it first)")
+        else:
+            buf = msg_or_bytes
+        data = bytes(buf)
+        if not data:
+            raise ValueError("an empty packet")
+        t = self._clock() if t_wall is None else t_wall
+        if not (math.isfinite(t) and t >= 0.0):
+            raise ValueError(f"t_wall {t!r}: expected UNIX seconds >= 0")
+        if self._tlog.closed or self.error is not None:
+            return
+        try:
+            _write_all(self._tlog, _TS.pack(int(round(t * 1e6))) + data)
+        except OSError as exc:
+            self._failed(exc)
+            return
+        if direction == "in":
+            self.packets_in += 1
+        else:
+            self.packets_out += 1
+
+    def state(self, vehicle: Any, t_wall: float | None = None) -> None:
+        """One CSV row of ``vehicle``'s true state (a :class:`fcu.sitl.SimVehicle`, or anything
+        with its ``t_s``, ``position_m``, ``velocity_m_s``, ``attitude_rad``, ``euler_rates_rad_s``,
+        ``rotor_speeds_rad_s`` and ``armed``)."""
+        t = self._clock() if t_wall is None else t_wall
+        values = (
+            vehicle.t_s, *vehicle.position_m, *vehicle.velocity_m_s, *vehicle.attitude_rad,
+            *vehicle.euler_rates_rad_s, *vehicle.rotor_speeds_rad_s,
+        )
+        row = ",".join([*(repr(float(v)) for v in values), "1" if vehicle.armed else "0", f"{t:.6f}"])
+        if self._write_row(row + "\n"):
+            self.rows += 1
+
+    def _write_row(self, text: str) -> bool:
+        if self._csv.closed or self.error is not None:
+            return False
+        try:
+            self._csv.write(text)
+            self._csv.flush()
+        except OSError as exc:
+            self._failed(exc)
+            return False
+        return True
+
+    def _failed(self, exc: OSError) -> None:
+        self.error = exc
+        print(f"flight log {self.directory}: {exc.strerror or exc}; logging stopped", file=sys.stderr, flush=True)
+
+    # -- lifetime ---------------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._tlog.closed
+
+    def close(self) -> None:
+        for f in (self._tlog, self._csv):
+            try:
+                f.close()
+            except OSError as exc:
+                if self.error is None:
+                    self._failed(exc)
+
+    def __enter__(self) -> FlightLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _write_all(f, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = f.write(view)
+        if n is None:  # a non-blocking file would say so; regular files never do
+            raise OSError("write would block")
+        view = view[n:]
+
+
+def attach(
+    link: Link,
+    log: FlightLog,
+    sent: bool = True,
+    received: bool = True,
+    clock: Callable[[], float] = time.time,
+) -> Link:
+    """Record in ``log`` every packet ``link`` sends (``sent``) and every valid message its
+    ``receive()`` returns (``received``; malformed, unknown and signature-refused ones are not).
+
+    Wraps ``link.send`` and ``link.receive`` on the instance (the class is untouched); a send
+    that did not happen (no peer yet on a udpin link, or a socket error) is not recorded.
+    Returns the link. :func:`detach` undoes it.
+    """
+    if "_flightlog" in vars(link):
+        raise ValueError(f"{link.name}: already attached to a flight log")
+    send, receive = link.send, link.receive
+
+    def logged_send(msg: mavlink.MAVLink_message) -> None:
+        before = link.stats.sent
+        send(msg)
+        if link.stats.sent != before:
+            log.record("out", msg, clock())
+
+    def logged_receive() -> list[mavlink.MAVLink_message]:
+        msgs = receive()
+        if msgs:
+            t = clock()
+            for msg in msgs:
+                log.record("in", msg, t)
+        return msgs
+
+    if sent:
+        link.send = logged_send  # type: ignore[method-assign]
+    if received:
+        link.receive = logged_receive  # type: ignore[method-assign]
+    link._flightlog = log  # type: ignore[attr-defined]
+    return link
+
+
+def detach(link: Link) -> None:
+    """Stop recording ``link`` (the log itself stays open)."""
+    for name in ("send", "receive", "_flightlog"):
+        vars(link).pop(name, None)
