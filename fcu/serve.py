@@ -12,6 +12,7 @@ import sys
 from sim import scenarios
 from sim.vehicle import ConfigError
 
+from .mavlink import flightlog, signing
 from .mavlink.links import Link, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
@@ -39,6 +40,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
                    help="geodetic position of the spawn point (deg, deg, m AMSL)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+    p.add_argument("--signing-key", default=None, metavar="KEY",
+                   help="MAVLink 2 signing: a passphrase (SHA-256, as MAVProxy's 'signing setup'), 64 hex digits "
+                   "or a key file; unsigned, wrongly signed and replayed messages are then dropped")
+    p.add_argument("--log", default=None, metavar="DIR",
+                   help="write every MAVLink message in and out as a .tlog and the true state as CSV into DIR")
     p.add_argument("--params", default=None, metavar="FILE",
                    help="load parameters: 'NAME VALUE' lines or a QGroundControl .params file")
 
@@ -74,7 +80,16 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     links += [(lk, RATES_NORMAL) for lk in extra]
     if not links:
         raise ConfigError("no links: give --link or drop --no-default-links")
-    return MavlinkServer(vehicle, links, flavor, system_id=system_id, component_id=1, home_lla=home)
+    if args.signing_key:
+        key = signing.load_key(args.signing_key)
+        for link_id, (link, _) in enumerate(links):
+            signing.enable(link, key, link_id)
+    server = MavlinkServer(vehicle, links, flavor, system_id=system_id, component_id=1, home_lla=home)
+    if args.log:
+        server.log = flightlog.FlightLog(args.log)
+        for link, _ in links:
+            flightlog.attach(link, server.log)
+    return server
 
 
 def run(args: argparse.Namespace) -> int:
@@ -89,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
         pass
     finally:
         server.close()
+        if server.log is not None:
+            server.log.close()
     return 0
 
 

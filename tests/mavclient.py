@@ -29,8 +29,12 @@ class Client:
         self.conn = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{port}", source_system=system_id, source_component=component_id
         )
-        self.mav = self.conn.mav
         self.texts: list[str] = []
+
+    @property
+    def mav(self):
+        """The connection's codec (pymavlink replaces it when it sees MAVLink 2)."""
+        return self.conn.mav
 
     def recv(self, types=None, timeout: float = 5.0, condition=None):
         """The next message of ``types`` satisfying ``condition`` (None on timeout)."""

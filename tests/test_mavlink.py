@@ -252,3 +252,51 @@ def test_garbage_never_crashes_the_vehicle():
         ack = gcs.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1e30, NAN)
         assert ack.result == M.MAV_RESULT_DENIED
         assert proc.poll() is None
+
+
+def test_signing_drops_unsigned_and_signs_what_it_sends(tmp_path):
+    from pymavlink import mavutil
+
+    from fcu.mavlink import signing
+
+    key = signing.load_key("a shared secret")
+    with served("--signing-key", "a shared secret") as (gcs, _):
+        hb = gcs.heartbeat()
+        assert hb.get_header().incompat_flags & M.MAVLINK_IFLAG_SIGNED  # what the vehicle sends is signed ...
+        # ... unsigned commands are dropped
+        ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=1.5)
+        assert ack is None
+        # a client with the key is obeyed
+        gcs.conn.setup_signing(key, sign_outgoing=True)
+        ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        # a client with another key is not
+        gcs.conn.setup_signing(signing.load_key("wrong"), sign_outgoing=True)
+        ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout=1.5)
+        assert ack is None
+        # with the key, the client verifies what the vehicle signs
+        gcs.conn.setup_signing(key, sign_outgoing=True)
+        assert gcs.heartbeat(5) is not None
+        assert gcs.mav.signing.goodsig_count > 0
+    del mavutil
+
+
+def test_log_writes_a_tlog_and_the_state(tmp_path):
+    from pymavlink import mavutil
+
+    with served("--log", str(tmp_path)) as (gcs, _):
+        gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        time.sleep(0.5)
+    tlogs = list(tmp_path.glob("*.tlog"))
+    csvs = list(tmp_path.glob("*.csv"))
+    assert len(tlogs) == 1 and len(csvs) == 1
+    log = mavutil.mavlink_connection(str(tlogs[0]))
+    kinds = set()
+    while True:
+        msg = log.recv_match()
+        if msg is None:
+            break
+        kinds.add(msg.get_type())
+    assert {"HEARTBEAT", "ATTITUDE", "COMMAND_LONG", "COMMAND_ACK", "AUTOPILOT_VERSION"} <= kinds
+    rows = csvs[0].read_text().splitlines()
+    assert rows[0].startswith("t_s,") and len(rows) > 10

@@ -23,6 +23,7 @@ from ..modes import Flavor, mode_from_custom, px4_mode
 from ..params import SPEC_BY_NAME, SPECS
 from ..sitl import DT_S, SimVehicle
 from . import telemetry
+from .flightlog import FlightLog
 from .links import Link
 
 M = mavlink
@@ -90,6 +91,7 @@ class MavlinkServer:
         self._after_ack: list[M.MAVLink_message] = []
         self.foreign = 0
         self._stopping = False
+        self.log: FlightLog | None = None  # --log: the true state at 100 Hz of simulated time
         self._handlers = {
             "HEARTBEAT": lambda link, msg: None,
             "PARAM_REQUEST_LIST": self._param_request_list,
@@ -166,6 +168,8 @@ class MavlinkServer:
     def _after_advance(self) -> None:
         self._announce()
         self._emit_streams()
+        if self.log is not None:
+            self.log.state(self.vehicle)
 
     # -- sending ----------------------------------------------------------------------
     def _send_all(self, msg: M.MAVLink_message) -> None:

@@ -9,9 +9,9 @@ which every ``Link`` sets) turns a rejected message into a ``BAD_DATA`` message 
 ``"Invalid signature"``, and ``Link.receive()`` counts those in ``link.stats.bad``. (Without
 ``robust_parsing``, ``parse_buffer`` would raise ``MAVError("Invalid signature")`` instead.)
 
-Wiring (``quadfcu serve --signing KEY``)::
+Wiring (``quadfcu serve --signing-key KEY``, as docs/mavlink.md names it)::
 
-    key = signing.load_key(args.signing)               # in build(), before the server is made
+    key = signing.load_key(args.signing_key)             # in build(), before the server is made
     for link_id, (link, _) in enumerate(links):
         signing.enable(link, key, link_id)
 
