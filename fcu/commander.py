@@ -110,6 +110,9 @@ class Commander:
         self._offboard_lost = False
         self._rtl_phase = "climb"
         self.home_changed = False
+        #: PX4: offboard needs setpoints streaming and holds when they stop. ArduPilot's
+        #: GUIDED is entered at any time and flies the last target it was given.
+        self.offboard_needs_stream = True
 
     # -- helpers -------------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
@@ -154,7 +157,7 @@ class Commander:
                 return Outcome.rejected("arming refused: no vehicle state yet")
             if not st.on_ground:
                 return Outcome.denied("arming refused: not landed")
-            if self.mode is Mode.OFFBOARD and not self.offboard_streaming:
+            if self.mode is Mode.OFFBOARD and self.offboard_needs_stream and not self.offboard_streaming:
                 return Outcome.denied("arming refused: no offboard setpoints")
             if self.mode is Mode.LAND or self.mode is Mode.RTL:
                 return Outcome.denied(f"arming refused in {self.mode.value} mode")
@@ -185,7 +188,7 @@ class Commander:
         return Outcome.ok()
 
     def set_mode(self, mode: Mode) -> Outcome:
-        if mode is Mode.OFFBOARD and not self.offboard_streaming:
+        if mode is Mode.OFFBOARD and self.offboard_needs_stream and not self.offboard_streaming:
             return Outcome.rejected("offboard refused: no setpoints streaming (at least 2 in the last second)")
         if mode is Mode.TAKEOFF:
             return self.takeoff(None)
@@ -193,6 +196,10 @@ class Commander:
             return Outcome.denied("land refused: disarmed")
         if mode is Mode.OFFBOARD:
             self._offboard_lost = False
+            if not self.offboard_needs_stream and (self._offboard is None or not self.offboard_streaming):
+                here = self._here()  # GUIDED without a target holds where it is
+                self._offboard = Setpoint(position_m=here, yaw_rad=self._yaw())
+                self._offboard_times = [self._now()]
         self._set_mode(mode)
         return Outcome.ok()
 
@@ -290,7 +297,7 @@ class Commander:
         else:
             self._landed_since = None
         # offboard loss
-        if self.mode is Mode.OFFBOARD and self.armed:
+        if self.mode is Mode.OFFBOARD and self.armed and self.offboard_needs_stream:
             last = self._offboard_times[-1] if self._offboard_times else -math.inf
             if now - last > p["COM_OF_LOSS_T"]:
                 self._offboard_lost = True

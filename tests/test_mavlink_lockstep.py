@@ -141,15 +141,18 @@ def test_ardupilot_flavor_modes_and_parameter_encoding():
         assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 5  # LOITER
         rig.take_off()
         for number, mode in ((4, Mode.OFFBOARD), (5, Mode.HOLD), (6, Mode.RTL), (9, Mode.LAND)):
-            if number == 4:  # GUIDED wants setpoints streaming, as offboard does
-                for _ in range(5):
-                    rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW,
-                                                                   0, 0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
-                    rig.step(0.05)
             rig.gcs.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
             rig.step(0.05)
             assert rig.vehicle.commander.mode is mode, number
             assert rig.gcs.last("HEARTBEAT").custom_mode == number
+            if number == 4:  # GUIDED without setpoints holds; a setpoint then flies, no loss failsafe
+                rig.step(3.0)
+                assert rig.vehicle.commander.mode is Mode.OFFBOARD
+                assert rig.vehicle.position_m[2] == pytest.approx(2.5, abs=0.1)
+                rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW,
+                                                               2.0, 0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
+                assert rig.until(lambda: abs(rig.vehicle.position_m[0] - 2.0) < 0.05, 10)
+                assert rig.vehicle.commander.mode is Mode.OFFBOARD
         rig.gcs.mav.param_request_read_send(1, 1, b"CF_ENABLE", -1)
         rig.step(0.05)
         pv = [m for m in rig.gcs.take("PARAM_VALUE") if m.param_id == "CF_ENABLE"][-1]

@@ -81,6 +81,7 @@ class MavlinkServer:
         self.system_id = system_id
         self.component_id = component_id
         self.ctx = telemetry.Context(vehicle, flavor, home_lla)
+        vehicle.commander.offboard_needs_stream = flavor is Flavor.PX4
         self.streams = [LinkStreams(link, rates) for link, rates in links]
         self.links = [s.link for s in self.streams]
         self._next_heartbeat_s = 0.0
