@@ -1,0 +1,146 @@
+"""MAVSDK-Python flies the emulator, as a published MAVSDK script would fly PX4 SITL, through both of its APIs:
+the classic gRPC one (``mavsdk-grpc``, with its bundled ``mavsdk_server``) and the native ``mavsdk`` 4.x.
+
+Needs ``mavsdk-grpc==4.0.5`` and ``mavsdk==4.1.0`` from PyPI; each API's tests are skipped without its package.
+The simulation runs at ``SPEED`` times the wall clock: MAVSDK's timers (heartbeat timeout, command retries,
+offboard setpoints at 20 Hz) run on the wall clock, and offboard needs a setpoint every COM_OF_LOSS_T = 1 s of
+simulated time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import pytest
+
+from .mavsdk_helpers import DRONES, HEALTH_FIELDS, ModeLog, first, healthy, quadfcu
+
+SPEED = 3.0
+MODULES = {"grpc": "mavsdk_grpc", "native": "mavsdk.asyncio"}
+HOME = (47.397742, 8.545594)  # quadfcu serve's default, PX4 SITL's
+TARGET_NORTH, TARGET_YAW = 5.0, 90.0
+
+# mavsdk_grpc finds its mavsdk_server with importlib.resources.path
+pytestmark = pytest.mark.filterwarnings("ignore:path is deprecated:DeprecationWarning")
+
+
+@pytest.fixture(params=sorted(DRONES))
+def api(request) -> str:
+    pytest.importorskip(MODULES[request.param])
+    return request.param
+
+
+def run(coro, limit: float = 60.0):
+    """Run ``coro`` on a fresh event loop; a test failure after ``limit`` seconds of wall time."""
+    async def bounded():
+        try:
+            return await asyncio.wait_for(coro, limit)
+        except TimeoutError:
+            pytest.fail(f"did not finish within {limit} s of wall time")
+    return asyncio.run(bounded())
+
+
+def angle_error(a_deg: float, b_deg: float) -> float:
+    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
+
+
+async def wait_healthy(drone, timeout: float = 15.0):
+    health = await drone.next("health", healthy, timeout, "health with every flag true")
+    assert all(getattr(health, f) for f in HEALTH_FIELDS)
+    return health
+
+
+def test_connect_health_home_and_state(api):
+    async def scenario():
+        with quadfcu(speed=SPEED) as port:
+            async with DRONES[api](port) as drone:
+                await wait_healthy(drone)
+                assert await drone.next("health_all_ok", bool, 5, "health_all_ok true")
+                home = await drone.next("home", lambda h: not math.isnan(h.latitude_deg))
+                assert home.latitude_deg == pytest.approx(HOME[0], abs=1e-6)
+                assert home.longitude_deg == pytest.approx(HOME[1], abs=1e-6)
+                assert home.relative_altitude_m == pytest.approx(0.0, abs=0.1)
+                position = await drone.next("position")
+                assert position.latitude_deg == pytest.approx(HOME[0], abs=1e-6)
+                assert position.relative_altitude_m == pytest.approx(0.0, abs=0.1)
+                assert (await drone.next("flight_mode")).name == "HOLD"
+                assert (await drone.next("landed_state")).name == "ON_GROUND"
+                assert not await drone.next("armed")
+                assert not await drone.next("in_air")
+                # MAVSDK's takeoff altitude is the vehicle's MIS_TAKEOFF_ALT parameter
+                assert await drone.action.get_takeoff_altitude() == pytest.approx(2.5)
+
+    run(scenario(), 45)
+
+
+def test_takeoff_offboard_point_with_yaw_then_land(api):
+    async def scenario():
+        with quadfcu(speed=SPEED) as port:
+            async with DRONES[api](port) as drone:
+                t0 = time.monotonic()
+                await wait_healthy(drone)
+                modes = ModeLog(drone)
+                try:
+                    await fly(drone, modes)
+                finally:
+                    await modes.close()
+                    print(f"{api}: flight modes {modes.changes}; flight {time.monotonic() - t0:.1f} s wall")
+                assert modes.names[:6] == ["HOLD", "TAKEOFF", "HOLD", "OFFBOARD", "HOLD", "LAND"], modes.changes
+
+    run(scenario(), 60)
+
+
+async def fly(drone, modes: ModeLog) -> None:
+    start = await drone.next("position")
+    assert await drone.action.get_takeoff_altitude() == pytest.approx(2.5)
+
+    await drone.action.arm()
+    await drone.next("armed", bool, 5, "armed after arm()")
+    await drone.action.takeoff()
+    await drone.next("flight_mode", lambda m: m.name == "TAKEOFF", 5, "flight mode TAKEOFF")
+    await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "flight mode HOLD after the takeoff")
+    position = await drone.next("position")
+    assert position.relative_altitude_m == pytest.approx(2.5, abs=0.1)
+    ned = await drone.next("position_velocity_ned")
+    assert -ned.position.down_m == pytest.approx(2.5, abs=0.1)
+    assert await drone.next("in_air")
+    assert (await drone.next("landed_state")).name == "IN_AIR"
+    assert await drone.next("armed")
+
+    # offboard: a first setpoint where it hovers, then start (PX4 refuses offboard without setpoints), then the target
+    heading = (await drone.next("heading")).heading_deg
+    here = drone.PositionNedYaw(ned.position.north_m, ned.position.east_m, ned.position.down_m, heading)
+    await drone.offboard.set_position_ned(here)
+    await drone.offboard.start()
+    assert await drone.offboard.is_active()
+    await drone.next("flight_mode", lambda m: m.name == "OFFBOARD", 5, "flight mode OFFBOARD")
+    await drone.offboard.set_position_ned(drone.PositionNedYaw(TARGET_NORTH, 0.0, -2.5, TARGET_YAW))
+    ned = await drone.next(
+        "position_velocity_ned",
+        lambda p: abs(p.position.north_m - TARGET_NORTH) < 0.05 and abs(p.velocity.north_m_s) < 0.05,
+        20, f"offboard reaching {TARGET_NORTH} m north and stopping there")
+    assert ned.position.east_m == pytest.approx(0.0, abs=0.1)
+    assert ned.position.down_m == pytest.approx(-2.5, abs=0.1)
+    heading = await drone.next("heading", lambda h: angle_error(h.heading_deg, TARGET_YAW) < 3.0, 10,
+                               f"heading {TARGET_YAW} deg")
+    euler = await drone.next("attitude_euler")
+    assert angle_error(euler.yaw_deg, TARGET_YAW) < 3.0, euler.yaw_deg
+    assert (await drone.next("flight_mode")).name == "OFFBOARD"
+    position = await drone.next("position")
+    assert position.latitude_deg > start.latitude_deg + 4.0 / 111_320  # 5 m north raised the latitude
+    assert position.longitude_deg == pytest.approx(start.longitude_deg, abs=0.1 / 75_000)
+
+    # offboard stop is a switch to HOLD, as MAVSDK does it for PX4
+    await drone.offboard.stop()
+    await drone.next("flight_mode", lambda m: m.name == "HOLD", 5, "flight mode HOLD after offboard stop")
+    assert not await drone.offboard.is_active()
+
+    await drone.action.land()
+    await drone.next("flight_mode", lambda m: m.name == "LAND", 5, "flight mode LAND")
+    await drone.next("in_air", lambda air: not air, 30, "in_air false after land()")
+    await drone.next("landed_state", lambda s: s.name == "ON_GROUND", 10, "landed_state ON_GROUND")
+    await first(drone.stream("armed"), lambda armed: not armed, 30, "disarmed after landing")
+    position = await drone.next("position")
+    assert position.relative_altitude_m == pytest.approx(0.0, abs=0.15)
