@@ -110,9 +110,10 @@ class Commander:
         self._offboard_lost = False
         self._rtl_phase = "climb"
         self.home_changed = False
-        #: PX4: offboard needs setpoints streaming and holds when they stop. ArduPilot's
-        #: GUIDED is entered at any time and flies the last target it was given.
-        self.offboard_needs_stream = True
+        #: ArduPilot's semantics where they differ from PX4's: GUIDED (our offboard) is
+        #: entered at any time and flies the last target it was given (no loss failsafe); a
+        #: takeoff ends in GUIDED; LAND may be selected on the ground and stays after disarming.
+        self.ardupilot = False
 
     # -- helpers -------------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
@@ -157,7 +158,7 @@ class Commander:
                 return Outcome.rejected("arming refused: no vehicle state yet")
             if not st.on_ground:
                 return Outcome.denied("arming refused: not landed")
-            if self.mode is Mode.OFFBOARD and self.offboard_needs_stream and not self.offboard_streaming:
+            if self.mode is Mode.OFFBOARD and not self.ardupilot and not self.offboard_streaming:
                 return Outcome.denied("arming refused: no offboard setpoints")
             if self.mode is Mode.LAND or self.mode is Mode.RTL:
                 return Outcome.denied(f"arming refused in {self.mode.value} mode")
@@ -188,15 +189,15 @@ class Commander:
         return Outcome.ok()
 
     def set_mode(self, mode: Mode) -> Outcome:
-        if mode is Mode.OFFBOARD and self.offboard_needs_stream and not self.offboard_streaming:
+        if mode is Mode.OFFBOARD and not self.ardupilot and not self.offboard_streaming:
             return Outcome.rejected("offboard refused: no setpoints streaming (at least 2 in the last second)")
         if mode is Mode.TAKEOFF:
             return self.takeoff(None)
-        if mode is Mode.LAND and not self.armed:
+        if mode is Mode.LAND and not self.armed and not self.ardupilot:
             return Outcome.denied("land refused: disarmed")
         if mode is Mode.OFFBOARD:
             self._offboard_lost = False
-            if not self.offboard_needs_stream and (self._offboard is None or not self.offboard_streaming):
+            if self.ardupilot and (self._offboard is None or not self.offboard_streaming):
                 here = self._here()  # GUIDED without a target holds where it is
                 self._offboard = Setpoint(position_m=here, yaw_rad=self._yaw())
                 self._offboard_times = [self._now()]
@@ -289,7 +290,8 @@ class Commander:
             if self._has_flown and p["COM_DISARM_LAND"] > 0 and landed_for >= p["COM_DISARM_LAND"]:
                 self.armed = False
                 self._say(6, "disarmed: landed")
-                self.mode = Mode.HOLD
+                if not self.ardupilot:  # PX4 is back in hold; ArduCopter stays in LAND
+                    self.mode = Mode.HOLD
             elif (not self._has_flown and self.mode is not Mode.TAKEOFF and p["COM_DISARM_PRFLT"] > 0
                   and now - self._armed_at >= p["COM_DISARM_PRFLT"]):
                 self.armed = False
@@ -297,7 +299,7 @@ class Commander:
         else:
             self._landed_since = None
         # offboard loss
-        if self.mode is Mode.OFFBOARD and self.armed and self.offboard_needs_stream:
+        if self.mode is Mode.OFFBOARD and self.armed and not self.ardupilot:
             last = self._offboard_times[-1] if self._offboard_times else -math.inf
             if now - last > p["COM_OF_LOSS_T"]:
                 self._offboard_lost = True
@@ -315,9 +317,15 @@ class Commander:
             alt = home[2] + self._takeoff_alt_m
             hx, hy, _ = self._hold_point
             if st.position_m[2] >= alt - 0.05 and not st.on_ground:
-                self._set_mode(Mode.HOLD)
                 self._hold_point = (hx, hy, alt)
                 self._say(6, "takeoff complete")
+                if self.ardupilot:  # ArduCopter hovers in GUIDED, ready for targets
+                    self._offboard = Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
+                    self._offboard_times = [st.t_s]
+                    self._set_mode(Mode.OFFBOARD)
+                else:
+                    self._set_mode(Mode.HOLD)
+                    self._hold_point = (hx, hy, alt)
                 return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
             return Setpoint(position_m=(hx, hy, alt), yaw_rad=self._hold_yaw, max_climb_m_s=p["MPC_TKO_SPEED"])
         if self.mode is Mode.LAND:

@@ -105,7 +105,9 @@ class Rig:
         assert ack.result == M.MAV_RESULT_ACCEPTED
         from fcu.modes import Mode
 
-        assert self.until(lambda: self.vehicle.commander.mode is Mode.HOLD and not self.vehicle.on_ground, 30)
+        # PX4 ends a takeoff in hold, ArduCopter in GUIDED (our offboard)
+        assert self.until(lambda: self.vehicle.commander.mode in (Mode.HOLD, Mode.OFFBOARD)
+                          and not self.vehicle.on_ground, 30)
 
     def close(self) -> None:
         self.server.close()

@@ -128,7 +128,8 @@ def test_takeoff_altitude_is_amsl_in_px4_and_relative_in_ardupilot():
         try:
             rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, param7)
             rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-            assert rig.until(lambda r=rig: r.vehicle.commander.mode is Mode.HOLD and r.vehicle.t_s > 1.0, 30)
+            end_mode = Mode.HOLD if flavor is Flavor.PX4 else Mode.OFFBOARD  # ArduCopter: GUIDED
+            assert rig.until(lambda r=rig, m=end_mode: r.vehicle.commander.mode is m and r.vehicle.t_s > 1.0, 30)
             assert rig.vehicle.position_m[2] == pytest.approx(want, abs=0.1)
         finally:
             rig.close()

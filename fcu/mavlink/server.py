@@ -81,7 +81,7 @@ class MavlinkServer:
         self.system_id = system_id
         self.component_id = component_id
         self.ctx = telemetry.Context(vehicle, flavor, home_lla)
-        vehicle.commander.offboard_needs_stream = flavor is Flavor.PX4
+        vehicle.commander.ardupilot = flavor is Flavor.ARDUPILOT
         self.streams = [LinkStreams(link, rates) for link, rates in links]
         self.links = [s.link for s in self.streams]
         self._next_heartbeat_s = 0.0
@@ -109,6 +109,7 @@ class MavlinkServer:
             "TIMESYNC": self._timesync,
             "PING": self._ping,
             "REQUEST_DATA_STREAM": self._request_data_stream,
+            "FILE_TRANSFER_PROTOCOL": self._ftp,
         }
 
     # -- the loop ---------------------------------------------------------------------
@@ -587,6 +588,12 @@ class MavlinkServer:
         link.send(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                 M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
 
+    def _ftp(self, link: Link, msg) -> None:
+        """MAVLink FTP is not served: every request gets a NAK at once, so that ground tools
+        (MAVProxy, QGroundControl) fall back to the parameter protocol without waiting."""
+        link.send(M.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                           _ftp_nak(msg.payload)))
+
     # -- time ----------------------------------------------------------------------------------
     def _timesync(self, link: Link, msg) -> None:
         if msg.tc1 == 0:
@@ -595,6 +602,25 @@ class MavlinkServer:
     def _ping(self, link: Link, msg) -> None:
         if msg.target_system == 0:
             link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+
+FTP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 7
+
+
+def _ftp_nak(request: bytes | list[int]) -> list[int]:
+    """A MAVLink FTP NAK answering ``request`` (this emulator serves no files): the
+    sequence number + 1, the same session, opcode NAK, one data byte with the error."""
+    req = bytes(request)
+    seq = (int.from_bytes(req[0:2], "little") + 1) & 0xFFFF
+    payload = bytearray(251)
+    payload[0:2] = seq.to_bytes(2, "little")
+    payload[2] = req[2]  # session
+    payload[3] = FTP_NAK
+    payload[4] = 1  # size
+    payload[5] = req[3]  # the request's opcode
+    payload[12] = FTP_ERR_UNKNOWN_COMMAND
+    return list(payload)
 
 
 def _param_id(raw) -> str:

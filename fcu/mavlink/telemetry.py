@@ -33,6 +33,7 @@ SENSORS = (
     | M.MAV_SYS_STATUS_AHRS
     | M.MAV_SYS_STATUS_SENSOR_BATTERY
     | M.MAV_SYS_STATUS_PREARM_CHECK
+    | M.MAV_SYS_STATUS_GEOFENCE  # healthy: nothing is breached (MAVProxy warns otherwise)
 )
 
 #: PX4-like version word of a development build: major 1, minor 15, patch 0, type dev (0)
