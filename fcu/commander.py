@@ -107,6 +107,7 @@ class Commander:
         self._landed_since: float | None = None
         self._offboard: Setpoint | None = None
         self._offboard_times: list[float] = []
+        self._stream_start = -math.inf
         self._offboard_lost = False
         self._rtl_phase = "climb"
         self.home_changed = False
@@ -144,9 +145,14 @@ class Commander:
 
     @property
     def offboard_streaming(self) -> bool:
-        """At least two setpoints in the last second (PX4's condition to enter offboard)."""
+        """Setpoints are streaming: at least two in the last second (PX4's condition to
+        enter offboard). A stream that began less than half a second ago counts from its
+        first setpoint, so the usual "send one setpoint, then start offboard" of MAVSDK
+        scripts is not refused for the split second before the second one arrives; if the
+        stream stops there, the offboard-loss failsafe follows after COM_OF_LOSS_T."""
         now = self._now()
-        return sum(1 for t in self._offboard_times if now - t <= 1.0) >= 2
+        recent = sum(1 for t in self._offboard_times if now - t <= 1.0)
+        return recent >= 2 or (recent >= 1 and now - self._stream_start < 0.5)
 
     # -- commands --------------------------------------------------------------------
     def arm(self, force: bool = False) -> Outcome:
@@ -258,8 +264,9 @@ class Commander:
     def offboard_setpoint(self, setpoint: Setpoint) -> None:
         self._offboard = setpoint
         now = self._now()
+        if not self._offboard_times or now - self._offboard_times[-1] > 1.0:
+            self._stream_start = now  # a new stream
         self._offboard_times = [t for t in self._offboard_times if now - t <= 1.0] + [now]
-        self._offboard_last = now
 
     # -- the periodic update ------------------------------------------------------------
     def update(self, st: VehicleState) -> Setpoint:

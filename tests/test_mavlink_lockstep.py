@@ -277,3 +277,18 @@ def test_params_file_and_its_refusals(tmp_path):
         bad.write_text(text)
         with pytest.raises(ConfigError, match=needle):
             load_params_file(str(bad))
+
+
+def test_offboard_needs_a_stream_but_not_two_setpoints_before_the_first_second(rig):
+    from fcu.commander import Setpoint
+
+    cmd = rig.vehicle.commander
+    rig.take_off()
+    assert not cmd.set_mode(Mode.OFFBOARD).accepted  # nothing streamed
+    cmd.offboard_setpoint(Setpoint(position_m=(0.0, 0.0, 2.5), yaw_rad=0.0))
+    rig.step(0.6)
+    assert not cmd.set_mode(Mode.OFFBOARD).accepted  # one setpoint, 0.6 s ago: not a stream
+    rig.step(1.0)
+    cmd.offboard_setpoint(Setpoint(position_m=(0.0, 0.0, 2.5), yaw_rad=0.0))
+    rig.step(0.05)
+    assert cmd.set_mode(Mode.OFFBOARD).accepted  # a stream that just began (MAVSDK's set, then start)
