@@ -115,7 +115,7 @@ import math
 import numpy as np
 
 from sim.jit import dependency, jit_for
-from sim.state import N_R
+from sim.state import N_R, R
 
 kernel = jit_for(globals())
 _dyn = dependency(globals(), "sim.dynamics")
@@ -168,30 +168,17 @@ class LIM(enum.IntEnum):
 N_LIM = len(LIM)
 
 
-class SH(enum.IntEnum):
-    """Shaper state array. The first twelve entries are the reference, in the order of
-    :class:`sim.state.R`."""
-
-    X = 0
-    Y = 1
-    Z = 2
-    VX = 3
-    VY = 4
-    VZ = 5
-    AX = 6
-    AY = 7
-    AZ = 8
-    PSI = 9  # unwrapped
-    DPSI = 10
-    DDPSI = 11
-    UX = 12  # horizontal frame: along-track unit vector
-    UY = 13
-    W_AL = 14  # share of the horizontal limits for the along-track channel
-    W_CR = 15  # ... and for the cross-track one (W_AL^2 + W_CR^2 = 1)
-    F_MODE = 16  # what the frame was made for: 0 nothing (replan), 1 position, 2 velocity
-    F_X = 17  # the horizontal target (position or velocity) the frame was made for
-    F_Y = 18
-    HELD = 19  # the last valid target (N_TG entries from here)
+#: Shaper state array: the first twelve entries are the reference itself, laid out as
+#: :class:`sim.state.R` (psi unwrapped); then the horizontal frame: UX, UY the along-track
+#: unit vector, W_AL, W_CR the shares of the horizontal limits of the along- and
+#: cross-track channels (W_AL^2 + W_CR^2 = 1), F_MODE what the frame was made for (0
+#: nothing: replan, 1 position, 2 velocity), F_X, F_Y the horizontal target it was made
+#: for; from HELD on, the last valid target (N_TG entries).
+SH = enum.IntEnum(  # type: ignore[misc]
+    "SH",
+    [(m.name, int(m)) for m in R]
+    + [(name, N_R + k) for k, name in enumerate(("UX", "UY", "W_AL", "W_CR", "F_MODE", "F_X", "F_Y", "HELD"))],
+)
 
 
 N_SH = int(SH.HELD) + N_TG

@@ -90,12 +90,18 @@ def served(*args: str, speed: float = 10.0):
         assert hb is not None, "no heartbeat from quadfcu serve"
         yield client, proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc)
         client.close()
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """End a subprocess: terminate, and kill it if it does not go within 10 s."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def px4_mode(msg) -> tuple[int, int]:

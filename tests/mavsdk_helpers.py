@@ -23,6 +23,8 @@ import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
+from .mavclient import stop
+
 HEALTH_FIELDS = (
     "is_gyrometer_calibration_ok",
     "is_accelerometer_calibration_ok",
@@ -54,12 +56,7 @@ def quadfcu(*args: str, speed: float = 3.0):
         try:
             yield port
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            stop(proc)
             log.seek(0)
             print(f"--- quadfcu serve (exit {proc.returncode}) ---\n{log.read()[-4000:]}")
 

@@ -115,52 +115,19 @@ class Link:
         c.have_prefix_error = False
 
 
-class UdpOutLink(Link):
-    kind = "udpout"
+class _UdpLink(Link):
+    """A UDP socket; ``learn_peer``: answer whoever spoke last (udpin)."""
 
-    def __init__(self, host: str, port: int, system_id: int, component_id: int, local_port: int = 0) -> None:
-        super().__init__(f"udpout:{host}:{port}", system_id, component_id)
-        self.remote = (host, port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.sock.bind(("0.0.0.0", local_port))
+    learn_peer = False
 
-    @property
-    def local_port(self) -> int:
-        return int(self.sock.getsockname()[1])
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    def _write(self, data: bytes) -> None:
-        try:
-            self.sock.sendto(data, self.remote)
-        except (BlockingIOError, ConnectionRefusedError):
-            pass
-
-    def _read(self) -> list[bytes]:
-        chunks = []
-        while True:
-            try:
-                data, _ = self.sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, ConnectionRefusedError):
-                return chunks
-            chunks.append(data)
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-class UdpInLink(Link):
-    kind = "udpin"
-
-    def __init__(self, addr: str, port: int, system_id: int, component_id: int) -> None:
-        super().__init__(f"udpin:{addr}:{port}", system_id, component_id)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.setblocking(False)
-        self.sock.bind((addr, port))
+    def __init__(self, name: str, bind: tuple[str, int], system_id: int, component_id: int) -> None:
+        super().__init__(name, system_id, component_id)
         self.remote: tuple[str, int] | None = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if self.learn_peer:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.setblocking(False)
+        self.sock.bind(bind)
 
     @property
     def local_port(self) -> int:
@@ -188,11 +155,28 @@ class UdpInLink(Link):
                 data, peer = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, ConnectionRefusedError):
                 return chunks
-            self.remote = peer
+            if self.learn_peer:
+                self.remote = peer
             chunks.append(data)
 
     def close(self) -> None:
         self.sock.close()
+
+
+class UdpOutLink(_UdpLink):
+    kind = "udpout"
+
+    def __init__(self, host: str, port: int, system_id: int, component_id: int, local_port: int = 0) -> None:
+        super().__init__(f"udpout:{host}:{port}", ("0.0.0.0", local_port), system_id, component_id)
+        self.remote = (host, port)
+
+
+class UdpInLink(_UdpLink):
+    kind = "udpin"
+    learn_peer = True
+
+    def __init__(self, addr: str, port: int, system_id: int, component_id: int) -> None:
+        super().__init__(f"udpin:{addr}:{port}", (addr, port), system_id, component_id)
 
 
 class SerialLink(Link):
