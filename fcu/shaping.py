@@ -173,11 +173,13 @@ N_LIM = len(LIM)
 #: unit vector, W_AL, W_CR the shares of the horizontal limits of the along- and
 #: cross-track channels (W_AL^2 + W_CR^2 = 1), F_MODE what the frame was made for (0
 #: nothing: replan, 1 position, 2 velocity), F_X, F_Y the horizontal target it was made
-#: for; from HELD on, the last valid target (N_TG entries).
+#: for; TAU the time since the target last changed (s); from HELD on, the last valid target
+#: (N_TG entries).
 SH = enum.IntEnum(  # type: ignore[misc]
     "SH",
     [(m.name, int(m)) for m in R]
-    + [(name, N_R + k) for k, name in enumerate(("UX", "UY", "W_AL", "W_CR", "F_MODE", "F_X", "F_Y", "HELD"))],
+    + [(name, N_R + k)
+       for k, name in enumerate(("UX", "UY", "W_AL", "W_CR", "F_MODE", "F_X", "F_Y", "TAU", "HELD"))],
 )
 
 
@@ -553,21 +555,38 @@ def _write_out(state, out):
 
 @kernel
 def _pass_through(state, h):
-    """Shaping off: the held target becomes the reference as it is."""
+    """Shaping off: the held target becomes the reference as it is. A position given with
+    a velocity (and acceleration) feed-forward is held to first order between targets,
+    ``p + v tau + a tau^2 / 2`` and ``v + a tau`` (tau: time since the target arrived), as
+    :func:`sim.reference.hold_first_order` holds a streamed reference."""
     t = _HELD
+    tau = state[SH.TAU]
     use_vxy = state[t + _T_VEL_XY] != 0.0
     use_vz = state[t + _T_VEL_Z] != 0.0
+    ax = state[t + _T_AX]
+    ay = state[t + _T_AY]
+    az = state[t + _T_AZ]
     vx = state[t + _T_VX] if use_vxy else 0.0
     vy = state[t + _T_VY] if use_vxy else 0.0
     vz = state[t + _T_VZ] if use_vz else 0.0
     if state[t + _T_POS_XY] != 0.0:
-        state[SH.X] = state[t + _T_X]
-        state[SH.Y] = state[t + _T_Y]
+        if use_vxy:
+            state[SH.X] = state[t + _T_X] + vx * tau + 0.5 * ax * tau**2
+            state[SH.Y] = state[t + _T_Y] + vy * tau + 0.5 * ay * tau**2
+            vx = vx + ax * tau
+            vy = vy + ay * tau
+        else:
+            state[SH.X] = state[t + _T_X]
+            state[SH.Y] = state[t + _T_Y]
     else:
         state[SH.X] += vx * h
         state[SH.Y] += vy * h
     if state[t + _T_POS_Z] != 0.0:
-        state[SH.Z] = state[t + _T_Z]
+        if use_vz:
+            state[SH.Z] = state[t + _T_Z] + vz * tau + 0.5 * az * tau**2
+            vz = vz + az * tau
+        else:
+            state[SH.Z] = state[t + _T_Z]
     else:
         state[SH.Z] += vz * h
     state[SH.VX] = vx
@@ -597,8 +616,13 @@ def step(state, target, lim, dt, out):
         if not math.isfinite(target[i]):
             valid = False
     if valid:
+        changed = False
         for i in range(N_TG):
+            if state[_HELD + i] != target[i]:
+                changed = True
             state[_HELD + i] = target[i]
+        if changed:
+            state[SH.TAU] = 0.0
     else:
         status |= _ST_HELD
     if not dt > 0.0:
@@ -607,8 +631,10 @@ def step(state, target, lim, dt, out):
     h = dt
     if lim[LIM.SHAPING] == 0.0:
         _pass_through(state, h)
+        state[SH.TAU] += h
         _write_out(state, out)
         return status | _ST_PASS
+    state[SH.TAU] += h
 
     t = _HELD
     v_xy = _floor(lim[LIM.CRUISE_XY])
