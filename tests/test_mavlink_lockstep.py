@@ -292,3 +292,15 @@ def test_offboard_needs_a_stream_but_not_two_setpoints_before_the_first_second(r
     cmd.offboard_setpoint(Setpoint(position_m=(0.0, 0.0, 2.5), yaw_rad=0.0))
     rig.step(0.05)
     assert cmd.set_mode(Mode.OFFBOARD).accepted  # a stream that just began (MAVSDK's set, then start)
+
+
+def test_heartbeat_floor_while_the_simulation_is_paused(rig):
+    import time
+
+    rig.server.keep_alive()
+    rig.gcs.take("HEARTBEAT")
+    t_sim = rig.vehicle.t_s
+    time.sleep(2.6)  # paused: nobody calls step()
+    beats = rig.gcs.take("HEARTBEAT")
+    assert rig.vehicle.t_s == t_sim
+    assert 2 <= len(beats) <= 3

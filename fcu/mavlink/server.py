@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import select
 import struct
+import threading
 import time
 from collections.abc import Sequence
 
@@ -92,6 +93,8 @@ class MavlinkServer:
         self._after_ack: list[M.MAVLink_message] = []
         self.foreign = 0
         self._stopping = False
+        self._lock = threading.RLock()  # lock-step callers and the keep-alive thread
+        self._keepalive: threading.Thread | None = None
         self.log: FlightLog | None = None  # --log: the true state at 100 Hz of simulated time
         self._handlers = {
             "HEARTBEAT": lambda link, msg: None,
@@ -125,14 +128,33 @@ class MavlinkServer:
     def step(self, seconds: float) -> None:
         """Lock-step: handle messages, fly ``seconds`` of simulated time in 10 ms chunks,
         sending streams and events as they fall due."""
-        self.poll()
-        remaining = int(round(seconds / DT_S))
-        while remaining > 0:
-            n = min(remaining, 10)
-            self.vehicle.advance(n * DT_S)
-            remaining -= n
-            self._after_advance()
+        with self._lock:
             self.poll()
+            remaining = int(round(seconds / DT_S))
+            while remaining > 0:
+                n = min(remaining, 10)
+                self.vehicle.advance(n * DT_S)
+                remaining -= n
+                self._after_advance()
+                self.poll()
+
+    def keep_alive(self) -> None:
+        """For lock-step use: a thread that sends a heartbeat whenever a wall-clock second
+        passed without one (the simulation may be paused between ``step`` calls), so that
+        ground tools do not declare the link lost."""
+        if self._keepalive is not None:
+            return
+
+        def beat() -> None:
+            while not self._stopping:
+                with self._lock:
+                    if time.monotonic() - self._last_heartbeat_wall >= 1.0:
+                        self._send_all(telemetry.heartbeat(self.ctx))
+                        self._last_heartbeat_wall = time.monotonic()
+                time.sleep(0.1)
+
+        self._keepalive = threading.Thread(target=beat, name="heartbeat-floor", daemon=True)
+        self._keepalive.start()
 
     def run(self, speed: float = 1.0, duration_s: float | None = None) -> None:
         """Real time (speed 1) or scaled (speed K): the simulated clock follows the wall
@@ -164,6 +186,9 @@ class MavlinkServer:
         self._stopping = True
 
     def close(self) -> None:
+        self._stopping = True
+        if self._keepalive is not None:
+            self._keepalive.join(timeout=1.0)
         for link in self.links:
             link.close()
 
