@@ -300,3 +300,46 @@ def test_log_writes_a_tlog_and_the_state(tmp_path):
     assert {"HEARTBEAT", "ATTITUDE", "COMMAND_LONG", "COMMAND_ACK", "AUTOPILOT_VERSION"} <= kinds
     rows = csvs[0].read_text().splitlines()
     assert rows[0].startswith("t_s,") and len(rows) > 10
+
+
+def test_instance_shifts_the_system_id_and_the_api_port():
+    import subprocess
+    import sys
+
+    from .mavclient import Client, stop
+
+    api = Client(14540 + 3)  # PX4 SITL's API port of instance 3
+    proc = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--instance", "3", "--speed", "5"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        hb = api.heartbeat()
+        assert hb is not None and hb.get_srcSystem() == 4
+        ack = api.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target_system=4)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        ack = api.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target_system=1,
+                          timeout=1.0)
+        assert ack is None  # system 1 is another vehicle
+    finally:
+        stop(proc)
+        api.close()
+
+
+def test_serve_refuses_bad_options_with_a_clear_message():
+    import subprocess
+    import sys
+
+    for args, needle in (
+        (["--link", "udpout:127.0.0.1"], "--link"),
+        (["--link", "tcp:1.2.3.4:5"], "unknown link kind"),
+        (["--link", "udpout:127.0.0.1:99999"], "outside 1-65535"),
+        (["--speed", "0"], "--speed"),
+        (["--home", "95,0,0"], "--home"),
+        (["--scenario", "nope"], "unknown scenario"),
+        (["--link", "udpout:127.0.0.1:24999", "--signing-key", "/no/such/key"], "/no/such/key"),
+        (["--link", "udpout:127.0.0.1:24999", "--params", "/no/such/file"], "--params"),
+    ):
+        proc = subprocess.run([sys.executable, "-m", "fcu.cli", "serve", "--no-default-links", *args],
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert needle in proc.stderr, (args, proc.stderr)
+        assert "Traceback" not in proc.stderr
