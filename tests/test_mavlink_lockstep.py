@@ -304,3 +304,54 @@ def test_heartbeat_floor_while_the_simulation_is_paused(rig):
     beats = rig.gcs.take("HEARTBEAT")
     assert rig.vehicle.t_s == t_sim
     assert 2 <= len(beats) <= 3
+
+
+def test_timesync_ping_and_long_statustext_chunks(rig):
+    gcs = rig.gcs
+    gcs.mav.timesync_send(0, 123456789)
+    gcs.mav.ping_send(42, 7, 0, 0)
+    rig.step(0.05)
+    ts = [m for m in gcs.take("TIMESYNC") if m.ts1 == 123456789]
+    assert ts and ts[-1].tc1 == pytest.approx(rig.vehicle.t_s * 1e9, abs=0.2e9)
+    ping = gcs.take("PING")
+    assert ping and ping[-1].seq == 7 and ping[-1].target_system == 255 and ping[-1].target_component == 190
+    text = "x" * 50 + "y" * 50 + "z" * 7
+    rig.server.statustext(M.MAV_SEVERITY_INFO, text)
+    rig.step(0.02)
+    chunks = [m for m in gcs.take("STATUSTEXT") if m.id != 0]
+    assert [c.chunk_seq for c in chunks] == [0, 1, 2]
+    assert len({c.id for c in chunks}) == 1
+    assert "".join(c.text for c in chunks) == text
+
+
+def test_home_is_known_before_arming_and_reset_at_arming(rig):
+    first = rig.gcs.last("HOME_POSITION") or (rig.step(2.1), rig.gcs.last("HOME_POSITION"))[1]
+    assert first is not None and first.x == pytest.approx(0.0, abs=1e-6)
+    rig.take_off()
+    rig.command(M.MAV_CMD_NAV_LAND)
+    assert rig.until(lambda: not rig.vehicle.commander.armed, 30)
+    # move on the ground by hand (as if carried) and arm again: home moves there
+    rig.vehicle.x[6] += 3.0  # 3 m north
+    rig.step(0.1)
+    rig.gcs.take("HOME_POSITION")
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.step(0.05)
+    home = rig.gcs.last("HOME_POSITION")
+    assert home is not None and home.x == pytest.approx(3.0, abs=1e-6)  # sent at once on change
+
+
+def test_request_data_stream_in_the_ardupilot_flavor():
+    rig = Rig(Flavor.ARDUPILOT)
+    try:
+        rig.gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_EXTRA1, 2, 1)  # ATTITUDE at 2 Hz
+        rig.step(0.05)
+        rig.gcs.take("ATTITUDE")
+        rig.step(2.0)
+        assert len(rig.gcs.take("ATTITUDE")) == pytest.approx(4, abs=1)
+        rig.gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_EXTRA1, 2, 0)  # stop
+        rig.step(0.05)
+        rig.gcs.take("ATTITUDE")
+        rig.step(1.0)
+        assert rig.gcs.take("ATTITUDE") == []
+    finally:
+        rig.close()
