@@ -89,3 +89,20 @@ def test_scenarios_and_params_listings():
     proc = run("params")
     assert proc.returncode == 0
     assert "ATT_R_ALPHA" in proc.stdout and "20.222" in proc.stdout
+
+
+def test_every_package_is_in_the_distribution():
+    """A non-editable install must carry every subpackage (fcu.mavlink among them)."""
+    import tomllib
+    from pathlib import Path
+
+    from setuptools import find_packages
+
+    root = Path(__file__).resolve().parents[1]
+    config = tomllib.loads((root / "pyproject.toml").read_text())
+    include = config["tool"]["setuptools"]["packages"]["find"]["include"]
+    found = set(find_packages(where=str(root), include=include))
+    on_disk = {str(p.parent.relative_to(root)).replace("/", ".") for p in root.glob("*/**/__init__.py")}
+    on_disk = {name for name in on_disk if not name.startswith(("tests", "build", "."))}
+    assert on_disk <= found, on_disk - found
+    assert "fcu.mavlink" in found
