@@ -72,7 +72,7 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     vehicle = SimVehicle(scenario, params=params) if scenario else SimVehicle(params=params)
     links: list[tuple[Link, dict[str, float]]] = []
     extra = [parse_link(spec, system_id, 1) for spec in args.link]
-    taken = {(lk.remote[0], lk.remote[1]) for lk in extra if isinstance(lk, UdpOutLink)}
+    taken = {lk.remote for lk in extra if isinstance(lk, UdpOutLink) and lk.remote is not None}
     if not args.no_default_links:
         for port, rates in ((GCS_PORT, RATES_NORMAL), (API_PORT + args.instance, RATES_ONBOARD)):
             if ("127.0.0.1", port) not in taken:

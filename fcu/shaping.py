@@ -183,7 +183,7 @@ SH = enum.IntEnum(  # type: ignore[misc]
 )
 
 
-N_SH = int(SH.HELD) + N_TG
+N_SH = int(SH["HELD"]) + N_TG
 
 
 class Status(enum.IntFlag):
@@ -204,7 +204,7 @@ _ST_HELD = int(Status.HELD)
 _ST_PASS = int(Status.PASS_THROUGH)
 _ST_NOSTEP = int(Status.NO_STEP)
 _ST_NUMERIC = int(Status.NUMERIC)
-_HELD = int(SH.HELD)
+_HELD = int(SH["HELD"])
 _N_REF = N_R
 _MODE_NONE = 0.0
 _MODE_POS = 1.0

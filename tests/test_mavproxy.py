@@ -132,6 +132,20 @@ class MavProxy:
         self.proc.stdout.close()
 
 
+def show_until(mp, name: str, pattern: str, timeout: float = 15.0) -> None:
+    """``param show NAME`` until MAVProxy prints ``pattern``: it takes the vehicle's echo of
+    a set in its own time, so one look straight after the set can race it."""
+    end = time.monotonic() + timeout
+    while True:
+        at = mp.send(f"param show {name}")
+        try:
+            mp.expect(pattern, at, timeout=1.5)
+            return
+        except AssertionError:
+            if time.monotonic() > end:
+                raise
+
+
 @contextlib.contextmanager
 def mavproxy_session(tmp_path: Path, flavor: str = "px4", speed: float = 2.0, modules: str = MODULES):
     """``quadfcu serve`` sending to MAVProxy and to a pymavlink observer; yields (mavproxy, observer).
@@ -290,15 +304,13 @@ def test_px4_parameters(tmp_path):
         mp.send("param set MPC_XY_CRUISE 4")
         assert obs.recv("PARAM_VALUE", 5, lambda m: m.param_id == "MPC_XY_CRUISE" and m.param_value == 4.0) \
             or param_read(obs, "MPC_XY_CRUISE").param_value == 4.0
-        at = mp.send("param show MPC_XY_CRUISE")
-        mp.expect(r"MPC_XY_CRUISE\s+4\.0\b", at)
+        show_until(mp, "MPC_XY_CRUISE", r"MPC_XY_CRUISE\s+4\.0\b")
         # an INT32 set: MAVProxy encodes it bytewise (the type it learned from the download)
         mp.send("param set SYS_AUTOSTART 4001")
         msg = obs.recv("PARAM_VALUE", 5, lambda m: m.param_id == "SYS_AUTOSTART" and as_int32(m.param_value) == 4001)
         msg = msg or param_read(obs, "SYS_AUTOSTART")
         assert msg.param_type == M.MAV_PARAM_TYPE_INT32 and as_int32(msg.param_value) == 4001
-        at = mp.send("param show SYS_AUTOSTART")
-        mp.expect(r"SYS_AUTOSTART\s+4001(?![\d.])", at)
+        show_until(mp, "SYS_AUTOSTART", r"SYS_AUTOSTART\s+4001(?![\d.])")
         # out of range: refused, the echo keeps 4.0 and MAVProxy gives up after its retries
         at = mp.send("param set MPC_XY_CRUISE 500")
         mp.expect(r"AP: param set refused: .*MPC_XY_CRUISE", at)
@@ -422,8 +434,7 @@ def test_ardupilot_parameters_c_cast(tmp_path):
         msg = obs.recv("PARAM_VALUE", 5, lambda m: m.param_id == "SYS_AUTOSTART" and m.param_value == 4001.0)
         msg = msg or param_read(obs, "SYS_AUTOSTART")
         assert msg.param_type == M.MAV_PARAM_TYPE_INT32 and msg.param_value == 4001.0
-        at = mp.send("param show SYS_AUTOSTART")
-        mp.expect(r"SYS_AUTOSTART\s+4001\.0\b", at)
+        show_until(mp, "SYS_AUTOSTART", r"SYS_AUTOSTART\s+4001\.0\b")
         at = mp.send("param set MPC_XY_CRUISE 500")
         mp.expect(r"Failed to set MPC_XY_CRUISE to 500 \(invalid returned value 5\.0\)", at, timeout=15)
         assert not mp.find(r"Failed to set SYS_AUTOSTART")

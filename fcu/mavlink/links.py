@@ -149,7 +149,7 @@ class _UdpLink(Link):
             pass
 
     def _read(self) -> list[bytes]:
-        chunks = []
+        chunks: list[bytes] = []
         while True:
             try:
                 data, peer = self.sock.recvfrom(MAX_DATAGRAM)

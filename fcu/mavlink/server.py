@@ -90,7 +90,7 @@ class MavlinkServer:
         self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
         self._recent_commands: dict[tuple[int, int, int], tuple[tuple[float, ...], int, float]] = {}
         self._statustext_id = 0
-        self._after_ack: list[M.MAVLink_message] = []
+        self._after_ack: list[mavlink.MAVLink_message] = []
         self.foreign = 0
         self._stopping = False
         self._lock = threading.RLock()  # lock-step callers and the keep-alive thread
@@ -199,7 +199,7 @@ class MavlinkServer:
             self.log.state(self.vehicle)
 
     # -- sending ----------------------------------------------------------------------
-    def _send_all(self, msg: M.MAVLink_message) -> None:
+    def _send_all(self, msg: mavlink.MAVLink_message) -> None:
         for link in self.links:
             link.send(msg)
 
@@ -209,7 +209,7 @@ class MavlinkServer:
             self._send_all(telemetry.heartbeat(self.ctx))
             self._last_heartbeat_wall = time.monotonic()
             self._next_heartbeat_s = t + 1.0
-        cache: dict[str, M.MAVLink_message] = {}
+        cache: dict[str, mavlink.MAVLink_message] = {}
         for streams in self.streams:
             for name, interval in streams.interval_s.items():
                 due = streams.next_s.get(name, t)
@@ -253,7 +253,7 @@ class MavlinkServer:
                 target.send(msg)
 
     # -- receiving ----------------------------------------------------------------------
-    def handle(self, link: Link, msg: M.MAVLink_message) -> None:
+    def handle(self, link: Link, msg: mavlink.MAVLink_message) -> None:
         target_system = getattr(msg, "target_system", 0)
         if target_system not in (0, self.system_id):
             link.stats.dropped_foreign += 1

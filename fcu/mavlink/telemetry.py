@@ -88,7 +88,7 @@ def base_mode(ctx: Context) -> int:
     return bits
 
 
-def heartbeat(ctx: Context) -> M.MAVLink_message:
+def heartbeat(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     autopilot = M.MAV_AUTOPILOT_PX4 if ctx.flavor is Flavor.PX4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
     if v.failsafe:
@@ -109,18 +109,18 @@ def _attitude_frd(v: SimVehicle):
     return roll, pitch, yaw, p, q, r
 
 
-def attitude(ctx: Context) -> M.MAVLink_message:
+def attitude(ctx: Context) -> mavlink.MAVLink_message:
     roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
     return M.MAVLink_attitude_message(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
-def attitude_quaternion(ctx: Context) -> M.MAVLink_message:
+def attitude_quaternion(ctx: Context) -> mavlink.MAVLink_message:
     roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
     w, x, y, z = frames.quaternion_frd(roll, pitch, yaw)
     return M.MAVLink_attitude_quaternion_message(ctx.time_boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
 
 
-def local_position_ned(ctx: Context) -> M.MAVLink_message:
+def local_position_ned(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     n, e, d = ctx.ned(v.position_m)
     vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
@@ -131,7 +131,7 @@ def _cdeg(value: float) -> int:
     return int(round(value * 1e7))
 
 
-def global_position_int(ctx: Context) -> M.MAVLink_message:
+def global_position_int(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     lat, lon, alt = ctx.lla(v.position_m)
     rel = v.position_m[2] - v.commander.home_m[2]
@@ -147,7 +147,7 @@ def _clip16(value: float) -> int:
     return max(-32768, min(32767, int(round(value))))
 
 
-def gps_raw_int(ctx: Context) -> M.MAVLink_message:
+def gps_raw_int(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     lat, lon, alt = ctx.lla(v.position_m)
     vn, ve, _ = frames.ned_from_nwu(*v.velocity_m_s)
@@ -159,7 +159,7 @@ def gps_raw_int(ctx: Context) -> M.MAVLink_message:
     )
 
 
-def sys_status(ctx: Context) -> M.MAVLink_message:
+def sys_status(ctx: Context) -> mavlink.MAVLink_message:
     b = ctx.vehicle.battery
     health = SENSORS if not ctx.vehicle.failsafe else SENSORS & ~M.MAV_SYS_STATUS_AHRS
     return M.MAVLink_sys_status_message(
@@ -168,12 +168,12 @@ def sys_status(ctx: Context) -> M.MAVLink_message:
     )
 
 
-def extended_sys_state(ctx: Context) -> M.MAVLink_message:
+def extended_sys_state(ctx: Context) -> mavlink.MAVLink_message:
     landed: Landed = ctx.vehicle.commander.landed
     return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, int(landed))
 
 
-def home_position(ctx: Context) -> M.MAVLink_message:
+def home_position(ctx: Context) -> mavlink.MAVLink_message:
     home = ctx.vehicle.commander.home_m
     lat, lon, alt = ctx.lla(home)
     n, e, d = ctx.ned(home)
@@ -183,7 +183,7 @@ def home_position(ctx: Context) -> M.MAVLink_message:
     )
 
 
-def battery_status(ctx: Context) -> M.MAVLink_message:
+def battery_status(ctx: Context) -> mavlink.MAVLink_message:
     b = ctx.vehicle.battery
     cell_mv = int(b.voltage_v * 1000 / 4)
     cells = [cell_mv] * 4 + [65535] * 6
@@ -194,7 +194,7 @@ def battery_status(ctx: Context) -> M.MAVLink_message:
     )
 
 
-def highres_imu(ctx: Context) -> M.MAVLink_message:
+def highres_imu(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     phi, theta, psi = v.attitude_rad
     g = v.vehicle.gravity_m_s2
@@ -207,7 +207,7 @@ def highres_imu(ctx: Context) -> M.MAVLink_message:
     )
 
 
-def vfr_hud(ctx: Context) -> M.MAVLink_message:
+def vfr_hud(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
     _, _, alt = ctx.lla(v.position_m)
@@ -219,7 +219,7 @@ def vfr_hud(ctx: Context) -> M.MAVLink_message:
     return M.MAVLink_vfr_hud_message(math.hypot(vn, ve), math.hypot(vn, ve), heading, throttle, alt, -vd)
 
 
-def servo_output_raw(ctx: Context) -> M.MAVLink_message:
+def servo_output_raw(ctx: Context) -> mavlink.MAVLink_message:
     """Rotor outputs as PWM (1000 us at rest, 2000 us at the rotor limit), motor order
     1 front, 2 left, 3 rear, 4 right (the paper's)."""
     v = ctx.vehicle
@@ -230,7 +230,7 @@ def servo_output_raw(ctx: Context) -> M.MAVLink_message:
     return M.MAVLink_servo_output_raw_message(ctx.time_usec & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
 
 
-def position_target_local_ned(ctx: Context) -> M.MAVLink_message:
+def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     ref = v.ref
     n, e, d = ctx.ned((float(ref[0]), float(ref[1]), float(ref[2])))
@@ -242,11 +242,11 @@ def position_target_local_ned(ctx: Context) -> M.MAVLink_message:
     )
 
 
-def system_time(ctx: Context) -> M.MAVLink_message:
+def system_time(ctx: Context) -> mavlink.MAVLink_message:
     return M.MAVLink_system_time_message(int(time.time() * 1e6), ctx.time_boot_ms)
 
 
-def autopilot_version(ctx: Context) -> M.MAVLink_message:
+def autopilot_version(ctx: Context) -> mavlink.MAVLink_message:
     caps = (
         M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -262,7 +262,7 @@ def autopilot_version(ctx: Context) -> M.MAVLink_message:
     )
 
 
-BUILDERS: dict[str, Callable[[Context], M.MAVLink_message]] = {
+BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message]] = {
     "HEARTBEAT": heartbeat,
     "ATTITUDE": attitude,
     "ATTITUDE_QUATERNION": attitude_quaternion,
