@@ -211,18 +211,20 @@ class SimVehicle:
         tg[:] = 0.0
         px, py, pz = sp.position_m
         vx, vy, vz = sp.velocity_m_s
+        # position and velocity may both be given: the velocity is then the feed-forward
+        # (the shaper holds the position to first order with it when shaping is off)
         if px is not None and py is not None:
             tg[shaping.TG.POS_XY] = 1.0
             tg[shaping.TG.X] = px
             tg[shaping.TG.Y] = py
-        elif vx is not None and vy is not None:
+        if vx is not None and vy is not None:
             tg[shaping.TG.VEL_XY] = 1.0
             tg[shaping.TG.VX] = vx
             tg[shaping.TG.VY] = vy
         if pz is not None:
             tg[shaping.TG.POS_Z] = 1.0
             tg[shaping.TG.Z] = pz
-        elif vz is not None:
+        if vz is not None:
             tg[shaping.TG.VEL_Z] = 1.0
             tg[shaping.TG.VZ] = vz
         tg[shaping.TG.AX], tg[shaping.TG.AY], tg[shaping.TG.AZ] = sp.acceleration_m_s2

@@ -5,6 +5,7 @@ one see the same reference."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from fcu import shaping
 from sim import scenarios
@@ -40,3 +41,36 @@ def test_pass_through_holds_streamed_setpoints_like_the_headless_setpoint_rate()
         np.testing.assert_allclose(got[:, col], expected[:, col], rtol=0, atol=1e-12, err_msg=col.name)
     # between samples the hold really extrapolates (it is not a staircase)
     assert np.max(np.abs(np.diff(got[:40, R.X]))) > 0.0 and len(set(got[1:20, R.X])) == 19
+
+
+def test_a_mavlink_setpoint_with_feed_forward_is_held_to_first_order():
+    """Through the MAVLink edge: a LOCAL_NED setpoint with position and velocity, shaping
+    off, makes the reference move on with the velocity between setpoints."""
+    from tests.lockstep import M, Rig
+
+    rig = Rig()
+    try:
+        rig.take_off()
+        rig.vehicle.set_param("SHP_ENABLE", 0)
+        mask = 0b1100_0000_0000 | 0b1_1100_0000  # use position and velocity; no acceleration, yaw, yaw rate
+        for _ in range(5):
+            rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask,
+                                                           0.0, 0.0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
+            rig.step(0.05)
+        ack = rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        for _ in range(10):
+            rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask,
+                                                           0.0, 0.0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
+            rig.step(0.05)
+        rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask,
+                                                       1.0, 0.0, -2.5, 0.5, 0, 0, 0, 0, 0, 0, 0)
+        rig.step(0.02)  # the setpoint is in use from the next 10 ms boundary
+        ref0 = rig.vehicle.ref[0]
+        rig.step(0.2)
+        ref1 = rig.vehicle.ref[0]
+        assert ref1 - ref0 == pytest.approx(0.5 * 0.2, abs=1e-9)  # moved on at 0.5 m/s, north
+        assert rig.vehicle.ref[3] == pytest.approx(0.5)
+        assert rig.vehicle.commander.mode.value == "offboard"
+    finally:
+        rig.close()
