@@ -173,13 +173,14 @@ N_LIM = len(LIM)
 #: unit vector, W_AL, W_CR the shares of the horizontal limits of the along- and
 #: cross-track channels (W_AL^2 + W_CR^2 = 1), F_MODE what the frame was made for (0
 #: nothing: replan, 1 position, 2 velocity), F_X, F_Y the horizontal target it was made
-#: for; TAU the time since the target last changed (s); from HELD on, the last valid target
+#: for; TAU the time since the target last changed (s); TRACK which channels tracked a
+#: moving target last tick (1 horizontal, 2 vertical); from HELD on, the last valid target
 #: (N_TG entries).
 SH = enum.IntEnum(  # type: ignore[misc]
     "SH",
     [(m.name, int(m)) for m in R]
     + [(name, N_R + k)
-       for k, name in enumerate(("UX", "UY", "W_AL", "W_CR", "F_MODE", "F_X", "F_Y", "TAU", "HELD"))],
+       for k, name in enumerate(("UX", "UY", "W_AL", "W_CR", "F_MODE", "F_X", "F_Y", "TAU", "TRACK", "HELD"))],
 )
 
 
@@ -205,6 +206,7 @@ _ST_PASS = int(Status.PASS_THROUGH)
 _ST_NOSTEP = int(Status.NO_STEP)
 _ST_NUMERIC = int(Status.NUMERIC)
 _HELD = int(SH["HELD"])
+_TRACK = int(SH["TRACK"])
 _N_REF = N_R
 _MODE_NONE = 0.0
 _MODE_POS = 1.0
@@ -609,7 +611,72 @@ def _pass_through(state, h):
 def step(state, target, lim, dt, out):
     """One tick: reads ``target`` (layout :class:`TG`) and ``lim`` (:class:`LIM`), advances
     ``state`` (:class:`SH`) by ``dt`` s and writes the reference row (:class:`sim.state.R`)
-    into ``out``. Returns the :class:`Status` bits."""
+    into ``out``. Returns the :class:`Status` bits.
+
+    A position given together with a velocity (a trajectory sample: position, velocity and
+    acceleration feed-forward) is a moving target: it moves on between targets as
+    ``p + v tau + a tau^2 / 2``. With shaping on it is tracked, not chased: the shaper
+    drives the *offset* of the reference from the moving target to zero within the limits
+    (so a jump is still flown smoothly) and the reference is the moving target plus that
+    offset, so once caught up it follows the target with its feed-forward exactly. The
+    limits bound the offset's motion; the target's own velocity is the caller's command.
+    """
+    valid = True
+    for i in range(N_TG):
+        if not math.isfinite(target[i]):
+            valid = False
+    track_xy = valid and target[_T_POS_XY] != 0.0 and target[_T_VEL_XY] != 0.0
+    track_z = valid and target[_T_POS_Z] != 0.0 and target[_T_VEL_Z] != 0.0
+    if lim[LIM.SHAPING] == 0.0 or not dt > 0.0:
+        track_xy = False
+        track_z = False
+    track = (1.0 if track_xy else 0.0) + (2.0 if track_z else 0.0)
+    if track != state[_TRACK]:
+        state[SH.F_MODE] = _MODE_NONE  # entering or leaving tracking: plan the frame afresh
+        state[_TRACK] = track
+    if track == 0.0:
+        return _step_core(state, target, lim, dt, out)
+    changed = False
+    for i in range(N_TG):
+        if state[_HELD + i] != target[i]:
+            changed = True
+    tau0 = 0.0 if changed else state[SH.TAU]
+    tau1 = tau0 + dt
+    # the moving target now (tau0) and after the tick (tau1), per tracked axis
+    saved = (target[_T_X], target[_T_Y], target[_T_Z], target[_T_VEL_XY], target[_T_VEL_Z])
+    for axis in range(3):
+        if (axis < 2 and track_xy) or (axis == 2 and track_z):
+            p = target[_T_X + axis]
+            v = target[_T_VX + axis]
+            a = target[_T_AX + axis]
+            state[SH.X + axis] -= p + v * tau0 + 0.5 * a * tau0 * tau0
+            state[SH.VX + axis] -= v + a * tau0
+            state[SH.AX + axis] -= a
+            target[_T_X + axis] = 0.0  # the offset's goal
+    if track_xy:
+        target[_T_VEL_XY] = 0.0
+    if track_z:
+        target[_T_VEL_Z] = 0.0
+    status = _step_core(state, target, lim, dt, out)
+    target[_T_X], target[_T_Y], target[_T_Z], target[_T_VEL_XY], target[_T_VEL_Z] = saved
+    for i in range(N_TG):
+        state[_HELD + i] = target[i]
+    state[SH.TAU] = tau1
+    for axis in range(3):
+        if (axis < 2 and track_xy) or (axis == 2 and track_z):
+            p = target[_T_X + axis]
+            v = target[_T_VX + axis]
+            a = target[_T_AX + axis]
+            state[SH.X + axis] += p + v * tau1 + 0.5 * a * tau1 * tau1
+            state[SH.VX + axis] += v + a * tau1
+            state[SH.AX + axis] += a
+    _write_out(state, out)
+    return status
+
+
+@kernel
+def _step_core(state, target, lim, dt, out):
+    """:func:`step` for a target that is not tracked as a moving one."""
     status = 0
     valid = True
     for i in range(N_TG):

@@ -74,3 +74,58 @@ def test_a_mavlink_setpoint_with_feed_forward_is_held_to_first_order():
         assert rig.vehicle.commander.mode.value == "offboard"
     finally:
         rig.close()
+
+
+def _stream_circle(state, lim, seconds, rate, radius=3.0, speed=1.5, start=(0.0, 0.0)):
+    """Stream a circle (position, velocity, acceleration) at ``rate`` Hz through the shaper;
+    returns the times, the reference rows and the moving target at each tick."""
+    w = speed / radius
+    target = np.zeros(shaping.N_TG)
+    out = np.zeros(len(R))
+    per = int(round(1.0 / (rate * DT)))
+    ts, rows, goals = [], [], []
+    for k in range(int(seconds / DT)):
+        t = k * DT
+        if k % per == 0:
+            t0 = t
+            c, s_ = np.cos(w * t0), np.sin(w * t0)
+            target[:] = 0.0
+            for flag in (shaping.TG.POS_XY, shaping.TG.POS_Z, shaping.TG.VEL_XY, shaping.TG.VEL_Z, shaping.TG.YAW):
+                target[flag] = 1.0
+            target[shaping.TG.X] = start[0] + radius * c
+            target[shaping.TG.Y] = start[1] + radius * s_
+            target[shaping.TG.Z] = 2.0
+            target[shaping.TG.VX], target[shaping.TG.VY] = -speed * s_, speed * c
+            target[shaping.TG.AX], target[shaping.TG.AY] = -speed * w * c, -speed * w * s_
+        shaping.step(state, target, lim, DT, out)
+        tau = t + DT - t0  # the row is the reference at the end of the tick
+        goal_x = target[shaping.TG.X] + target[shaping.TG.VX] * tau + 0.5 * target[shaping.TG.AX] * tau**2
+        goal_y = target[shaping.TG.Y] + target[shaping.TG.VY] * tau + 0.5 * target[shaping.TG.AY] * tau**2
+        ts.append(t)
+        rows.append(out.copy())
+        goals.append((goal_x, goal_y))
+    return np.array(ts), np.array(rows), np.array(goals)
+
+
+def test_shaping_tracks_a_moving_setpoint_instead_of_chasing_it():
+    lim = shaping.default_limits()
+    state = shaping.new_state(3.0, 0.0, 2.0)  # start on the circle, at rest
+    t, rows, goals = _stream_circle(state, lim, 20.0, 20.0)
+    err = np.hypot(rows[:, R.X] - goals[:, 0], rows[:, R.Y] - goals[:, 1])
+    late = t > 8.0
+    assert err[late].max() < 1e-3  # caught up: on the moving target (it used to trail by about 1 m)
+    speed = np.hypot(rows[:, R.VX], rows[:, R.VY])
+    assert abs(speed[late].mean() - 1.5) < 1e-3
+    # the catch-up from rest stayed smooth: velocity continuous, acceleration bounded
+    assert np.max(np.abs(np.diff(rows[:, R.VX]))) < 5e-3
+    assert np.max(np.hypot(rows[:, R.AX], rows[:, R.AY])) < 3.0 + 0.75 + 0.05  # offset limit + the circle's own
+
+
+def test_a_jump_of_a_moving_setpoint_is_still_flown_within_the_limits():
+    lim = shaping.default_limits()
+    state = shaping.new_state(-7.0, 0.0, 2.0)  # 10 m from the circle
+    t, rows, goals = _stream_circle(state, lim, 20.0, 20.0)
+    err = np.hypot(rows[:, R.X] - goals[:, 0], rows[:, R.Y] - goals[:, 1])
+    assert err[0] > 9.0 and err[t > 12.0].max() < 1e-3
+    jerk = np.diff(rows[:, R.AX]) / DT
+    assert np.max(np.abs(jerk)) < 4.0 + 0.5 + 0.2  # the offset's jerk limit plus the circle's own jerk
