@@ -134,6 +134,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("MPC_YAWRAUTO_MAX", 45.0, "deg/s", 5.0, 360.0, "yaw rate of shaped references"),
         _f("MPC_YAWRAUTO_ACC", 60.0, "deg/s^2", 5.0, 1000.0, "yaw acceleration of shaped references"),
         _f("SHP_YAW_JERK", 240.0, "deg/s^3", 10.0, 10000.0, "yaw jerk of shaped references (ddpsi stays continuous)"),
+        _f("MPC_XY_ERR_MAX", 2.0, "m", 0.1, 10.0, "leash of a velocity setpoint: reference to vehicle, horizontal"),
+        _f("SHP_Z_LEASH", 1.0, "m", 0.1, 10.0, "leash of a velocity setpoint: reference to vehicle, vertical"),
         _f("MIS_TAKEOFF_ALT", 2.5, "m", 0.5, 100.0, "takeoff altitude above home when none is given"),
         _f("COM_OF_LOSS_T", 1.0, "s", 0.1, 60.0, "offboard setpoints older than this: hold position"),
         _f("COM_DISARM_LAND", 2.0, "s", 0.0, 20.0, "disarm this long after landing (0: never)"),

@@ -205,6 +205,28 @@ class SimVehicle:
         if not cmd.armed:
             shaping.reset(self.sh, *self.position_m, *self.velocity_m_s, float(self.x[X.PSI]))
         self._write_target(target)
+        self._leash()
+
+    def _leash(self) -> None:
+        """A velocity setpoint's integrated reference may not run away from the vehicle (held
+        back by wind, a limit, a slow climb): it is kept within MPC_XY_ERR_MAX horizontally
+        and SHP_Z_LEASH vertically of the vehicle."""
+        tg = self.target
+        sh = self.sh
+        x, y, z = self.position_m
+        if tg[shaping.TG.VEL_XY] != 0.0 and tg[shaping.TG.POS_XY] == 0.0:
+            dx = sh[shaping.SH.X] - x
+            dy = sh[shaping.SH.Y] - y
+            d = math.hypot(dx, dy)
+            leash = self.params["MPC_XY_ERR_MAX"]
+            if d > leash:
+                sh[shaping.SH.X] = x + dx * leash / d
+                sh[shaping.SH.Y] = y + dy * leash / d
+        if tg[shaping.TG.VEL_Z] != 0.0 and tg[shaping.TG.POS_Z] == 0.0:
+            dz = sh[shaping.SH.Z] - z
+            leash = self.params["SHP_Z_LEASH"]
+            if abs(dz) > leash:
+                sh[shaping.SH.Z] = z + math.copysign(leash, dz)
 
     def _write_target(self, sp: Setpoint) -> None:
         tg = self.target

@@ -355,3 +355,21 @@ def test_request_data_stream_in_the_ardupilot_flavor():
         assert rig.gcs.take("ATTITUDE") == []
     finally:
         rig.close()
+
+
+def test_a_velocity_setpoint_pulls_the_reference_on_a_leash(rig):
+    """Velocity-only setpoints integrate from where the vehicle is; against a strong wind
+    the reference is held within MPC_XY_ERR_MAX of the vehicle instead of running away."""
+    from sim.disturbance import Disturbance
+
+    rig.take_off()
+    gcs = rig.gcs
+    vel_only = 0b1100_1100_0111  # use vx, vy, vz; ignore position, acceleration, yaw, yaw rate
+    rig.vehicle.dp[:] = Disturbance(kind="wind", wind_m_s=(-3.0, 0.0, 0.0), drag_per_s=2.0).to_array()
+    rig.vehicle.set_param("SAF_TILT_MAX", 0.2)  # a weak vehicle: it cannot lean into this wind
+    _offboard(rig, lambda: gcs.mav.set_position_target_local_ned_send(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, vel_only, 0, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0), 8.0)
+    x = rig.vehicle.position_m[0]
+    ref_x = rig.vehicle.ref[0]
+    assert ref_x - x <= rig.vehicle.params["MPC_XY_ERR_MAX"] + 0.1  # (clamped every 10 ms)
+    assert ref_x - x > 1.5  # the leash is what holds it
