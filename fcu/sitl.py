@@ -89,6 +89,7 @@ class SimVehicle:
         shaping.reset(self.sh, *position, 0.0, 0.0, 0.0, attitude[2])
         self.ref[:] = self.sh[:N_R]
         self._set_limits()
+        self.commander.update(self.vehicle_state())  # the commander knows the vehicle from t = 0
 
     # -- parameters ---------------------------------------------------------------
     def set_param(self, name: str, value: float) -> ParamSet:
