@@ -573,10 +573,8 @@ def _pass_through(state, h):
     vz = state[t + _T_VZ] if use_vz else 0.0
     if state[t + _T_POS_XY] != 0.0:
         if use_vxy:
-            state[SH.X] = state[t + _T_X] + vx * tau + 0.5 * ax * tau**2
-            state[SH.Y] = state[t + _T_Y] + vy * tau + 0.5 * ay * tau**2
-            vx = vx + ax * tau
-            vy = vy + ay * tau
+            state[SH.X], vx = held(state[t + _T_X], vx, ax, tau)
+            state[SH.Y], vy = held(state[t + _T_Y], vy, ay, tau)
         else:
             state[SH.X] = state[t + _T_X]
             state[SH.Y] = state[t + _T_Y]
@@ -585,8 +583,7 @@ def _pass_through(state, h):
         state[SH.Y] += vy * h
     if state[t + _T_POS_Z] != 0.0:
         if use_vz:
-            state[SH.Z] = state[t + _T_Z] + vz * tau + 0.5 * az * tau**2
-            vz = vz + az * tau
+            state[SH.Z], vz = held(state[t + _T_Z], vz, az, tau)
         else:
             state[SH.Z] = state[t + _T_Z]
     else:
@@ -605,6 +602,26 @@ def _pass_through(state, h):
     state[SH.DPSI] = dpsi
     state[SH.DDPSI] = state[t + _T_DDPSI]
     state[SH.F_MODE] = _MODE_NONE
+
+
+@kernel
+def held(p, v, a, tau):
+    """A target held to first order: its position and velocity ``tau`` s after it was given
+    with velocity ``v`` and acceleration ``a`` (the feed-forward)."""
+    return p + v * tau + 0.5 * a * tau**2, v + a * tau
+
+
+@kernel
+def _shift(state, target, tau, sign, track_xy, track_z):
+    """Add (sign 1) or take away (sign -1) the moving target, held to ``tau``, on the
+    tracked axes of the reference in ``state``."""
+    for axis in range(3):
+        if (axis < 2 and track_xy) or (axis == 2 and track_z):
+            a = target[_T_AX + axis]
+            p, v = held(target[_T_X + axis], target[_T_VX + axis], a, tau)
+            state[SH.X + axis] += sign * p
+            state[SH.VX + axis] += sign * v
+            state[SH.AX + axis] += sign * a
 
 
 @kernel
@@ -644,32 +661,20 @@ def step(state, target, lim, dt, out):
     tau1 = tau0 + dt
     # the moving target now (tau0) and after the tick (tau1), per tracked axis
     saved = (target[_T_X], target[_T_Y], target[_T_Z], target[_T_VEL_XY], target[_T_VEL_Z])
-    for axis in range(3):
-        if (axis < 2 and track_xy) or (axis == 2 and track_z):
-            p = target[_T_X + axis]
-            v = target[_T_VX + axis]
-            a = target[_T_AX + axis]
-            state[SH.X + axis] -= p + v * tau0 + 0.5 * a * tau0 * tau0
-            state[SH.VX + axis] -= v + a * tau0
-            state[SH.AX + axis] -= a
-            target[_T_X + axis] = 0.0  # the offset's goal
-    if track_xy:
+    _shift(state, target, tau0, -1.0, track_xy, track_z)  # the reference becomes the offset
+    if track_xy:  # the offset's goal: zero, at rest
+        target[_T_X] = 0.0
+        target[_T_Y] = 0.0
         target[_T_VEL_XY] = 0.0
     if track_z:
+        target[_T_Z] = 0.0
         target[_T_VEL_Z] = 0.0
     status = _step_core(state, target, lim, dt, out)
     target[_T_X], target[_T_Y], target[_T_Z], target[_T_VEL_XY], target[_T_VEL_Z] = saved
     for i in range(N_TG):
         state[_HELD + i] = target[i]
     state[SH.TAU] = tau1
-    for axis in range(3):
-        if (axis < 2 and track_xy) or (axis == 2 and track_z):
-            p = target[_T_X + axis]
-            v = target[_T_VX + axis]
-            a = target[_T_AX + axis]
-            state[SH.X + axis] += p + v * tau1 + 0.5 * a * tau1 * tau1
-            state[SH.VX + axis] += v + a * tau1
-            state[SH.AX + axis] += a
+    _shift(state, target, tau1, 1.0, track_xy, track_z)  # and back: moving target + offset
     _write_out(state, out)
     return status
 
