@@ -373,3 +373,31 @@ def test_a_velocity_setpoint_pulls_the_reference_on_a_leash(rig):
     ref_x = rig.vehicle.ref[0]
     assert ref_x - x <= rig.vehicle.params["MPC_XY_ERR_MAX"] + 0.1  # (clamped every 10 ms)
     assert ref_x - x > 1.5  # the leash is what holds it
+
+
+def test_global_int_setpoint_with_velocity_feed_forward(rig):
+    rig.take_off()
+    rig.vehicle.set_param("SHP_ENABLE", 0)
+    gcs = rig.gcs
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    mask = 0b1100_0000_0000 | 0b1_1100_0000  # position and velocity; no acceleration, yaw or yaw rate
+
+    def send(dlat_m, vn):
+        gcs.mav.set_position_target_global_int_send(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
+                                                    int((here[0] + dlat_m / 111_320.0) * 1e7), int(here[1] * 1e7),
+                                                    2.5, vn, 0, 0, 0, 0, 0, 0, 0)
+
+    for _ in range(6):
+        send(0.0, 0.0)
+        rig.step(0.05)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == 0
+    send(1.0, 0.5)  # 1 m north, moving north at 0.5 m/s
+    rig.step(0.02)
+    x0 = rig.vehicle.ref[0]
+    rig.step(0.2)
+    assert rig.vehicle.ref[0] - x0 == pytest.approx(0.1, abs=1e-6)  # the feed-forward moved it on
+    assert rig.vehicle.ref[3] == pytest.approx(0.5, abs=1e-6)
+    gcs.mav.set_position_target_global_int_send(0, 1, 1, M.MAV_FRAME_GLOBAL_INT, 0b1101_1111_1000,
+                                                2_000_000_000, 0, 2.5, 0, 0, 0, 0, 0, 0, 0, 0)
+    rig.step(0.05)
+    assert "out of range" in "".join(gcs.texts())  # (a long text comes in 50-character chunks)

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim.vehicle import ConfigError
 
+from .. import frames
 from ..commander import Outcome, Refusal, Setpoint
 from ..modes import Flavor, mode_from_custom, px4_mode
 from ..params import SPEC_BY_NAME, SPECS
@@ -574,16 +575,30 @@ class MavlinkServer:
         if not use_pos:
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: global setpoints need a position", link)
             return
-        values = [msg.alt, msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate]
+        values = [msg.alt, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz, msg.yaw, msg.yaw_rate]
         if not all(math.isfinite(v) for v in values):
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
             return
         alt = msg.alt
         if int(msg.coordinate_frame) in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
             alt += self.ctx.lla(self.vehicle.commander.home_m)[2]
+        if not (-90.0 <= msg.lat_int / 1e7 <= 90.0 and -180.0 <= msg.lon_int / 1e7 <= 180.0):
+            self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: latitude or longitude out of range", link)
+            return
         pos = self.ctx.nwu_from_lla(msg.lat_int / 1e7, msg.lon_int / 1e7, alt)
+        use_vel = not mask & (_IGN_VX | _IGN_VY | _IGN_VZ)
+        use_acc = not mask & (_IGN_AX | _IGN_AY | _IGN_AZ)
         use_yaw = not mask & _IGN_YAW
-        sp = Setpoint(position_m=pos, yaw_rad=-msg.yaw if use_yaw else self.vehicle.attitude_rad[2])
+        use_rate = not mask & _IGN_YAW_RATE
+        # velocities and accelerations of the global setpoint are NED (m/s, m/s^2): the feed-forward
+        vel = frames.nwu_from_ned(msg.vx, msg.vy, msg.vz) if use_vel else (None, None, None)
+        sp = Setpoint(
+            position_m=pos,
+            velocity_m_s=vel,
+            acceleration_m_s2=frames.nwu_from_ned(msg.afx, msg.afy, msg.afz) if use_acc else (0.0, 0.0, 0.0),
+            yaw_rad=-msg.yaw if use_yaw else (None if use_rate else self.vehicle.attitude_rad[2]),
+            yaw_rate_rad_s=-msg.yaw_rate if use_rate and not use_yaw else None,
+        )
         self._geofence_or(link, sp)
 
     def _geofence_or(self, link: Link, sp: Setpoint) -> None:
