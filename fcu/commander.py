@@ -16,8 +16,6 @@ import dataclasses
 import enum
 import math
 
-from sim.dynamics import wrap_pi
-
 from .modes import Mode
 from .params import ParamSet
 
@@ -108,7 +106,6 @@ class Commander:
         self._offboard: Setpoint | None = None
         self._offboard_times: list[float] = []
         self._stream_start = -math.inf
-        self._offboard_lost = False
         self._rtl_phase = "climb"
         self.home_changed = False
         #: ArduPilot's semantics where they differ from PX4's: GUIDED (our offboard) is
@@ -202,7 +199,6 @@ class Commander:
         if mode is Mode.LAND and not self.armed and not self.ardupilot:
             return Outcome.denied("land refused: disarmed")
         if mode is Mode.OFFBOARD:
-            self._offboard_lost = False
             if self.ardupilot and (self._offboard is None or not self.offboard_streaming):
                 here = self._here()  # GUIDED without a target holds where it is
                 self._offboard = Setpoint(position_m=here, yaw_rad=self._yaw())
@@ -309,7 +305,6 @@ class Commander:
         if self.mode is Mode.OFFBOARD and self.armed and not self.ardupilot:
             last = self._offboard_times[-1] if self._offboard_times else -math.inf
             if now - last > p["COM_OF_LOSS_T"]:
-                self._offboard_lost = True
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
         self.target = self._target(st)
@@ -366,7 +361,3 @@ class Commander:
         return Setpoint(position_m=(hx, hy, None), velocity_m_s=(None, None, -p["MPC_LAND_SPEED"]),
                         yaw_rad=self._yaw())
 
-
-def yaw_short_way(target_rad: float, current_rad: float) -> float:
-    """``target_rad`` moved by whole turns next to ``current_rad``."""
-    return current_rad + wrap_pi(target_rad - current_rad)

@@ -56,11 +56,13 @@ __all__ = [
     "heading_ned_deg",
     "local_ned_from_global",
     "ned_from_nwu",
+    "nwu_from_body_ned",
     "nwu_from_ned",
     "quaternion_frd",
     "rotation_nwu_from_flu",
     "specific_force_frd",
     "wrap_pi",
+    "yaw_flu_from_ned",
 ]
 
 #: WGS-84 semi-major axis (m) and flattening.
@@ -83,6 +85,18 @@ def ned_from_nwu(x: float, y: float, z: float) -> tuple[float, float, float]:
 def nwu_from_ned(n: float, e: float, d: float) -> tuple[float, float, float]:
     """A NED vector in world NWU: ``(n, -e, -d)``."""
     return float(n), -float(e), -float(d)
+
+
+def nwu_from_body_ned(forward: float, right: float, down: float, psi: float) -> tuple[float, float, float]:
+    """A vector in MAVLink's BODY_NED frames (forward, right, down of a level vehicle with
+    heading ``psi``, inside yaw in rad) in world NWU."""
+    c, s = math.cos(psi), math.sin(psi)
+    return forward * c + right * s, forward * s - right * c, -float(down)
+
+
+def yaw_flu_from_ned(yaw_ned: float) -> float:
+    """An NED yaw (or yaw rate) as the inside psi (or psi'): the sign flips (z down vs up)."""
+    return -float(yaw_ned)
 
 
 # ---------------------------------------------------------------- attitude

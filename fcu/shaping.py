@@ -605,6 +605,16 @@ def _pass_through(state, h):
 
 
 @kernel
+def _in_frame(state, vx, vy, ax, ay):
+    """The horizontal frame (u, n) of ``state`` and the reference's velocity and
+    acceleration in it (along-track, cross-track), with each channel's limit share."""
+    ux = state[SH.UX]
+    uy = state[SH.UY]
+    return (ux, uy, vx * ux + vy * uy, -vx * uy + vy * ux, ax * ux + ay * uy, -ax * uy + ay * ux,
+            state[SH.W_AL], state[SH.W_CR])
+
+
+@kernel
 def held(p, v, a, tau):
     """A target held to first order: its position and velocity ``tau`` s after it was given
     with velocity ``v`` and acceleration ``a`` (the feed-forward)."""
@@ -734,16 +744,9 @@ def _step_core(state, target, lim, dt, out):
         ty = state[t + _T_Y]
         if state[SH.F_MODE] != _MODE_POS or state[SH.F_X] != tx or state[SH.F_Y] != ty:
             _plan_position(state, tx, ty, v_xy, a_xy, jerk)
-        ux = state[SH.UX]
-        uy = state[SH.UY]
+        ux, uy, v_al, v_cr, a_al, a_cr, w_al, w_cr = _in_frame(state, vx, vy, ax, ay)
         ex = tx - px
         ey = ty - py
-        v_al = vx * ux + vy * uy
-        v_cr = -vx * uy + vy * ux
-        a_al = ax * ux + ay * uy
-        a_cr = -ax * uy + ay * ux
-        w_al = state[SH.W_AL]
-        w_cr = state[SH.W_CR]
         # each channel's speed within its share and within what the other one leaves
         cap = min(w_al * v_xy, _room(v_xy, v_cr, a_cr, w_cr * jerk))
         j_al = position_jerk(ex * ux + ey * uy, v_al, a_al,
@@ -763,14 +766,7 @@ def _step_core(state, target, lim, dt, out):
         vty = gy * k
         if state[SH.F_MODE] != _MODE_VEL or state[SH.F_X] != gx or state[SH.F_Y] != gy:
             _plan_velocity(state, gx, gy, vtx, vty, v_xy, a_xy, jerk)
-        ux = state[SH.UX]
-        uy = state[SH.UY]
-        v_al = vx * ux + vy * uy
-        v_cr = -vx * uy + vy * ux
-        a_al = ax * ux + ay * uy
-        a_cr = -ax * uy + ay * ux
-        w_al = state[SH.W_AL]
-        w_cr = state[SH.W_CR]
+        ux, uy, v_al, v_cr, a_al, a_cr, w_al, w_cr = _in_frame(state, vx, vy, ax, ay)
         # each channel's goal within what the other one leaves of the cruise speed
         cap = _room(v_xy, v_cr, a_cr, w_cr * jerk)
         j_al = velocity_jerk(_clamp(vtx * ux + vty * uy, -cap, cap), v_al, a_al,

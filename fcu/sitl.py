@@ -13,8 +13,9 @@ import math
 import numpy as np
 
 from sim import dynamics
+from sim.disturbance import NONE
 from sim.scenarios import Scenario
-from sim.state import N_R, N_S, X
+from sim.state import N_R, N_S, R, X
 from sim.vehicle import PAPER_VEHICLE, ConfigError, Vehicle
 
 from . import closed_loop, controller, shaping
@@ -67,7 +68,7 @@ class SimVehicle:
             self.vehicle = vehicle or PAPER_VEHICLE.with_rotor_limits(1.8)
             position = (0.0, 0.0, self.vehicle.ground_z_m)
             attitude = (0.0, 0.0, 0.0)
-            self.dp = np.zeros(len(dynamics_dp_layout()))
+            self.dp = NONE.to_array()
             nominal = self.vehicle
         untouched = all(params[k] == DEFAULTS[k] for k in ("MIX_W_MIN", "MIX_W_MAX"))
         self.params = params.matching(nominal) if untouched else params  # the mixer knows the rotors
@@ -213,21 +214,21 @@ class SimVehicle:
         back by wind, a limit, a slow climb): it is kept within MPC_XY_ERR_MAX horizontally
         and SHP_Z_LEASH vertically of the vehicle."""
         tg = self.target
-        sh = self.sh
+        sh = self.sh  # its first entries are the reference, laid out as R
         x, y, z = self.position_m
         if tg[shaping.TG.VEL_XY] != 0.0 and tg[shaping.TG.POS_XY] == 0.0:
-            dx = sh[shaping.SH.X] - x
-            dy = sh[shaping.SH.Y] - y
+            dx = sh[R.X] - x
+            dy = sh[R.Y] - y
             d = math.hypot(dx, dy)
             leash = self.params["MPC_XY_ERR_MAX"]
             if d > leash:
-                sh[shaping.SH.X] = x + dx * leash / d
-                sh[shaping.SH.Y] = y + dy * leash / d
+                sh[R.X] = x + dx * leash / d
+                sh[R.Y] = y + dy * leash / d
         if tg[shaping.TG.VEL_Z] != 0.0 and tg[shaping.TG.POS_Z] == 0.0:
-            dz = sh[shaping.SH.Z] - z
+            dz = sh[R.Z] - z
             leash = self.params["SHP_Z_LEASH"]
             if abs(dz) > leash:
-                sh[shaping.SH.Z] = z + math.copysign(leash, dz)
+                sh[R.Z] = z + math.copysign(leash, dz)
 
     def _write_target(self, sp: Setpoint) -> None:
         tg = self.target
@@ -263,9 +264,3 @@ class SimVehicle:
     def controller_status(self) -> Status:
         return Status(int(self.status[0]))
 
-
-def dynamics_dp_layout():
-    from sim.disturbance import DP, N_DP
-
-    del DP
-    return range(N_DP)

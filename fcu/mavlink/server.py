@@ -92,7 +92,6 @@ class MavlinkServer:
         self._recent_commands: dict[tuple[int, int, int], tuple[tuple[float, ...], int, float]] = {}
         self._statustext_id = 0
         self._after_ack: list[mavlink.MAVLink_message] = []
-        self.foreign = 0
         self._stopping = False
         self._lock = threading.RLock()  # lock-step callers and the keep-alive thread
         self._keepalive: threading.Thread | None = None
@@ -441,7 +440,7 @@ class MavlinkServer:
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             return Outcome.denied("reposition refused: latitude or longitude out of range")
         x, y, z = self.ctx.nwu_from_lla(lat, lon, alt)
-        yaw = -math.radians(yaw_deg) if math.isfinite(yaw_deg) else None
+        yaw = frames.yaw_flu_from_ned(math.radians(yaw_deg)) if math.isfinite(yaw_deg) else None
         return cmd.reposition((x, y, z), yaw)
 
     def _message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
@@ -524,35 +523,26 @@ class MavlinkServer:
             return
         v = self.vehicle
         heading = v.attitude_rad[2]
-        c, s = math.cos(heading), math.sin(heading)
-
-        def body_to_world(fwd: float, right: float) -> tuple[float, float]:
-            # body NED axes (forward, right) rotated by the heading into world NWU (x, y)
-            return fwd * c + right * s, fwd * s - right * c
-
+        here = v.position_m
         if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            px, py = body_to_world(msg.x, msg.y)
-            vx, vy = body_to_world(msg.vx, msg.vy)
-            ax, ay = body_to_world(msg.afx, msg.afy)
-            here = v.position_m
-            pos = (here[0] + px, here[1] + py, here[2] - msg.z)
-            vel = (vx, vy, -msg.vz)
-            acc = (ax, ay, -msg.afz)
+            offset = frames.nwu_from_body_ned(msg.x, msg.y, msg.z, heading)
+            pos = (here[0] + offset[0], here[1] + offset[1], here[2] + offset[2])
+            vel = frames.nwu_from_body_ned(msg.vx, msg.vy, msg.vz, heading)
+            acc = frames.nwu_from_body_ned(msg.afx, msg.afy, msg.afz, heading)
         else:
             if frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
-                here = v.position_m
-                dx, dy, dz = (msg.x, -msg.y, -msg.z)
-                pos = (here[0] + dx, here[1] + dy, here[2] + dz)
+                offset = frames.nwu_from_ned(msg.x, msg.y, msg.z)
+                pos = (here[0] + offset[0], here[1] + offset[1], here[2] + offset[2])
             else:
                 pos = self.ctx.nwu((msg.x, msg.y, msg.z))
-            vel = (msg.vx, -msg.vy, -msg.vz)
-            acc = (msg.afx, -msg.afy, -msg.afz)
+            vel = frames.nwu_from_ned(msg.vx, msg.vy, msg.vz)
+            acc = frames.nwu_from_ned(msg.afx, msg.afy, msg.afz)
         sp = Setpoint(
             position_m=(pos[0] if use_xy else None, pos[1] if use_xy else None, pos[2] if use_z else None),
             velocity_m_s=(vel[0] if use_vxy else None, vel[1] if use_vxy else None, vel[2] if use_vz else None),
             acceleration_m_s2=acc if use_a else (0.0, 0.0, 0.0),
-            yaw_rad=-msg.yaw if use_yaw else None,
-            yaw_rate_rad_s=-msg.yaw_rate if use_rate and not use_yaw else None,
+            yaw_rad=frames.yaw_flu_from_ned(msg.yaw) if use_yaw else None,
+            yaw_rate_rad_s=frames.yaw_flu_from_ned(msg.yaw_rate) if use_rate and not use_yaw else None,
         )
         if not (use_xy or use_vxy) or not (use_z or use_vz):
             # PX4 needs both a horizontal and a vertical part; hold what is missing
@@ -596,8 +586,9 @@ class MavlinkServer:
             position_m=pos,
             velocity_m_s=vel,
             acceleration_m_s2=frames.nwu_from_ned(msg.afx, msg.afy, msg.afz) if use_acc else (0.0, 0.0, 0.0),
-            yaw_rad=-msg.yaw if use_yaw else (None if use_rate else self.vehicle.attitude_rad[2]),
-            yaw_rate_rad_s=-msg.yaw_rate if use_rate and not use_yaw else None,
+            yaw_rad=(frames.yaw_flu_from_ned(msg.yaw) if use_yaw
+                     else None if use_rate else self.vehicle.attitude_rad[2]),
+            yaw_rate_rad_s=frames.yaw_flu_from_ned(msg.yaw_rate) if use_rate and not use_yaw else None,
         )
         self._geofence_or(link, sp)
 

@@ -238,7 +238,8 @@ def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
     an, ae, ad = frames.ned_from_nwu(float(ref[6]), float(ref[7]), float(ref[8]))
     yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[9]))[2]
     return M.MAVLink_position_target_local_ned_message(
-        ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw, -float(ref[10])
+        ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw,
+        frames.yaw_flu_from_ned(float(ref[10])),  # the flip is its own inverse
     )
 
 
