@@ -50,6 +50,7 @@ __all__ = [
     "body_rates_frd",
     "euler_from_quaternion_frd",
     "euler_rates_from_body_frd",
+    "flipped_rows",
     "flu_euler_from_frd",
     "frd_euler_from_flu",
     "global_from_local_ned",
@@ -85,6 +86,17 @@ def ned_from_nwu(x: float, y: float, z: float) -> tuple[float, float, float]:
 def nwu_from_ned(n: float, e: float, d: float) -> tuple[float, float, float]:
     """A NED vector in world NWU: ``(n, -e, -d)``."""
     return float(n), -float(e), -float(d)
+
+
+def flipped_rows(a: np.ndarray) -> np.ndarray:
+    """Many vectors at once, one per row of ``a`` (..., 3): ``(x, -y, -z)``, the rotation by pi
+    about north (or forward). It is its own inverse, so it takes NWU to NED and back, FLU to
+    FRD and back, and inside Euler angles (or their rates) ``(phi, theta, psi)`` to MAVLink's
+    ``(roll, pitch, yaw)`` and back, unwrapped."""
+    return np.asarray(a, dtype=float) * _FLIP
+
+
+_FLIP = np.array([1.0, -1.0, -1.0])
 
 
 def nwu_from_body_ned(forward: float, right: float, down: float, psi: float) -> tuple[float, float, float]:

@@ -83,6 +83,15 @@ def accumulate(m, x, ref, w_cmd, vp, t, dt):
             m[M.MAX_ERR_LATE] = err
 
 
+@kernel
+def accumulate_series(m, xs, refs, ws, vp, t0, dt):
+    """:func:`accumulate` for every row of a series sampled every ``dt`` from ``t0``
+    (plant-layout states ``xs``, reference rows ``refs``, rotor commands ``ws``), as a
+    recorded flight is scored."""
+    for k in range(xs.shape[0]):
+        accumulate(m, xs[k], refs[k], ws[k], vp, t0 + k * dt, dt)
+
+
 def new_metrics(settle_s: float = 5.0) -> np.ndarray:
     m = np.zeros(N_M)
     m[M.T_LATE] = settle_s

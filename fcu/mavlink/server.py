@@ -13,7 +13,7 @@ import select
 import struct
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -77,12 +77,15 @@ class MavlinkServer:
         system_id: int = 1,
         component_id: int = 1,
         home_lla: tuple[float, float, float] = (47.397742, 8.545594, 488.0),
+        unix_clock: Callable[[], float] = time.time,
     ) -> None:
+        """``unix_clock`` gives SYSTEM_TIME's UNIX time; a lock-step caller that wants runs
+        to repeat byte for byte passes one derived from simulated time."""
         self.vehicle = vehicle
         self.flavor = flavor
         self.system_id = system_id
         self.component_id = component_id
-        self.ctx = telemetry.Context(vehicle, flavor, home_lla)
+        self.ctx = telemetry.Context(vehicle, flavor, home_lla, unix_clock)
         vehicle.commander.ardupilot = flavor is Flavor.ARDUPILOT
         self.streams = [LinkStreams(link, rates) for link, rates in links]
         self.links = [s.link for s in self.streams]
@@ -123,6 +126,8 @@ class MavlinkServer:
             for msg in link.receive():
                 n += 1
                 self.handle(link, msg)
+        if n:
+            self._announce()  # a change a message made (armed, mode) is told at once
         return n
 
     def step(self, seconds: float) -> None:
@@ -137,6 +142,12 @@ class MavlinkServer:
                 remaining -= n
                 self._after_advance()
                 self.poll()
+
+    def send_heartbeat(self) -> None:
+        """A heartbeat on every link now (a lock-step caller's "the vehicle has booted")."""
+        with self._lock:
+            self._send_all(telemetry.heartbeat(self.ctx))
+            self._last_heartbeat_wall = time.monotonic()
 
     def keep_alive(self) -> None:
         """For lock-step use: a thread that sends a heartbeat whenever a wall-clock second

@@ -43,8 +43,15 @@ FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0
 class Context:
     """What the builders need beyond the vehicle."""
 
-    def __init__(self, vehicle: SimVehicle, flavor: Flavor, home_lla: tuple[float, float, float]) -> None:
+    def __init__(
+        self,
+        vehicle: SimVehicle,
+        flavor: Flavor,
+        home_lla: tuple[float, float, float],
+        unix_clock: Callable[[], float] = time.time,
+    ) -> None:
         self.vehicle = vehicle
+        self.unix_clock = unix_clock  # SYSTEM_TIME's UNIX time (s): the wall clock, or derived from simulated time
         self.flavor = flavor
         self.home_lla = home_lla  # latitude deg, longitude deg, altitude m AMSL of the spawn point
         self.origin_nwu = vehicle.position_m  # the local frame's origin (MAVLink LOCAL_NED 0,0,0)
@@ -244,7 +251,7 @@ def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
 
 
 def system_time(ctx: Context) -> mavlink.MAVLink_message:
-    return M.MAVLink_system_time_message(int(time.time() * 1e6), ctx.time_boot_ms)
+    return M.MAVLink_system_time_message(int(ctx.unix_clock() * 1e6), ctx.time_boot_ms)
 
 
 def autopilot_version(ctx: Context) -> mavlink.MAVLink_message:

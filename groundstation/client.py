@@ -1,0 +1,960 @@
+"""A MAVLink client for one vehicle: connect, command, stream setpoints, read telemetry.
+
+It speaks to any autopilot of either dialect (PX4 or ArduPilot, told apart by the
+heartbeat's ``autopilot`` field), not only to this project's emulator. pymavlink does the
+transport (``mavutil``'s ``udpin:``/``udpout:``/``tcp:``/serial URLs, as MAVProxy and
+pymavlink scripts write them) and all encoding and decoding; the mode tables are
+pymavlink's too (``mavutil.px4_map`` and ``mavutil.mode_mapping_acm``), the ones MAVProxy uses.
+
+Frames and units: positions and velocities in the vehicle's LOCAL_NED frame (north, east,
+down; m, m/s), attitude as roll, pitch, yaw of the body forward-right-down frame (rad),
+body rates in rad/s, geodetic positions in degrees and metres above mean sea level.
+Every field name says its unit.
+
+Time comes from a :class:`Clock`. On the wall clock (:class:`WallClock`, the default) a
+background thread reads the link and sends the periodic messages (the ground station's
+heartbeat, setpoint streams). Driven by a lock-step clock (:mod:`groundstation.sitl`),
+nothing runs by itself: :meth:`Client.advance` and every wait advance simulated time, and
+before each advance the vehicle has handled everything sent to it, so runs repeat exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import math
+import os
+import re
+import socket
+import struct
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import Any, Protocol
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks its MAVLink 2 codec from this
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from fcu import frames  # the one frame-conversion module (pure math; no emulator)
+
+M = mavlink
+DEFAULT_URL = "udpin:0.0.0.0:14550"
+FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces arming/disarming
+LINK_TIMEOUT_S = 3.0  # no heartbeat for this long: the link is lost (QGroundControl's figure)
+#: 2026-01-01T00:00:00Z: the UNIX time of t = 0 on a lock-step clock (logs and SYSTEM_TIME
+#: then repeat exactly from run to run).
+LOCKSTEP_EPOCH_S = 1767225600.0
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER, as QGroundControl and MAVSDK use
+
+# SET_POSITION_TARGET type_mask bits (a set bit means "ignore this field")
+IGNORE_POSITION = 0b0000_0000_0111
+IGNORE_VELOCITY = 0b0000_0011_1000
+IGNORE_ACCELERATION = 0b0001_1100_0000
+IGNORE_YAW = 0b0100_0000_0000
+IGNORE_YAW_RATE = 0b1000_0000_0000
+
+_RESULT_NAMES = {k: v.name for k, v in M.enums["MAV_RESULT"].items()}
+_COMMAND_NAMES = {k: v.name for k, v in M.enums["MAV_CMD"].items()}
+_LANDED_NAMES = {k: v.name.removeprefix("MAV_LANDED_STATE_") for k, v in M.enums["MAV_LANDED_STATE"].items()}
+
+
+# ------------------------------------------------------------------------------ errors
+
+
+class GroundStationError(Exception):
+    """Anything the ground station cannot do, with a message that says what and why."""
+
+
+class ConnectError(GroundStationError):
+    """The URL is malformed, or its port or device cannot be opened."""
+
+
+class LinkTimeout(GroundStationError, TimeoutError):
+    """Nothing (or not the awaited thing) arrived from the vehicle in time."""
+
+
+class CommandRefused(GroundStationError):
+    """The vehicle answered a command with DENIED, FAILED, UNSUPPORTED or TEMPORARILY_REJECTED."""
+
+    def __init__(self, command: int, result: int, reason: str = "") -> None:
+        self.command = command
+        self.result = result
+        self.reason = reason
+        text = f"{command_name(command)}: {result_name(result)}"
+        super().__init__(text + (f" ({reason})" if reason else ""))
+
+
+class ParamError(GroundStationError):
+    """A parameter is unknown to the vehicle or its new value was not taken."""
+
+
+def command_name(command: int) -> str:
+    return _COMMAND_NAMES.get(command, f"command {command}")
+
+
+def result_name(result: int) -> str:
+    return _RESULT_NAMES.get(result, f"result {result}").removeprefix("MAV_RESULT_")
+
+
+# ------------------------------------------------------------------------------ clocks
+
+
+class Clock(Protocol):
+    """Where the client's time comes from (seconds; only differences matter)."""
+
+    lockstep: bool
+
+    def now(self) -> float: ...
+
+    def sleep(self, seconds: float) -> None:
+        """Let ``seconds`` pass; 0 gives the other side the chance to answer."""
+        ...
+
+
+class WallClock:
+    lockstep = False
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0:
+            time.sleep(seconds)
+
+
+# ------------------------------------------------------------------------------ telemetry
+
+
+@dataclasses.dataclass(frozen=True)
+class Position:
+    """LOCAL_POSITION_NED: position and velocity in the local north-east-down frame."""
+
+    time_s: float  # the vehicle's time since boot
+    north_m: float
+    east_m: float
+    down_m: float
+    north_m_s: float
+    east_m_s: float
+    down_m_s: float
+
+    @property
+    def altitude_m(self) -> float:
+        return -self.down_m
+
+
+@dataclasses.dataclass(frozen=True)
+class Attitude:
+    """ATTITUDE: the body forward-right-down frame relative to north-east-down."""
+
+    time_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    roll_rate_rad_s: float  # body rates (about the body axes), not Euler-angle rates
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+
+
+@dataclasses.dataclass(frozen=True)
+class GlobalPosition:
+    time_s: float
+    latitude_deg: float
+    longitude_deg: float
+    altitude_amsl_m: float
+    relative_altitude_m: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Home:
+    latitude_deg: float
+    longitude_deg: float
+    altitude_amsl_m: float
+    north_m: float  # home in the local frame
+    east_m: float
+    down_m: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Battery:
+    voltage_v: float
+    remaining: float | None  # fraction 0-1, None if the vehicle does not say
+
+
+@dataclasses.dataclass
+class Telemetry:
+    """The latest of each kind of telemetry (None until it first arrives)."""
+
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    system_status: int = 0
+    landed_state: str = "UNDEFINED"
+    position: Position | None = None
+    attitude: Attitude | None = None
+    global_position: GlobalPosition | None = None
+    home: Home | None = None
+    battery: Battery | None = None
+    target: Position | None = None  # POSITION_TARGET_LOCAL_NED: the setpoint the vehicle flies
+    status_texts: deque = dataclasses.field(default_factory=lambda: deque(maxlen=50))
+
+
+# ------------------------------------------------------------------------------ setpoints
+
+
+@dataclasses.dataclass(frozen=True)
+class Setpoint:
+    """A LOCAL_NED position setpoint with optional feed-forward (None leaves a part out)."""
+
+    north_m: float
+    east_m: float
+    down_m: float
+    velocity_ned_m_s: tuple[float, float, float] | None = None
+    acceleration_ned_m_s2: tuple[float, float, float] | None = None
+    yaw_rad: float | None = None
+    yaw_rate_rad_s: float | None = None
+
+    def type_mask(self) -> int:
+        mask = 0
+        if self.velocity_ned_m_s is None:
+            mask |= IGNORE_VELOCITY
+        if self.acceleration_ned_m_s2 is None:
+            mask |= IGNORE_ACCELERATION
+        if self.yaw_rad is None:
+            mask |= IGNORE_YAW
+        if self.yaw_rate_rad_s is None:
+            mask |= IGNORE_YAW_RATE
+        return mask
+
+
+#: What a stream sends: a fixed setpoint, or a function of the time since the stream began.
+SetpointSource = Setpoint | Callable[[float], Setpoint]
+
+
+class SetpointStream:
+    """Setpoints sent at a fixed rate until stopped (see :meth:`Client.stream_setpoints`)."""
+
+    def __init__(self, client: Client, source: SetpointSource, rate_hz: float, duration_s: float | None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise GroundStationError(f"setpoint rate must be > 0 Hz, got {rate_hz!r}")
+        self.client = client
+        self.source = source
+        self.period_s = 1.0 / rate_hz
+        self.duration_s = duration_s
+        self.t0_s = client.clock.now()
+        self.sent = 0
+        self.stopped = False
+        self.last: Setpoint | None = None
+
+    def restart(self) -> None:
+        """Start the source's time again at 0 (now), sending at once."""
+        self.t0_s = self.client.clock.now()
+        self.sent = 0
+
+    @property
+    def elapsed_s(self) -> float:
+        return self.client.clock.now() - self.t0_s
+
+    @property
+    def done(self) -> bool:
+        """The stream sent its last setpoint (a stream with a duration), or was stopped."""
+        return self.stopped
+
+    def next_due(self) -> float:
+        return self.t0_s + self.sent * self.period_s
+
+    def fire(self) -> None:
+        t = self.sent * self.period_s
+        if self.duration_s is not None and t > self.duration_s + 1e-9:
+            self.stopped = True
+            return
+        sp = self.source(t) if callable(self.source) else self.source
+        self.client.send_setpoint(sp)
+        self.last = sp
+        self.sent += 1
+        if self.duration_s is not None and t >= self.duration_s - 1e-9:
+            self.stopped = True
+
+    def stop(self) -> None:
+        self.stopped = True
+
+
+# ------------------------------------------------------------------------------ the client
+
+
+_URL = re.compile(r"^(udpin|udpout|udp|tcp|serial):(.+)$")
+
+
+def _normalise(url: str) -> str:
+    """mavutil's form of a URL (MAVSDK's ``udpin://HOST:PORT`` is accepted too)."""
+    url = url.strip().replace("://", ":", 1)
+    m = _URL.match(url)
+    if not m:
+        if url.startswith("/dev/") or url.upper().startswith("COM"):
+            url = "serial:" + url
+            m = _URL.match(url)
+        else:
+            raise ConnectError(f"connection URL {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, "
+                               "tcp:HOST:PORT or serial:DEVICE[:BAUD]")
+    assert m is not None
+    scheme, rest = m.group(1), m.group(2)
+    if scheme == "serial":
+        return rest
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ConnectError(f"connection URL {url!r}: expected {scheme}:HOST:PORT with PORT a number 0-65535")
+    return f"{'udpin' if scheme == 'udp' else scheme}:{host}:{port}"
+
+
+def _probe_udp_port(host: str, port: int, url: str) -> None:
+    """mavutil binds with SO_REUSEADDR, which would share a port already taken; bind once
+    without it to find out."""
+    if port == 0:
+        return
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host, port))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise ConnectError(
+                f"{url}: UDP port {port} is already in use (is QGroundControl, MAVProxy or another ground "
+                f"station running? close it or pass --connect udpin:0.0.0.0:OTHER_PORT)") from None
+        raise ConnectError(f"{url}: cannot listen on {host}:{port}: {exc.strerror}") from None
+    finally:
+        probe.close()
+
+
+class Client:
+    """One vehicle over one MAVLink link.
+
+    >>> with Client("udpin:0.0.0.0:14550") as uav:   # doctest: +SKIP
+    ...     uav.wait_heartbeat()
+    ...     uav.arm(); uav.takeoff(2.5)
+    """
+
+    def __init__(
+        self,
+        url: str = DEFAULT_URL,
+        *,
+        clock: Clock | None = None,
+        system_id: int = GCS_SYSTEM_ID,
+        component_id: int = GCS_COMPONENT_ID,
+        target_system: int | None = None,
+        baud: int = 57600,
+    ) -> None:
+        self.url = url
+        self.clock: Clock = clock or WallClock()
+        device = _normalise(url)
+        if device.startswith("udpin:"):
+            host, _, port = device[6:].rpartition(":")
+            _probe_udp_port(host, int(port), url)
+        try:
+            self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=system_id,
+                                                   source_component=component_id, dialect="common",
+                                                   autoreconnect=False)
+        except (OSError, ValueError) as exc:
+            raise ConnectError(f"{url}: cannot open: {exc}") from None
+        self.mav = self.conn.mav
+        self.target_system = target_system or 0  # 0 until a heartbeat says
+        self.target_component = 1
+        self.autopilot: int | None = None
+        self.vehicle_type: int | None = None
+        self.telemetry = Telemetry()
+        self.latest: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self._rate_window: deque[tuple[float, str]] = deque()
+        self._subscribers: dict[str | None, list[Callable[[Any], None]]] = {}
+        self._acks: list[Any] = []
+        self._params: dict[str, tuple[float, int, int, int]] = {}  # name -> value, type, index, count
+        self._streams: list[SetpointStream] = []
+        self._next_heartbeat_s = self.clock.now()
+        self._last_heartbeat_s: float | None = None
+        self._vehicle_time: tuple[float, float] | None = None  # (vehicle time_boot s, clock s) of the last stamp
+        self._link_ok = False
+        self._link_listeners: list[Callable[[bool], None]] = []
+        self._send_lock = threading.RLock()
+        self._state = threading.Condition()
+        self._recorders: list[Any] = []
+        self._closed = False
+        self._thread: threading.Thread | None = None
+        if not self.clock.lockstep:
+            self._thread = threading.Thread(target=self._service_loop, name=f"mavlink {url}", daemon=True)
+            self._thread.start()
+
+    # -- context -------------------------------------------------------------------------
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for rec in list(self._recorders):
+            rec.close()
+        self.conn.close()
+
+    @property
+    def local_port(self) -> int | None:
+        """The UDP port this client listens on (useful with ``udpin:...:0``)."""
+        sock = getattr(self.conn, "port", None)
+        if isinstance(sock, socket.socket):
+            return sock.getsockname()[1]
+        return None
+
+    @property
+    def flavor(self) -> str:
+        if self.autopilot == M.MAV_AUTOPILOT_PX4:
+            return "px4"
+        if self.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return "ardupilot"
+        return "generic"
+
+    # -- the link ------------------------------------------------------------------------
+    def _send(self, msg: Any) -> None:
+        with self._send_lock:
+            self.mav.send(msg)
+            for rec in self._recorders:
+                rec.message(msg, self, outgoing=True)
+
+    def pump(self) -> int:
+        """Read and handle everything that has arrived; returns how many messages."""
+        n = 0
+        while not self._closed:
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError):
+                break
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                continue
+            n += 1
+            self._handle(msg)
+        if n:
+            with self._state:
+                self._state.notify_all()
+        return n
+
+    def _handle(self, msg: Any) -> None:
+        kind = msg.get_type()
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS or msg.autopilot == M.MAV_AUTOPILOT_INVALID:
+                return  # another ground station
+            if self.target_system == 0:
+                self.target_system = src
+                self.target_component = msg.get_srcComponent()
+            if src != self.target_system:
+                return
+            self.autopilot = msg.autopilot
+            self.vehicle_type = msg.type
+            t = self.telemetry
+            t.mode = mavutil.mode_string_v10(msg)
+            t.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            t.system_status = msg.system_status
+            self._last_heartbeat_s = self.clock.now()
+            if not self._link_ok:
+                self._set_link(True)
+        elif self.target_system and src != self.target_system:
+            return
+        now = self.clock.now()
+        self.latest[kind] = msg
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        self._rate_window.append((now, kind))
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            self._vehicle_time = (boot_ms / 1000.0, now)
+        getattr(self, "_on_" + kind.lower(), _ignore)(msg)
+        for rec in self._recorders:
+            rec.message(msg, self, outgoing=False)
+        for key in (kind, None):
+            for callback in self._subscribers.get(key, ()):
+                callback(msg)
+
+    # per-message telemetry updates
+    def _on_local_position_ned(self, m: Any) -> None:
+        self.telemetry.position = Position(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+
+    def _on_attitude(self, m: Any) -> None:
+        self.telemetry.attitude = Attitude(m.time_boot_ms / 1000.0, m.roll, m.pitch, m.yaw,
+                                           m.rollspeed, m.pitchspeed, m.yawspeed)
+
+    def _on_global_position_int(self, m: Any) -> None:
+        self.telemetry.global_position = GlobalPosition(m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7,
+                                                        m.alt / 1000.0, m.relative_alt / 1000.0)
+
+    def _on_home_position(self, m: Any) -> None:
+        self.telemetry.home = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0, m.x, m.y, m.z)
+
+    def _on_extended_sys_state(self, m: Any) -> None:
+        self.telemetry.landed_state = _LANDED_NAMES.get(m.landed_state, str(m.landed_state))
+
+    def _on_sys_status(self, m: Any) -> None:
+        remaining = None if m.battery_remaining < 0 else m.battery_remaining / 100.0
+        self.telemetry.battery = Battery(m.voltage_battery / 1000.0, remaining)
+
+    def _on_position_target_local_ned(self, m: Any) -> None:
+        self.telemetry.target = Position(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+
+    def _on_statustext(self, m: Any) -> None:
+        self.telemetry.status_texts.append((self.clock.now(), m.severity, m.text))
+
+    def _on_command_ack(self, m: Any) -> None:
+        self._acks.append(m)
+
+    def _on_param_value(self, m: Any) -> None:
+        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
+        self._params[name.rstrip("\x00")] = (m.param_value, m.param_type, m.param_index, m.param_count)
+
+    def _set_link(self, ok: bool) -> None:
+        self._link_ok = ok
+        for listener in self._link_listeners:
+            listener(ok)
+
+    # -- periodic work and waiting -------------------------------------------------------
+    def _due(self) -> float:
+        """The clock time of the next periodic message."""
+        due = self._next_heartbeat_s
+        for s in self._streams:
+            due = min(due, s.next_due())
+        return due
+
+    def _run_due(self) -> None:
+        now = self.clock.now()
+        if now + 1e-9 >= self._next_heartbeat_s:
+            self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                   M.MAV_STATE_ACTIVE, 3))
+            self._next_heartbeat_s = now + 1.0
+        for s in list(self._streams):
+            while not s.stopped and now + 1e-9 >= s.next_due():
+                s.fire()
+            if s.stopped:
+                self._streams.remove(s)
+        if self._link_ok and self._last_heartbeat_s is not None and now - self._last_heartbeat_s > LINK_TIMEOUT_S:
+            self._set_link(False)
+
+    def _service(self) -> None:
+        with self._send_lock:
+            self.pump()
+            self._run_due()
+
+    def _service_loop(self) -> None:
+        while not self._closed:
+            try:
+                self._service()
+            except Exception as exc:  # keep the link alive; say what went wrong once per kind
+                self.telemetry.status_texts.append((self.clock.now(), M.MAV_SEVERITY_ERROR, f"client: {exc!r}"))
+            wait = max(0.0, min(0.005, self._due() - self.clock.now()))
+            time.sleep(wait)
+
+    def advance(self, seconds: float) -> None:
+        """Let ``seconds`` pass: in lock-step, fly them (periodic messages sent when due);
+        on the wall clock, sleep."""
+        if not (math.isfinite(seconds) and seconds >= 0):
+            raise GroundStationError(f"advance: seconds must be a finite number >= 0, got {seconds!r}")
+        self._run_until(self.clock.now() + seconds, None)
+
+    def advance_until(self, condition: Callable[[], bool], timeout_s: float, what: str = "the condition") -> None:
+        """Advance until ``condition()`` holds; :class:`LinkTimeout` after ``timeout_s``
+        (simulated seconds in lock-step)."""
+        if not self._run_until(self.clock.now() + timeout_s, condition):
+            raise LinkTimeout(f"{self.url}: {what} did not happen within {timeout_s:g} s")
+
+    wait_until = advance_until
+
+    def _run_until(self, t_goal: float, condition: Callable[[], bool] | None) -> bool:
+        clock = self.clock
+        if clock.lockstep:
+            clock.sleep(0.0)  # the vehicle handles what was sent and answers, no time passing
+            self._service()
+            while True:
+                if condition is not None and condition():
+                    return True
+                now = clock.now()
+                if now >= t_goal - 1e-9:
+                    return condition is None
+                # conditions are looked at every 10 ms; plain advances read the socket at
+                # least every 50 ms (a UDP receive buffer holds a few hundred datagrams)
+                step = min(t_goal, self._due(), now + (0.01 if condition is not None else 0.05)) - now
+                clock.sleep(max(step, 0.001))
+                self._service()
+        while True:
+            if condition is not None and condition():
+                return True
+            now = clock.now()
+            if now >= t_goal:
+                return condition is None
+            with self._state:
+                self._state.wait(timeout=min(0.01, t_goal - now))
+
+    def unix_time(self) -> float:
+        """UNIX time (s) for log stamps: the wall clock, or derived from lock-step time."""
+        return LOCKSTEP_EPOCH_S + self.clock.now() if self.clock.lockstep else time.time()
+
+    @property
+    def vehicle_time_s(self) -> float:
+        """The vehicle's time since boot, from its last time-stamped message and the
+        client's clock since."""
+        if self._vehicle_time is None:
+            return 0.0
+        t_vehicle, t_clock = self._vehicle_time
+        return t_vehicle + (self.clock.now() - t_clock)
+
+    @property
+    def link_ok(self) -> bool:
+        """A heartbeat arrived within the last LINK_TIMEOUT_S."""
+        return self._link_ok
+
+    def on_link_change(self, listener: Callable[[bool], None]) -> None:
+        """Call ``listener(True/False)`` when the link comes back or is lost."""
+        self._link_listeners.append(listener)
+
+    def subscribe(self, kind: str | None, callback: Callable[[Any], None]) -> Callable[[], None]:
+        """Call ``callback(msg)`` for every message of type ``kind`` (None: every message)
+        from the vehicle; returns a function that unsubscribes."""
+        self._subscribers.setdefault(kind, []).append(callback)
+        return lambda: self._subscribers.get(kind, []).remove(callback)
+
+    def rates_hz(self, window_s: float = 2.0) -> dict[str, float]:
+        """Messages per second of each type over the last ``window_s`` of the clock."""
+        now = self.clock.now()
+        while self._rate_window and now - self._rate_window[0][0] > window_s:
+            self._rate_window.popleft()
+        out: dict[str, float] = {}
+        for _, kind in self._rate_window:
+            out[kind] = out.get(kind, 0.0) + 1.0 / window_s
+        return out
+
+    def recent_texts(self, since_s: float) -> list[str]:
+        return [text for t, _, text in list(self.telemetry.status_texts) if t >= since_s]
+
+    # -- connection ----------------------------------------------------------------------
+    def wait_heartbeat(self, timeout_s: float = 10.0) -> None:
+        """Wait for the vehicle's heartbeat; :class:`LinkTimeout` names the URL."""
+        if not self._run_until(self.clock.now() + timeout_s, lambda: self.autopilot is not None):
+            raise LinkTimeout(f"{self.url}: no heartbeat from a vehicle within {timeout_s:g} s "
+                              "(is it running, and sending to this address?)")
+
+    def _need_vehicle(self) -> None:
+        if self.autopilot is None:
+            self.wait_heartbeat()
+
+    # -- commands ------------------------------------------------------------------------
+    def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3) -> int:
+        """COMMAND_LONG, retried (with the confirmation count) until its COMMAND_ACK comes.
+        Returns MAV_RESULT_ACCEPTED; raises :class:`CommandRefused` for any other result
+        (with the vehicle's STATUSTEXT as the reason) and :class:`LinkTimeout` without an answer."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        return self._command(lambda c: self.mav.command_long_encode(self.target_system, self.target_component,
+                                                                    command, c, *p), command, timeout_s, retries)
+
+    def command_int(self, command: int, frame: int, params: Iterable[float], x: int, y: int, z: float,
+                    timeout_s: float = 1.0, retries: int = 3) -> int:
+        """COMMAND_INT (x, y in degrees * 1e7), otherwise as :meth:`command`."""
+        p = [float(v) for v in params] + [0.0] * 4
+        return self._command(lambda c: self.mav.command_int_encode(self.target_system, self.target_component,
+                                                                   frame, command, 0, 0, *p[:4], x, y, z),
+                             command, timeout_s, retries)
+
+    def _command(self, encode: Callable[[int], Any], command: int, timeout_s: float, retries: int) -> int:
+        self._need_vehicle()
+        t_sent = self.clock.now()
+        for attempt in range(retries + 1):
+            self._acks.clear()
+            self._send(encode(attempt))
+            ack = None
+
+            def answered() -> bool:
+                nonlocal ack
+                for a in self._acks:
+                    if a.command == command and a.result != M.MAV_RESULT_IN_PROGRESS:
+                        ack = a
+                        return True
+                return False
+
+            if self._run_until(self.clock.now() + timeout_s, answered):
+                assert ack is not None
+                if ack.result == M.MAV_RESULT_ACCEPTED:
+                    return ack.result
+                reason = "; ".join(self.recent_texts(t_sent))
+                if not reason and not self.clock.lockstep:  # a reason may trail its ACK
+                    self._run_until(self.clock.now() + 0.1, lambda: bool(self.recent_texts(t_sent)))
+                    reason = "; ".join(self.recent_texts(t_sent))
+                raise CommandRefused(command, ack.result, reason)
+        raise LinkTimeout(f"{self.url}: no COMMAND_ACK for {command_name(command)} after {retries + 1} tries "
+                          f"of {timeout_s:g} s")
+
+    def _wait_state(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+        self.advance_until(condition, timeout_s, what)
+
+    def arm(self, force: bool = False, timeout_s: float = 3.0) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE_MAGIC if force else 0)
+        self._wait_state(lambda: self.telemetry.armed, timeout_s, "arming")
+
+    def disarm(self, force: bool = False, timeout_s: float = 3.0) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_MAGIC if force else 0)
+        self._wait_state(lambda: not self.telemetry.armed, timeout_s, "disarming")
+
+    # modes: pymavlink's names (PX4: px4_map; ArduCopter: mode_mapping_acm)
+    def mode_names(self) -> list[str]:
+        self._need_vehicle()
+        if self.flavor == "px4":
+            return list(mavutil.px4_map)
+        return list(mavutil.mode_mapping_acm.values())
+
+    def set_mode(self, name: str, timeout_s: float = 3.0) -> None:
+        """Change mode by the flavor's mode name (``OFFBOARD``, ``LOITER``, ``GUIDED``, ``LAND`` ...)."""
+        self._need_vehicle()
+        key = name.upper()
+        if self.flavor == "px4":
+            if key not in mavutil.px4_map:
+                raise GroundStationError(f"unknown PX4 mode {name!r}; known: {', '.join(mavutil.px4_map)}")
+            base, main, sub = mavutil.px4_map[key]
+            self.command(M.MAV_CMD_DO_SET_MODE, base, main, sub)
+        else:
+            numbers = {v: k for k, v in mavutil.mode_mapping_acm.items()}
+            if key not in numbers:
+                raise GroundStationError(f"unknown ArduCopter mode {name!r}; known: {', '.join(numbers)}")
+            self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, numbers[key])
+        self._wait_state(lambda: self.telemetry.mode == key, timeout_s, f"mode {key}")
+
+    @property
+    def offboard_mode(self) -> str:
+        """The mode that follows streamed setpoints: OFFBOARD (PX4) or GUIDED (ArduPilot)."""
+        return "OFFBOARD" if self.flavor == "px4" else "GUIDED"
+
+    @property
+    def hold_mode(self) -> str:
+        return "LOITER"
+
+    def hold(self) -> None:
+        self.set_mode(self.hold_mode)
+
+    def takeoff(self, altitude_m: float | None = None) -> None:
+        """Take off to ``altitude_m`` above home (None: the vehicle's default, PX4's
+        MIS_TAKEOFF_ALT). Returns when the command is accepted, not at the altitude; PX4
+        accepts it before arming and climbs at arming, ArduPilot wants GUIDED and armed."""
+        self._need_vehicle()
+        if altitude_m is not None and not (math.isfinite(altitude_m) and altitude_m > 0):
+            raise GroundStationError(f"takeoff altitude must be a number > 0 m, got {altitude_m!r}")
+        if self.flavor == "px4":
+            alt = math.nan
+            if altitude_m is not None:
+                home = self.home()
+                alt = home.altitude_amsl_m + altitude_m  # PX4: param7 is AMSL
+            self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
+        else:
+            if self.telemetry.mode != "GUIDED":
+                self.set_mode("GUIDED")
+            self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.5 if altitude_m is None else altitude_m)
+
+    def land(self) -> None:
+        self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+
+    def return_to_launch(self) -> None:
+        self.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def home(self, timeout_s: float = 3.0) -> Home:
+        """The home position (asked for with REQUEST_MESSAGE if not yet known)."""
+        if self.telemetry.home is None:
+            self.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+            self._wait_state(lambda: self.telemetry.home is not None, timeout_s, "HOME_POSITION")
+        assert self.telemetry.home is not None
+        return self.telemetry.home
+
+    def position(self, timeout_s: float = 3.0) -> Position:
+        if self.telemetry.position is None:
+            self.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+            self._wait_state(lambda: self.telemetry.position is not None, timeout_s, "LOCAL_POSITION_NED")
+        assert self.telemetry.position is not None
+        return self.telemetry.position
+
+    def goto_global(self, latitude_deg: float, longitude_deg: float, altitude_amsl_m: float,
+                    yaw_deg: float | None = None) -> None:
+        """Fly to a geodetic point and hold there: DO_REPOSITION as QGroundControl sends it
+        (PX4), or a GLOBAL_INT position target in GUIDED (ArduPilot)."""
+        self._need_vehicle()
+        if not (-90 <= latitude_deg <= 90 and -180 <= longitude_deg <= 180 and math.isfinite(altitude_amsl_m)):
+            raise GroundStationError(f"goto: latitude/longitude/altitude out of range: "
+                                     f"{latitude_deg!r}, {longitude_deg!r}, {altitude_amsl_m!r}")
+        yaw = math.nan if yaw_deg is None else math.radians(yaw_deg)
+        lat, lon = int(round(latitude_deg * 1e7)), int(round(longitude_deg * 1e7))
+        if self.flavor == "px4":
+            self.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL,
+                             (-1.0, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0.0, yaw), lat, lon, altitude_amsl_m)
+        else:
+            if self.telemetry.mode != "GUIDED":
+                self.set_mode("GUIDED")
+            mask = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW_RATE | (IGNORE_YAW if yaw_deg is None else 0)
+            self._send(self.mav.set_position_target_global_int_encode(
+                self._time_boot_ms(), self.target_system, self.target_component, M.MAV_FRAME_GLOBAL_INT, mask,
+                lat, lon, altitude_amsl_m, 0, 0, 0, 0, 0, 0, 0.0 if yaw_deg is None else yaw, 0))
+
+    def goto(self, north_m: float, east_m: float, down_m: float, yaw_deg: float | None = None) -> None:
+        """Fly to a point of the local NED frame, converted to a geodetic one about the
+        vehicle's present global and local positions."""
+        for name, v in (("north_m", north_m), ("east_m", east_m), ("down_m", down_m)):
+            if not math.isfinite(v):
+                raise GroundStationError(f"goto: {name} must be a finite number, got {v!r}")
+        here = self.position()
+        if self.telemetry.global_position is None:
+            self._wait_state(lambda: self.telemetry.global_position is not None, 3.0, "GLOBAL_POSITION_INT")
+        g = self.telemetry.global_position
+        assert g is not None
+        lat, lon, alt = frames.global_from_local_ned(north_m - here.north_m, east_m - here.east_m,
+                                                     down_m - here.down_m, g.latitude_deg, g.longitude_deg,
+                                                     g.altitude_amsl_m)
+        self.goto_global(lat, lon, alt, yaw_deg)
+
+    # -- setpoints -----------------------------------------------------------------------
+    def _time_boot_ms(self) -> int:
+        return int(round(self.vehicle_time_s * 1000.0)) & 0xFFFFFFFF
+
+    def send_setpoint(self, sp: Setpoint) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED in the LOCAL_NED frame."""
+        v = sp.velocity_ned_m_s or (0.0, 0.0, 0.0)
+        a = sp.acceleration_ned_m_s2 or (0.0, 0.0, 0.0)
+        yaw = 0.0 if sp.yaw_rad is None else frames.wrap_pi(sp.yaw_rad)
+        rate = 0.0 if sp.yaw_rate_rad_s is None else sp.yaw_rate_rad_s
+        self._send(self.mav.set_position_target_local_ned_encode(
+            self._time_boot_ms(), self.target_system, self.target_component, M.MAV_FRAME_LOCAL_NED,
+            sp.type_mask(), sp.north_m, sp.east_m, sp.down_m, *v, *a, yaw, rate))
+
+    def stream_setpoints(self, source: SetpointSource, rate_hz: float = 50.0,
+                         duration_s: float | None = None) -> SetpointStream:
+        """Send setpoints at ``rate_hz`` from now on (the first at once): a fixed one, or
+        ``source(t)`` with t the seconds since the stream began (up to ``duration_s``)."""
+        self._need_vehicle()
+        stream = SetpointStream(self, source, rate_hz, duration_s)
+        with self._send_lock:
+            self._streams.append(stream)
+            stream.fire()
+        return stream
+
+    def stop_streams(self) -> None:
+        with self._send_lock:
+            for s in self._streams:
+                s.stop()
+            self._streams.clear()
+
+    def start_offboard(self, source: SetpointSource, rate_hz: float = 50.0,
+                       duration_s: float | None = None) -> SetpointStream:
+        """Stream setpoints and switch to the offboard mode, as MAVSDK's ``offboard.start``
+        does: the first setpoint goes out before the mode change. The stream's time starts
+        again at 0 when the vehicle has accepted the mode."""
+        stream = self.stream_setpoints(source, rate_hz, duration_s)
+        try:
+            self.set_mode(self.offboard_mode)
+        except GroundStationError:
+            stream.stop()
+            raise
+        with self._send_lock:
+            if stream.elapsed_s > 1e-9:
+                stream.restart()
+                stream.fire()
+        return stream
+
+    # -- parameters ----------------------------------------------------------------------
+    def get_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """A parameter's value, decoded from the flavor's encoding (PX4: integers bytewise)."""
+        self._need_vehicle()
+        if len(name) > 16:
+            raise ParamError(f"parameter {name!r}: ids have at most 16 characters")
+        for _ in range(retries + 1):
+            self._params.pop(name, None)
+            self._send(self.mav.param_request_read_encode(self.target_system, self.target_component,
+                                                          name.encode(), -1))
+            if self._run_until(self.clock.now() + timeout_s, lambda: name in self._params):
+                return self._decode(*self._params[name][:2])
+        raise ParamError(f"{self.url}: parameter {name!r}: no answer (is it a parameter of this vehicle?)")
+
+    def set_param(self, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """Set a parameter and return the value the vehicle echoes; :class:`ParamError`
+        when the echo keeps another value (the vehicle refused it, with its reason)."""
+        self._need_vehicle()
+        if not math.isfinite(value):
+            raise ParamError(f"parameter {name}: value must be finite, got {value!r}")
+        if name not in self._params:
+            self.get_param(name, timeout_s, retries)
+        ptype = self._params[name][1]
+        wire = self._encode(value, ptype)
+        t_sent = self.clock.now()
+        for _ in range(retries + 1):
+            self._params.pop(name, None)
+            self._send(self.mav.param_set_encode(self.target_system, self.target_component, name.encode(),
+                                                 wire, ptype))
+            if self._run_until(self.clock.now() + timeout_s, lambda: name in self._params):
+                got = self._decode(*self._params[name][:2])
+                if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6):
+                    reason = "; ".join(self.recent_texts(t_sent)) or "the vehicle kept its value"
+                    raise ParamError(f"parameter {name}: {value:g} not taken, it is {got:g} ({reason})")
+                return got
+        raise ParamError(f"{self.url}: parameter {name!r}: no PARAM_VALUE echo")
+
+    def params(self, timeout_s: float = 10.0) -> dict[str, float]:
+        """Every parameter (PARAM_REQUEST_LIST), missing ones asked for again by index."""
+        self._need_vehicle()
+        self._params.clear()
+        self._send(self.mav.param_request_list_encode(self.target_system, self.target_component))
+
+        def complete() -> bool:
+            if not self._params:
+                return False
+            count = next(iter(self._params.values()))[3]
+            return len(self._params) >= count
+
+        t_end = self.clock.now() + timeout_s
+        while not self._run_until(min(t_end, self.clock.now() + 1.0), complete):
+            if self.clock.now() >= t_end:
+                raise ParamError(f"{self.url}: parameter list incomplete after {timeout_s:g} s "
+                                 f"({len(self._params)} received)")
+            if self._params:
+                count = next(iter(self._params.values()))[3]
+                have = {v[2] for v in self._params.values()}
+                for index in range(count):
+                    if index not in have:
+                        self._send(self.mav.param_request_read_encode(self.target_system, self.target_component,
+                                                                      b"", index))
+        return {name: self._decode(v[0], v[1]) for name, v in sorted(self._params.items())}
+
+    def _int_type(self, ptype: int) -> bool:
+        return ptype in (M.MAV_PARAM_TYPE_INT8, M.MAV_PARAM_TYPE_UINT8, M.MAV_PARAM_TYPE_INT16,
+                         M.MAV_PARAM_TYPE_UINT16, M.MAV_PARAM_TYPE_INT32, M.MAV_PARAM_TYPE_UINT32)
+
+    def _decode(self, wire: float, ptype: int) -> float:
+        if self._int_type(ptype) and self.flavor == "px4":
+            return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+        return float(wire)
+
+    def _encode(self, value: float, ptype: int) -> float:
+        if self._int_type(ptype) and self.flavor == "px4":
+            return struct.unpack("<f", struct.pack("<i", int(round(value))))[0]
+        return float(round(value)) if self._int_type(ptype) else float(value)
+
+    # -- streams -------------------------------------------------------------------------
+    def set_message_rate(self, message: str, rate_hz: float) -> None:
+        """SET_MESSAGE_INTERVAL for one message (0 Hz: stop it)."""
+        msg_id = getattr(M, f"MAVLINK_MSG_ID_{message.upper()}", None)
+        if msg_id is None:
+            raise GroundStationError(f"unknown message {message!r}")
+        interval = -1.0 if rate_hz == 0 else 1e6 / rate_hz
+        self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
+
+    def attach(self, recorder: Any) -> None:
+        """Give ``recorder.message(msg, client, outgoing)`` every message in and out."""
+        self._recorders.append(recorder)
+
+    def detach(self, recorder: Any) -> None:
+        if recorder in self._recorders:
+            self._recorders.remove(recorder)
+
+
+def _ignore(msg: Any) -> None:
+    return None

@@ -1,0 +1,156 @@
+"""The ground-station library against the emulator, over real UDP sockets, in both flavors."""
+
+from __future__ import annotations
+
+import math
+import socket
+
+import pytest
+
+from fcu.params import SPECS
+from groundstation.client import Client, CommandRefused, ConnectError, LinkTimeout, ParamError, Setpoint
+from groundstation.record import Recorder
+from groundstation.sitl import Sitl, fleet
+
+
+def _altitude(c: Client) -> float:
+    p = c.telemetry.position
+    return -math.inf if p is None else p.altitude_m
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_fly_a_mission_by_hand_in_both_flavors(flavor):
+    with Sitl(flavor=flavor, rates={"LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 5, "HEARTBEAT": 1,
+                                     "EXTENDED_SYS_STATE": 2, "HOME_POSITION": 0.5}) as sitl:
+        c = sitl.client
+        assert c.flavor == flavor and c.target_system == 1
+        if flavor == "px4":
+            c.takeoff(2.5)  # PX4: before arming, climbs at arming (as QGroundControl does it)
+            c.arm()
+        else:
+            c.set_mode("GUIDED")
+            c.arm()
+            c.takeoff(2.5)
+        c.advance_until(lambda: abs(_altitude(c) - 2.5) < 0.1 and c.telemetry.landed_state == "IN_AIR", 20,
+                        "the climb to 2.5 m")
+        c.goto(4.0, -3.0, -2.5)
+        c.advance_until(lambda: math.dist((c.telemetry.position.north_m, c.telemetry.position.east_m),
+                                          (4.0, -3.0)) < 0.1, 20, "arrival")
+        assert abs(_altitude(c) - 2.5) < 0.15
+        with pytest.raises(CommandRefused) as refused:
+            c.disarm()  # in the air, without the force code
+        assert refused.value.reason  # the vehicle's STATUSTEXT
+        c.land()
+        c.advance_until(lambda: not c.telemetry.armed, 60, "landing and auto-disarm")
+        assert c.telemetry.landed_state == "ON_GROUND"
+        assert _altitude(c) < 0.05
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_parameters_get_set_list_and_refusal(flavor):
+    with Sitl(flavor=flavor) as sitl:
+        c = sitl.client
+        assert c.get_param("MIS_TAKEOFF_ALT") == pytest.approx(2.5)
+        assert c.set_param("MPC_XY_CRUISE", 3.0) == pytest.approx(3.0)
+        assert sitl.vehicle.params["MPC_XY_CRUISE"] == pytest.approx(3.0)
+        assert c.set_param("COM_RC_IN_MODE", 4) == 4  # an integer parameter, in the flavor's encoding
+        with pytest.raises(ParamError, match="range"):
+            c.set_param("MPC_XY_CRUISE", -5.0)
+        everything = c.params()
+        assert sorted(everything) == sorted(spec.name for spec in SPECS)
+        assert everything["MPC_XY_CRUISE"] == pytest.approx(3.0)
+        assert everything["COM_RC_IN_MODE"] == 4
+        with pytest.raises(ParamError):
+            c.get_param("NO_SUCH_PARAM", timeout_s=0.05, retries=0)
+
+
+def test_offboard_stream_follows_a_moving_setpoint():
+    with Sitl(rates={"LOCAL_POSITION_NED": 20, "HEARTBEAT": 1}) as sitl:
+        c = sitl.client
+        c.arm()
+        stream = c.start_offboard(lambda t: Setpoint(0.5 * t, 0.0, -1.0, (0.5, 0.0, 0.0), yaw_rad=0.0),
+                                  rate_hz=20, duration_s=6.0)
+        assert c.telemetry.mode == "OFFBOARD"
+        c.advance_until(lambda: stream.done, 10, "the end of the stream")
+        assert stream.sent == 121
+        p = c.telemetry.position
+        assert p.north_m == pytest.approx(3.0, abs=0.15) and p.altitude_m == pytest.approx(1.0, abs=0.1)
+        # the stream stopped: the vehicle holds after COM_OF_LOSS_T and says so
+        c.advance(2.0)
+        assert c.telemetry.mode == "LOITER"
+        assert any("offboard" in text.lower() for text in c.recent_texts(0.0))
+
+
+def test_refused_command_carries_the_reason():
+    with Sitl() as sitl:
+        c = sitl.client
+        with pytest.raises(CommandRefused) as refused:
+            c.set_mode("OFFBOARD")  # no setpoints are streaming
+        assert refused.value.result == 2 or refused.value.result == 1  # DENIED or TEMPORARILY_REJECTED
+        assert "setpoint" in refused.value.reason.lower() or "offboard" in refused.value.reason.lower()
+        assert "DO_SET_MODE" in str(refused.value)
+
+
+def test_no_vehicle_gives_a_timeout_naming_the_url():
+    with Client("udpin:127.0.0.1:0") as c:
+        with pytest.raises(LinkTimeout, match=r"udpin:127\.0\.0\.1:0.*no heartbeat"):
+            c.wait_heartbeat(timeout_s=0.3)
+
+
+def test_a_taken_port_is_named():
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("127.0.0.1", 0))
+    port = holder.getsockname()[1]
+    try:
+        with pytest.raises(ConnectError, match=f"UDP port {port} is already in use"):
+            Client(f"udpin:127.0.0.1:{port}")
+    finally:
+        holder.close()
+
+
+@pytest.mark.parametrize("url", ["udpin:localhost", "udpin:0.0.0.0:99999", "carrier-pigeon:1", ""])
+def test_a_bad_url_is_refused_clearly(url):
+    with pytest.raises(ConnectError, match=r"connection URL|expected"):
+        Client(url)
+
+
+def _scripted_flight(out_dir) -> bytes:
+    with Sitl("hover") as sitl:
+        c = sitl.client
+        rec = Recorder(out_dir)
+        c.attach(rec)
+        c.set_message_rate("LOCAL_POSITION_NED", 50)
+        c.arm()
+        c.start_offboard(Setpoint(0.5, 0.5, -1.0, yaw_rad=0.3), rate_hz=25)
+        c.advance(4.0)
+        c.land()
+        c.advance(3.0)
+        rec.close()
+    return rec.tlog_path.read_bytes()
+
+
+def test_lockstep_runs_repeat_byte_for_byte(tmp_path):
+    first = _scripted_flight(tmp_path / "a")
+    second = _scripted_flight(tmp_path / "b")
+    assert len(first) > 20_000
+    assert first == second  # both directions, time stamps included
+
+
+def test_fleet_of_two_without_cross_talk():
+    with fleet(2) as (a, b):
+        assert a.client.target_system == 1 and b.client.target_system == 2
+        a.client.arm()
+        a.client.takeoff(2.0)
+        a.client.advance(6.0)
+        assert a.vehicle.position_m[2] > 1.8
+        assert b.vehicle.position_m[2] < 0.05 and not b.vehicle.armed
+
+
+def test_speed_mode_runs_on_the_wall_clock():
+    with Sitl(speed=4.0) as sitl:
+        c = sitl.client
+        assert not c.clock.lockstep
+        c.takeoff(1.5)
+        c.arm()
+        c.advance_until(lambda: _altitude(c) > 1.4, 10.0, "the climb")  # wall seconds
+        assert sitl.vehicle.t_s > 1.0
