@@ -224,46 +224,18 @@ def _status_names(status) -> list[str]:
     return [flag.name for flag in type(status) if flag in status and flag.name]
 
 
-def _label(u: float) -> str:
-    return "nominal" if u == 0.0 else f"{u:+.0%}"
-
-
 def _print_tables(scenario, results, console) -> None:
-    from rich.table import Table
+    from sim.report import case_label, tables
 
-    paper = scenario.paper_ise
-    table = Table(title=f"ISE (eq 79) - {scenario.name}, 0-{results[0].log[-1, L.T]:.0f} s")
-    table.add_column("axis")
-    for r in results:
-        table.add_column(f"ours {_label(r.uncertainty)}", justify="right")
-    if paper:
-        table.add_column("paper Table 3", justify="right")
-    for axis in ("x", "y", "z", "psi"):
-        row = [axis] + [f"{r.ise[axis]:.4f}" for r in results]
-        if paper:
-            row.append(f"{paper[axis]:.4f}")
-        table.add_row(*row)
-    console.print(table)
-    other = Table(title="other metrics")
-    other.add_column("metric")
-    for r in results:
-        other.add_column(_label(r.uncertainty), justify="right")
-    rows = [
-        ("IAE x/y/z [m s]", lambda m: "/".join(f"{m['iae'][a]:.3f}" for a in ("x", "y", "z"))),
-        ("IAE psi [rad s]", lambda m: f"{m['iae']['psi']:.3f}"),
-        ("max tilt [deg]", lambda m: f"{math.degrees(m['max_tilt_rad']):.1f}"),
-        ("time at rotor limit [s]", lambda m: f"{m['time_at_rotor_limit_s']:.2f}"),
-        ("peak rotor speed [rad/s]", lambda m: f"{m['peak_rotor_speed_rad_s']:.0f}"),
-        (f"max error after {results[0].metrics['settle_time_s']:.0f} s [m]",
-         lambda m: f"{m['max_position_error_after_settle_m']:.3f}"),
-    ]
-    for name, fmt in rows:
-        other.add_row(name, *[fmt(r.metrics) for r in results])
-    console.print(other)
+    title = f"ISE (eq 79) - {scenario.name}, 0-{results[0].log[-1, L.T]:.0f} s"
+    for table in tables(title, [(case_label(r.uncertainty), r.metrics) for r in results], scenario.paper_ise):
+        console.print(table)
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
     from rich.console import Console
+
+    from sim.report import case_label
 
     from .flight import DT_S, fly_scenario
 
@@ -291,19 +263,19 @@ def cmd_fly(args: argparse.Namespace) -> int:
     _print_tables(scenario, results, console)
     files = []
     for r in results if not args.no_csv else []:
-        path = out_dir / f"{scenario.name}_{_label(r.uncertainty).replace('%', 'pct')}.csv"
+        path = out_dir / f"{scenario.name}_{case_label(r.uncertainty).replace('%', 'pct')}.csv"
         _write_csv(path, r.log)
         files.append(path)
     if not args.no_plots:
         from sim.plots import plot_all
 
-        files += plot_all([_columns(r.log) for r in results], [_label(r.uncertainty) for r in results],
+        files += plot_all([_columns(r.log) for r in results], [case_label(r.uncertainty) for r in results],
                           out_dir, scenario.name)
     for r in results:
         if not r.metrics["state_finite"]:
-            console.print(f"[red]warning[/]: case {_label(r.uncertainty)}: the state stopped being finite")
+            console.print(f"[red]warning[/]: case {case_label(r.uncertainty)}: the state stopped being finite")
         if Status.SAMPLE_INVALID in r.status_seen:
-            console.print(f"[red]warning[/]: case {_label(r.uncertainty)}: invalid sensor samples were received"
+            console.print(f"[red]warning[/]: case {case_label(r.uncertainty)}: invalid sensor samples were received"
                           + (", the failsafe engaged" if Status.FAILSAFE in r.status_seen else ""))
     summary = {
         "scenario": scenario.name,

@@ -174,8 +174,9 @@ def reconstruct(rec: Recording, window_s: tuple[float, float] | None = None) -> 
         "T": t - t_start, "X": xyz[:, 0], "Y": xyz[:, 1], "Z": xyz[:, 2],
         "PHI": euler[:, 0], "THETA": euler[:, 1], "PSI": euler[:, 2],
         "REF_X": refs[:, R.X], "REF_Y": refs[:, R.Y], "REF_Z": refs[:, R.Z], "REF_PSI": refs[:, R.PSI],
-        "W1": rotors[:, 0], "W2": rotors[:, 1], "W3": rotors[:, 2], "W4": rotors[:, 3],
     }
+    if np.isfinite(rotors).any():
+        columns.update({f"OUT{i + 1}": rotors[:, i] for i in range(4)})
     return Grid(columns, states, refs, rotors, t_start)
 
 

@@ -642,6 +642,21 @@ class Client:
             raise LinkTimeout(f"{self.url}: no heartbeat from a vehicle within {timeout_s:g} s "
                               "(is it running, and sending to this address?)")
 
+    def wait_ready(self, timeout_s: float = 10.0) -> None:
+        """The heartbeat, then the home, local and global positions (asked for with
+        REQUEST_MESSAGE where not yet streamed), so that ``telemetry`` has them all."""
+        self.wait_heartbeat(timeout_s)
+        wanted = (("home", M.MAVLINK_MSG_ID_HOME_POSITION), ("position", M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+                  ("global_position", M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT))
+        for field, msg_id in wanted:
+            if getattr(self.telemetry, field) is None:
+                try:
+                    self.command(M.MAV_CMD_REQUEST_MESSAGE, msg_id)
+                except CommandRefused:
+                    continue  # an autopilot that does not serve it: it comes with its stream
+        self.advance_until(lambda: all(getattr(self.telemetry, f) is not None for f, _ in wanted), timeout_s,
+                           "home, local and global position")
+
     def _need_vehicle(self) -> None:
         if self.autopilot is None:
             self.wait_heartbeat()

@@ -5,6 +5,10 @@ server, and a :class:`groundstation.client.Client` listening on a free UDP port 
 loopback interface, which the vehicle sends to (as PX4 SITL sends to a ground station).
 Every byte between them travels over real UDP sockets through pymavlink's codecs.
 
+Telemetry streams at PX4's rates for a ground-station link (``rates="normal"``, as
+QGroundControl sees them on 14550), or for an API link (``"onboard"``, as MAVSDK sees them on
+14540), or a table of your own; a client can change any of them with SET_MESSAGE_INTERVAL.
+
 Lock-step (the default): nothing runs by itself. The client's clock is the vehicle's
 simulated time; :meth:`Client.advance` and every wait of the client fly the vehicle
 forward, and before each advance the vehicle handles everything sent to it. A command's
@@ -26,7 +30,7 @@ from contextlib import contextmanager
 
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer
-from fcu.mavlink.telemetry import RATES_NORMAL
+from fcu.mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
 from fcu.modes import Flavor
 from fcu.params import DEFAULTS, ParamSet
 from fcu.sitl import SimVehicle
@@ -55,7 +59,7 @@ class Sitl:
         instance: int = 0,
         params: ParamSet = DEFAULTS,
         param_values: dict[str, float] | None = None,
-        rates: dict[str, float] | None = None,
+        rates: str | dict[str, float] = "normal",
         speed: float | None = None,
         home_lla: tuple[float, float, float] = HOME_LLA,
     ) -> None:
@@ -79,7 +83,7 @@ class Sitl:
             assert port is not None
             link = UdpOutLink("127.0.0.1", port, self.system_id, 1)
             self.server = self._server = MavlinkServer(
-                self.vehicle, [(link, dict(RATES_NORMAL if rates is None else rates))], self.flavor,
+                self.vehicle, [(link, _rates(rates))], self.flavor,
                 system_id=self.system_id, home_lla=home_lla,
                 unix_clock=(lambda: LOCKSTEP_EPOCH_S + self.vehicle.t_s) if lockstep else time.time,
             )
@@ -87,11 +91,12 @@ class Sitl:
             if lockstep:
                 self.server.send_heartbeat()  # the vehicle has booted: no simulated time passes
             else:
+                SimVehicle().advance(0.01)  # the kernels loaded (or compiled) before the clock starts
                 self.server.keep_alive()
                 self._thread = threading.Thread(target=self.server.run, kwargs={"speed": speed},
                                                 name="quadfcu vehicle", daemon=True)
                 self._thread.start()
-            self.client.wait_heartbeat(timeout_s=5.0)
+            self.client.wait_ready(timeout_s=5.0)
         except BaseException:
             self.close()
             raise
@@ -115,6 +120,15 @@ class Sitl:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _rates(rates: str | dict[str, float]) -> dict[str, float]:
+    if isinstance(rates, dict):
+        return dict(rates)
+    table = {"normal": RATES_NORMAL, "onboard": RATES_ONBOARD}.get(rates)
+    if table is None:
+        raise GroundStationError(f"rates must be 'normal', 'onboard' or a dict of message: Hz, got {rates!r}")
+    return dict(table)
 
 
 class LockstepClock:

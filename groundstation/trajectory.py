@@ -84,9 +84,6 @@ FIELDS = (*REQUIRED_FIELDS, YAW_FIELD)
 
 _TWO_PI = 2.0 * math.pi
 
-# The NWU -> NED map of fcu.frames (the one definition), as a matrix so that it applies to
-# arrays of rows: ``ned_from_nwu`` is linear, so its images of the unit vectors are its columns.
-_NED_FROM_NWU = np.array([frames.ned_from_nwu(*unit) for unit in np.eye(3)]).T
 # The yaw (and yaw-rate) flip of fcu.frames: ``yaw_flu_from_ned`` negates, which is its own
 # inverse, so the NED yaw of the inside psi is ``yaw_flu_from_ned(psi)``; its gain, for arrays.
 _YAW_NED_PER_PSI = frames.yaw_flu_from_ned(1.0)
@@ -183,16 +180,16 @@ class ScenarioTrajectory(Trajectory):
 
     def _evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         rows = self.scenario.reference.sample(t)
-        p = (rows[:, [R.X, R.Y, R.Z]] - self._origin_nwu) @ _NED_FROM_NWU.T
-        v = rows[:, [R.VX, R.VY, R.VZ]] @ _NED_FROM_NWU.T
-        a = rows[:, [R.AX, R.AY, R.AZ]] @ _NED_FROM_NWU.T
+        p = frames.flipped_rows(rows[:, [R.X, R.Y, R.Z]] - self._origin_nwu)
+        v = frames.flipped_rows(rows[:, [R.VX, R.VY, R.VZ]])
+        a = frames.flipped_rows(rows[:, [R.AX, R.AY, R.AZ]])
         return p, v, a, _YAW_NED_PER_PSI * rows[:, R.PSI], _YAW_NED_PER_PSI * rows[:, R.DPSI]
 
 
 def from_scenario(scenario: _scenarios.Scenario) -> Trajectory:
     """The reference of ``scenario`` as a NED trajectory relative to its ``initial_position_m``.
 
-    Position, velocity and acceleration go through :func:`fcu.frames.ned_from_nwu`, yaw and
+    Position, velocity and acceleration go through :func:`fcu.frames.flipped_rows` (NWU -> NED), yaw and
     yaw rate through the sign flip of :func:`fcu.frames.yaw_flu_from_ned`; psi stays continuous.
     """
     return ScenarioTrajectory(scenario)

@@ -43,7 +43,7 @@ def _stacked(flights, labels, path, title, rows, dashed_label="reference") -> Pa
     fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.25 * len(rows)), sharex=True, layout="constrained")
     for ax, (col, name, scale, dashed) in zip(axes, rows):
         _lines(ax, flights, labels, col, scale)
-        if dashed is not None:
+        if dashed is not None and dashed in flights[0]:
             ax.plot(flights[0]["T"], flights[0][dashed] * scale, "k--", lw=1.0, label=dashed_label)
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
@@ -75,6 +75,11 @@ def plot_wrench(flights: Sequence[Flight], labels: Sequence[str], path: Path) ->
 def plot_rotors(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
     rows = [(f"W{i}", f"w{i} [rad/s]", 1.0, None) for i in range(1, 5)]
     return _stacked(flights, labels, path, "Rotor speeds (1 front, 2 left, 3 rear, 4 right)", rows)
+
+
+def plot_outputs(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    rows = [(f"OUT{i}", f"out {i} [0-1]", 1.0, None) for i in range(1, 5)]
+    return _stacked(flights, labels, path, "Rotor outputs as reported (1 front, 2 left, 3 rear, 4 right)", rows)
 
 
 def plot_adaptive(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
@@ -114,12 +119,27 @@ PLOTS = {
     "attitude": plot_attitude,
     "thrust_torques": plot_wrench,
     "rotor_speeds": plot_rotors,
+    "rotor_outputs": plot_outputs,
     "adaptive_gains": plot_adaptive,
     "path_3d": plot_path,
 }
 
+#: The columns each plot needs (a flight without them skips that plot).
+NEEDS = {
+    "position": ("X", "Y", "Z", "PSI"),
+    "attitude": ("PHI", "THETA", "PSI"),
+    "thrust_torques": ("U1_ACH",),
+    "rotor_speeds": ("W1",),
+    "rotor_outputs": ("OUT1",),
+    "adaptive_gains": ("A1_PHI",),
+    "path_3d": ("X", "REF_X"),
+}
+
 
 def plot_all(flights: Sequence[Flight], labels: Sequence[str], out_dir: Path, prefix: str) -> list[Path]:
-    """Every plot of :data:`PLOTS` into ``out_dir`` as ``<prefix>_<name>.png``."""
+    """Every plot of :data:`PLOTS` whose columns the flights have, into ``out_dir`` as
+    ``<prefix>_<name>.png`` (a flight flown headless has them all; one recorded over
+    MAVLink has position, attitude, rotor outputs and the path)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    return [fn(flights, labels, out_dir / f"{prefix}_{name}.png") for name, fn in PLOTS.items()]
+    return [fn(flights, labels, out_dir / f"{prefix}_{name}.png") for name, fn in PLOTS.items()
+            if all(col in flights[0] for col in NEEDS[name])]

@@ -1,0 +1,90 @@
+"""Full MAVLink SITL speed: flight test 2 flown end to end over UDP in lock-step.
+
+The emulator (vehicle, flight controller, MAVLink server) and the ground-station client
+run in this process and talk over real UDP sockets on loopback through pymavlink's codecs:
+telemetry at the emulator's default rates for a ground-station link, setpoints streamed at
+50 Hz (position, velocity and acceleration feed-forward, yaw) in offboard, shaping off.
+Timed: from arming to the end of the 60 s stream (the emulator's start-up and the kernels'
+first load are reported apart). Prints one line per run, then the figures; with --json the
+last line is a JSON object with ``realtime_factor`` (the median over the runs).
+
+    python benchmarks/sitl.py [--runs 5] [--record] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from groundstation.flying import setpoint_source
+from groundstation.record import Recorder
+from groundstation.sitl import Sitl
+from groundstation.trajectory import from_scenario
+from sim import scenarios
+
+
+def one_run(record: bool) -> dict[str, float]:
+    scenario = scenarios.paper_test2()
+    trajectory = from_scenario(scenario)
+    t0 = time.perf_counter()
+    with Sitl(scenario) as sitl, tempfile.TemporaryDirectory() as tmp:
+        client = sitl.client
+        client.set_param("SHP_ENABLE", 0)
+        recorder = Recorder(tmp) if record else None
+        if recorder is not None:
+            client.attach(recorder)
+        t_ready = time.perf_counter()
+        client.arm()
+        stream = client.start_offboard(setpoint_source(trajectory, 50.0), 50.0, duration_s=trajectory.duration_s)
+        while not stream.done:
+            client.advance(0.5)
+        t_end = time.perf_counter()
+        received = sum(client.counts.values())
+        if recorder is not None:
+            recorder.close()
+        sent = stream.sent
+    flight = t_end - t_ready
+    return {"startup_s": t_ready - t0, "flight_s": flight, "realtime_factor": trajectory.duration_s / flight,
+            "messages_received": received, "setpoints_sent": sent}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--record", action="store_true", help="also record a tlog and CSV, as quadgcs fly does")
+    parser.add_argument("--json", action="store_true", help="end with a JSON line of the figures")
+    args = parser.parse_args()
+    one_run(False)  # warm-up: kernels loaded (or compiled) and cached
+    runs = []
+    for i in range(args.runs):
+        r = one_run(args.record)
+        runs.append(r)
+        print(f"run {i + 1}: 60 s of flight in {r['flight_s']:.3f} s = {r['realtime_factor']:.1f}x real time "
+              f"({r['messages_received']} messages received, {r['setpoints_sent']} setpoints sent; "
+              f"start-up {r['startup_s'] * 1000:.0f} ms)")
+    factors = [r["realtime_factor"] for r in runs]
+    summary = {
+        "realtime_factor": statistics.median(factors),
+        "realtime_factor_min": min(factors),
+        "realtime_factor_max": max(factors),
+        "startup_s_median": statistics.median(r["startup_s"] for r in runs),
+        "messages_received": runs[-1]["messages_received"],
+        "setpoints_sent": runs[-1]["setpoints_sent"],
+        "recording": args.record,
+        "runs": args.runs,
+    }
+    print(f"median {summary['realtime_factor']:.1f}x real time (range {min(factors):.1f}-{max(factors):.1f}x)")
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
