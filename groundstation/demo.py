@@ -90,15 +90,15 @@ def run(args: argparse.Namespace) -> int:
     if failed:
         console.print(f"[red]the flight did not complete[/] for {', '.join(failed)}")
         return 1
+    scored = [(u, label, o.metrics, o.grid) for u, label, o, _ in results if o.metrics and o.grid]
     title = f"ISE (eq 79) - {SCENARIO} over MAVLink, 0-{scenario.duration_s:.0f} s"
-    for table in tables(title, [(label, o.metrics) for _, label, o, _ in results], scenario.paper_ise):
+    for table in tables(title, [(label, m) for _, label, m, _ in scored], scenario.paper_ise):
         console.print(table)
     files = [p for _, _, o, _ in results for p in (o.tlog, o.csv)]
     if not args.no_plots:
         from sim.plots import plot_all
 
-        files += plot_all([o.grid.columns for _, _, o, _ in results], [label for _, label, _, _ in results],
-                          out_dir, SCENARIO)
+        files += plot_all([g.columns for *_, g in scored], [label for _, label, _, _ in scored], out_dir, SCENARIO)
     summary = {
         "scenario": SCENARIO,
         "description": scenario.description + ", flown over MAVLink",
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         "setpoint_rate_hz": SETPOINT_RATE_HZ,
         "rotor_limit_over_hover": None,
         "paper_table3": scenario.paper_ise,
-        "cases": [{"uncertainty": u, **o.metrics} for u, _, o, _ in results],
+        "cases": [{"uncertainty": u, **m} for u, _, m, _ in scored],
         "timing_s": {"wall": wall, "per_case": [t for *_, t in results]},
         "params_changed": {"SHP_ENABLE": 0},
         "flavor": args.flavor,
