@@ -8,7 +8,7 @@ Timed: from arming to the end of the 60 s stream (the emulator's start-up and th
 first load are reported apart). Prints one line per run, then the figures; with --json the
 last line is a JSON object with ``realtime_factor`` (the median over the runs).
 
-    python benchmarks/sitl.py [--runs 5] [--record] [--json]
+    python benchmarks/sitl.py [--runs 5] [--record] [--rates normal|onboard] [--json]
 """
 
 from __future__ import annotations
@@ -30,11 +30,11 @@ from groundstation.trajectory import from_scenario
 from sim import scenarios
 
 
-def one_run(record: bool) -> dict[str, float]:
+def one_run(record: bool, rates: str = "normal") -> dict[str, float]:
     scenario = scenarios.paper_test2()
     trajectory = from_scenario(scenario)
     t0 = time.perf_counter()
-    with Sitl(scenario) as sitl, tempfile.TemporaryDirectory() as tmp:
+    with Sitl(scenario, rates=rates) as sitl, tempfile.TemporaryDirectory() as tmp:
         client = sitl.client
         client.set_param("SHP_ENABLE", 0)
         recorder = Recorder(tmp) if record else None
@@ -59,12 +59,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--record", action="store_true", help="also record a tlog and CSV, as quadgcs fly does")
+    parser.add_argument("--rates", choices=["normal", "onboard"], default="normal",
+                        help="telemetry rates: PX4's ground-station link (default) or its API link")
     parser.add_argument("--json", action="store_true", help="end with a JSON line of the figures")
     args = parser.parse_args()
     one_run(False)  # warm-up: kernels loaded (or compiled) and cached
     runs = []
     for i in range(args.runs):
-        r = one_run(args.record)
+        r = one_run(args.record, args.rates)
         runs.append(r)
         print(f"run {i + 1}: 60 s of flight in {r['flight_s']:.3f} s = {r['realtime_factor']:.1f}x real time "
               f"({r['messages_received']} messages received, {r['setpoints_sent']} setpoints sent; "
@@ -78,6 +80,7 @@ def main() -> int:
         "messages_received": runs[-1]["messages_received"],
         "setpoints_sent": runs[-1]["setpoints_sent"],
         "recording": args.record,
+        "rates": args.rates,
         "runs": args.runs,
     }
     print(f"median {summary['realtime_factor']:.1f}x real time (range {min(factors):.1f}-{max(factors):.1f}x)")

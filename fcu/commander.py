@@ -6,8 +6,14 @@ Frames: world north-west-up, SI units; altitudes are heights above home unless n
 ``_amsl``. Time is the simulated time handed to :meth:`Commander.update`.
 
 Each call returns an :class:`Outcome`; refusals carry the reason a pilot should read.
-Events (armed, mode change, failsafe, ...) queue up in :attr:`Commander.events` for the
-edge to announce.
+Events (armed, mode change, failsafe, geofence breach, ...) queue up in
+:attr:`Commander.events` for the edge to announce.
+
+Geofence (``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, 0 = off, both off by default as in
+PX4): setpoints, reposition and takeoff targets outside it are refused; RTL climbs at most
+to the vertical limit; a vehicle that flies out anyway (a velocity or acceleration setpoint,
+wind) is switched to hold at the nearest point of the boundary, as PX4 does with
+``GF_ACTION`` = hold. Landing and RTL are left to finish.
 """
 
 from __future__ import annotations
@@ -18,6 +24,9 @@ import math
 
 from .modes import Mode
 from .params import ParamSet
+
+#: how far (m) a point may lie beyond a geofence limit and still count as inside (rounding)
+FENCE_TOLERANCE_M = 1e-6
 
 
 class Landed(enum.IntEnum):
@@ -69,10 +78,15 @@ class VehicleState:
 
 @dataclasses.dataclass
 class Setpoint:
-    """A position, velocity, yaw or yaw-rate target; None fields are not used.
+    """A position, velocity, acceleration, yaw or yaw-rate target; None fields are not used.
 
     Horizontal and vertical parts are independent: a setpoint may hold position in x, y
-    and fly a velocity in z, for instance.
+    and fly a velocity in z, for instance. In a part (x-y or z) with neither a position nor
+    a velocity, the acceleration is flown: in offboard it integrates into a velocity (from
+    the velocity of the target flown when such a stream begins, 0 after a position target;
+    limited to ``MPC_XY_CRUISE`` and ``MPC_Z_VEL_MAX_UP/DN``), which integrates into a
+    position on the leash as a velocity setpoint does. Elsewhere the acceleration is a
+    feed-forward.
     """
 
     position_m: tuple[float | None, float | None, float | None] = (None, None, None)
@@ -107,6 +121,9 @@ class Commander:
         self._offboard_times: list[float] = []
         self._stream_start = -math.inf
         self._rtl_phase = "climb"
+        self._acc_velocity: list[float] | None = None  # an acceleration-only stream's integrated velocity
+        self._acc_t: float | None = None
+        self._controller_failsafe = False
         self.home_changed = False
         #: ArduPilot's semantics where they differ from PX4's: GUIDED (our offboard) is
         #: entered at any time and flies the last target it was given (no loss failsafe); a
@@ -134,6 +151,7 @@ class Commander:
         if mode is self.mode:
             return
         self.mode = mode
+        self._acc_velocity = None
         if mode is Mode.HOLD or mode is Mode.POSITION:
             self._enter_hold()
         if mode is Mode.RTL:
@@ -150,6 +168,53 @@ class Commander:
         now = self._now()
         recent = sum(1 for t in self._offboard_times if now - t <= 1.0)
         return recent >= 2 or (recent >= 1 and now - self._stream_start < 0.5)
+
+    # -- geofence -----------------------------------------------------------------------
+    def fence_violation(self, position_m: tuple[float | None, float | None, float | None]) -> str | None:
+        """Why ``position_m`` lies outside the geofence (None: inside, or the fence is off).
+        A None coordinate is not checked."""
+        p = self.params
+        hx, hy, hz = self.home_m
+        x, y, z = position_m
+        hor, ver = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
+        if hor > 0 and x is not None and y is not None and math.hypot(x - hx, y - hy) > hor + FENCE_TOLERANCE_M:
+            return f"outside the geofence ({hor:g} m from home)"
+        if ver > 0 and z is not None and z - hz > ver + FENCE_TOLERANCE_M:
+            return f"above the geofence ({ver:g} m above home)"
+        return None
+
+    def _fence_point(self, position_m: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The point of the geofence nearest ``position_m`` (itself when inside)."""
+        p = self.params
+        hx, hy, hz = self.home_m
+        x, y, z = position_m
+        hor, ver = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
+        d = math.hypot(x - hx, y - hy)
+        if hor > 0 and d > hor:
+            x, y = hx + (x - hx) * hor / d, hy + (y - hy) * hor / d
+        if ver > 0 and z - hz > ver:
+            z = hz + ver
+        return (x, y, z)
+
+    def _geofence_breach(self, st: VehicleState) -> None:
+        """Flying out of the geofence: hold at the boundary and say so (PX4's GF_ACTION hold).
+        A landing or a return is left to finish; a hold inside the fence flies back by itself."""
+        if not self.armed or st.on_ground or self.mode in (Mode.LAND, Mode.RTL):
+            return
+        where = self.fence_violation(st.position_m)
+        if where is None:
+            return
+        if self.mode is Mode.HOLD and self.fence_violation(self._hold_point) is None:
+            return
+        self._set_mode(Mode.HOLD)
+        self._hold_point = self._fence_point(st.position_m)
+        self._say(4, f"geofence breached: {where}; holding at the boundary")
+
+    def controller_failsafe(self, active: bool) -> None:
+        """The controller's failsafe (invalid sensor samples) is ``active``: said once per entry."""
+        if active and not self._controller_failsafe:
+            self._say(2, "failsafe: invalid sensor samples, the controller descends and lands")
+        self._controller_failsafe = active
 
     # -- commands --------------------------------------------------------------------
     def arm(self, force: bool = False) -> Outcome:
@@ -215,6 +280,10 @@ class Commander:
         st = self._state
         if st is not None and not st.on_ground and self.armed:
             return Outcome.denied("takeoff refused: already flying")
+        here = self._here()
+        where = self.fence_violation((here[0], here[1], self.home_m[2] + altitude_m))
+        if where is not None:
+            return Outcome.denied(f"takeoff refused: {altitude_m:.1f} m is {where}")
         self._takeoff_alt_m = altitude_m
         if not self.armed:
             self._takeoff_pending = True  # QGroundControl sends takeoff, then arm
@@ -241,7 +310,11 @@ class Commander:
         if not self.armed or (self._state is not None and self._state.on_ground):
             return Outcome.rejected("reposition refused: not flying")
         here = self._hold_point if self.mode is Mode.HOLD else self._here()
-        self._hold_point = tuple(h if p is None else p for p, h in zip(position_m, here))  # type: ignore[assignment]
+        point = tuple(h if p is None else p for p, h in zip(position_m, here))
+        where = self.fence_violation(point)  # type: ignore[arg-type]
+        if where is not None:
+            return Outcome.denied(f"reposition refused: the target is {where}")
+        self._hold_point = point  # type: ignore[assignment]
         if yaw_rad is not None:
             self._hold_yaw = yaw_rad
         if self.mode is not Mode.HOLD:
@@ -258,6 +331,8 @@ class Commander:
         return Outcome.ok()
 
     def offboard_setpoint(self, setpoint: Setpoint) -> None:
+        if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):
+            self._acc_velocity = None  # a stream of acceleration-only setpoints integrates from its start
         self._offboard = setpoint
         now = self._now()
         if not self._offboard_times or now - self._offboard_times[-1] > 1.0:
@@ -294,7 +369,7 @@ class Commander:
                 self.armed = False
                 self._say(6, "disarmed: landed")
                 if not self.ardupilot:  # PX4 is back in hold; ArduCopter stays in LAND
-                    self.mode = Mode.HOLD
+                    self._set_mode(Mode.HOLD)
             elif (not self._has_flown and self.mode is not Mode.TAKEOFF and p["COM_DISARM_PRFLT"] > 0
                   and now - self._armed_at >= p["COM_DISARM_PRFLT"]):
                 self.armed = False
@@ -307,6 +382,7 @@ class Commander:
             if now - last > p["COM_OF_LOSS_T"]:
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
+        self._geofence_breach(st)
         self.target = self._target(st)
         return self.target
 
@@ -337,14 +413,47 @@ class Commander:
         if self.mode is Mode.RTL:
             return self._rtl(st)
         if self.mode is Mode.OFFBOARD and self._offboard is not None:
-            return self._offboard
+            return self._offboard_target(st)
         return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
+
+    def _offboard_target(self, st: VehicleState) -> Setpoint:
+        """The offboard setpoint, its acceleration-only parts integrated into a velocity."""
+        sp = self._offboard
+        assert sp is not None
+        horizontal, vertical = _acceleration_parts(sp)
+        if not (horizontal or vertical):
+            self._acc_velocity = None
+            return sp
+        p = self.params
+        if self._acc_velocity is None or self._acc_t is None:
+            # from the velocity of the target flown so far (0 after a position target): the
+            # reference's, not the vehicle's, so a hover's small transients do not become a drift
+            self._acc_velocity = [v if v is not None else 0.0 for v in self.target.velocity_m_s]
+            self._acc_t = st.t_s
+        dt = max(0.0, st.t_s - self._acc_t)
+        self._acc_t = st.t_s
+        v = self._acc_velocity
+        ax, ay, az = sp.acceleration_m_s2
+        if horizontal:
+            v[0] += ax * dt
+            v[1] += ay * dt
+            speed = math.hypot(v[0], v[1])
+            if speed > p["MPC_XY_CRUISE"]:
+                v[0] *= p["MPC_XY_CRUISE"] / speed
+                v[1] *= p["MPC_XY_CRUISE"] / speed
+        if vertical:
+            v[2] = min(max(v[2] + az * dt, -p["MPC_Z_VEL_MAX_DN"]), p["MPC_Z_VEL_MAX_UP"])
+        vx, vy, vz = sp.velocity_m_s
+        return dataclasses.replace(sp, velocity_m_s=(v[0] if horizontal else vx, v[1] if horizontal else vy,
+                                                     v[2] if vertical else vz))
 
     def _rtl(self, st: VehicleState) -> Setpoint:
         p = self.params
         hx, hy, hz = self.home_m
         x, y, z = st.position_m
         cruise_alt = max(z, hz + p["RTL_RETURN_ALT"])
+        if p["GF_MAX_VER_DIST"] > 0:  # PX4 returns below the vertical geofence
+            cruise_alt = min(cruise_alt, hz + p["GF_MAX_VER_DIST"])
         if self._rtl_phase == "climb":
             if z >= cruise_alt - 0.3 or math.hypot(x - hx, y - hy) < 1.0:
                 self._rtl_phase = "return"
@@ -361,3 +470,14 @@ class Commander:
         return Setpoint(position_m=(hx, hy, None), velocity_m_s=(None, None, -p["MPC_LAND_SPEED"]),
                         yaw_rad=self._yaw())
 
+
+
+def _acceleration_parts(sp: Setpoint) -> tuple[bool, bool]:
+    """Which parts (horizontal, vertical) of ``sp`` have neither a position nor a velocity."""
+    horizontal = sp.position_m[0] is None and sp.velocity_m_s[0] is None
+    vertical = sp.position_m[2] is None and sp.velocity_m_s[2] is None
+    return horizontal, vertical
+
+
+def _acceleration_only(sp: Setpoint) -> bool:
+    return any(_acceleration_parts(sp))

@@ -317,7 +317,10 @@ def tick(cp, cs, sample, ref, dt, w_out):
             sample[S.PZ] - home <= cp[P.LND_ALT_MAX]
             and math.sqrt(vx * vx + vy * vy + vz * vz) <= cp[P.LND_VEL_MAX]
         )
-        if still and ref_on_ground:
+        # low thrust: the last commanded collective is below LND_THR_FRAC of the weight (a
+        # vehicle hovering just above the ground is not landed however still it is)
+        low_thrust = cs[CS.U1] <= cp[P.LND_THR_FRAC] * cp[P.VEH_MASS] * cp[P.VEH_G]
+        if still and ref_on_ground and low_thrust:
             cs[CS.LAND_TIMER] += dt
             if cs[CS.LAND_TIMER] >= cp[P.LND_TIME]:
                 cs[CS.ON_GROUND] = 1.0

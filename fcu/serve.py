@@ -34,7 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="instance N: system id 1+N and API port 14540+N, as PX4 SITL does (default 0)")
     p.add_argument("--flavor", choices=[f.value for f in Flavor], default="px4",
                    help="mode numbers and parameter encoding of PX4 (default) or ArduPilot")
-    p.add_argument("--scenario", default=None, help=f"spawn as in a scenario ({', '.join(scenarios.SCENARIOS)})")
+    p.add_argument("--scenario", default=None,
+                   help=f"spawn as in a scenario ({', '.join(scenarios.SCENARIOS)}); reference shaping off "
+                   "(SHP_ENABLE 0) unless --params sets it")
     p.add_argument("--speed", type=float, default=1.0, metavar="K",
                    help="simulated seconds per wall-clock second (default 1: real time)")
     p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
@@ -68,7 +70,9 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     flavor = Flavor(args.flavor)
     home = _home(args.home)
     scenario = scenarios.get(args.scenario) if args.scenario else None
-    params = load_params_file(args.params) if args.params else DEFAULTS
+    # the paper's scenarios fly unshaped: SHP_ENABLE 0 with --scenario, unless --params sets it
+    base = DEFAULTS.replace(SHP_ENABLE=0) if scenario else DEFAULTS
+    params = load_params_file(args.params, base) if args.params else base
     vehicle = SimVehicle(scenario, params=params) if scenario else SimVehicle(params=params)
     links: list[tuple[Link, dict[str, float]]] = []
     extra = [parse_link(spec, system_id, 1) for spec in args.link]

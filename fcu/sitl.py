@@ -190,6 +190,7 @@ class SimVehicle:
             )
             self.ticks += n
             self.t_s = self.ticks * DT_S
+            self.commander.controller_failsafe(self.failsafe)
             u1 = self.cs[CS.U1_ACH]
             self.battery.update(u1 / (self.vehicle.mass_kg * self.vehicle.gravity_m_s2), self.armed, n * DT_S)
             n_total -= n

@@ -17,8 +17,8 @@ A kernel module that calls kernels of another module imports it with
 Numba's on-disk cache checks only the file of the function it caches, not the files of
 the kernels that function calls (and inlines); an edited mixer would leave a stale
 compiled controller behind. So the compiled kernels are cached in a folder named after a
-digest of all kernel modules: ``$QUADFCU_CACHE_DIR`` (or ``$NUMBA_CACHE_DIR``, or
-``~/.cache/quadfcu``) ``/kernels-<digest>``. Any change of a kernel module gives a fresh folder.
+digest of all kernel modules and of the modules they import from: ``$QUADFCU_CACHE_DIR`` (or ``$NUMBA_CACHE_DIR``, or
+``~/.cache/quadfcu``) ``/kernels-<digest>``. Any change of those gives a fresh folder.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import hashlib
 import importlib
 import importlib.util
 import os
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -46,16 +47,40 @@ def _identity(fn: F) -> F:
 _cache_ready = False
 
 
-def kernel_digest() -> str:
-    """A digest of every kernel module (and this file) of the packages that hold kernels."""
-    h = hashlib.sha256()
+_IMPORT = re.compile(rb"^\s*from\s+(\.|sim\.|fcu\.|\.\.)(\w+)\s+import", re.M)
+
+
+def _sources() -> dict[Path, bytes]:
+    """Every kernel module, every module they import from (their layouts and constants are
+    compiled in: ``fcu.params``' indices, ``sim.state``'s ...), and this file."""
     here = Path(__file__).resolve().parent
-    for package in (here, here.parent / "fcu"):
-        for path in sorted(package.glob("*.py")):
-            text = path.read_bytes()
-            if path.name == "jit.py" or b"jit_for(globals())" in text:
-                h.update(path.name.encode())
-                h.update(text)
+    files = {p.resolve(): p.read_bytes() for package in (here, here.parent / "fcu") for p in package.glob("*.py")}
+    wanted = [p for p, text in files.items() if p.name == "jit.py" or b"jit_for(globals())" in text]
+    seen: dict[Path, bytes] = {}
+    while wanted:
+        path = wanted.pop()
+        if path in seen:
+            continue
+        seen[path] = files[path]
+        for prefix, name in _IMPORT.findall(files[path]):
+            folder = {b"sim.": here, b"fcu.": here.parent / "fcu", b"..": path.parent.parent}.get(prefix, path.parent)
+            target = (folder / f"{name.decode()}.py").resolve()
+            if target in files:
+                wanted.append(target)
+    return seen
+
+
+def kernel_sources() -> list[str]:
+    """The files the kernel cache depends on, as ``package/file.py``."""
+    return sorted(f"{p.parent.name}/{p.name}" for p in _sources())
+
+
+def kernel_digest() -> str:
+    """A digest of :func:`kernel_sources`."""
+    h = hashlib.sha256()
+    for path, text in sorted(_sources().items()):
+        h.update(f"{path.parent.name}/{path.name}".encode())
+        h.update(text)
     return h.hexdigest()[:16]
 
 

@@ -65,11 +65,13 @@ class Gcs:
 class Rig:
     """A vehicle and its server in lock-step, with one ground station."""
 
-    def __init__(self, flavor: Flavor = Flavor.PX4, system_id: int = 1, vehicle: SimVehicle | None = None) -> None:
+    def __init__(self, flavor: Flavor = Flavor.PX4, system_id: int = 1, vehicle: SimVehicle | None = None,
+                 rates: dict[str, float] | None = None) -> None:
         self.gcs = Gcs()
         self.vehicle = vehicle or SimVehicle()
-        link = UdpOutLink("127.0.0.1", self.gcs.port, system_id, 1)
-        self.server = MavlinkServer(self.vehicle, [(link, RATES_ONBOARD)], flavor, system_id=system_id)
+        self.link = UdpOutLink("127.0.0.1", self.gcs.port, system_id, 1)
+        self.server = MavlinkServer(self.vehicle, [(self.link, RATES_ONBOARD if rates is None else rates)], flavor,
+                                    system_id=system_id)
         self.system_id = system_id
         self.step(0.05)
         self.gcs.pump()
@@ -90,6 +92,20 @@ class Rig:
         self.step(0.02)
         acks = [a for a in self.gcs.take("COMMAND_ACK") if a.command == command]
         return acks[-1] if acks else None
+
+    def command_int(self, command: int, frame: int, *params: float, x: int = 0x7FFFFFFF, y: int = 0x7FFFFFFF,
+                    z: float = math.nan):
+        """A COMMAND_INT (params 1-4; x, y in 1e-7 deg, INT32_MAX = keep; z); returns its ACK."""
+        p = list(params) + [0.0] * (4 - len(params))
+        self.gcs.mav.command_int_send(self.system_id, 1, frame, command, 0, 0, *p, x, y, z)
+        self.step(0.02)
+        acks = [a for a in self.gcs.take("COMMAND_ACK") if a.command == command]
+        return acks[-1] if acks else None
+
+    def send_raw(self, data: bytes) -> None:
+        """One datagram of raw bytes to the vehicle's link."""
+        self.gcs.pump()
+        self.gcs.sock.sendto(data, self.gcs.peer)
 
     def until(self, condition, timeout_s: float, dt: float = 0.05) -> bool:
         t_end = self.vehicle.t_s + timeout_s

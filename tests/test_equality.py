@@ -129,3 +129,13 @@ def test_batch_equals_single():
         np.testing.assert_allclose(batch.final_states[i], single.final_state, rtol=1e-9, atol=1e-9)
     # the cases really differ
     assert len({round(m["ise"]["x"], 9) for m in batch.metrics}) == len(cases)
+
+
+def test_the_kernel_cache_depends_on_what_the_kernels_compile_in():
+    from sim.jit import kernel_sources
+
+    sources = set(kernel_sources())
+    # the kernel modules, and the layouts and constants they import (compiled in as numbers)
+    assert {"fcu/controller.py", "fcu/mixer.py", "sim/dynamics.py", "fcu/params.py", "sim/state.py",
+            "sim/vehicle.py"} <= sources
+    assert not {"fcu/cli.py", "fcu/commander.py", "fcu/sitl.py"} & sources

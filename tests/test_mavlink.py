@@ -10,7 +10,7 @@ import pytest
 
 from fcu.params import SPECS
 
-from .mavclient import NAN, M, px4_mode, served
+from .mavclient import NAN, M, free_udp_port, px4_mode, served
 
 AUTO, LOITER, TAKEOFF, LAND, OFFBOARD = 4, 3, 2, 6, 6
 POS_ONLY = 0b1000_1111_1000  # use x, y, z and yaw (ignore velocity, acceleration, yaw rate)
@@ -343,3 +343,67 @@ def test_serve_refuses_bad_options_with_a_clear_message():
         assert proc.returncode == 2, (args, proc.stderr)
         assert needle in proc.stderr, (args, proc.stderr)
         assert "Traceback" not in proc.stderr
+
+
+def _build(*args: str):
+    """``quadfcu serve``'s server, built in this process from its command line (not run)."""
+    import argparse
+
+    from fcu import serve
+
+    parser = argparse.ArgumentParser()
+    serve.add_arguments(parser)
+    return serve.build(parser.parse_args(["--no-default-links", *args]))
+
+
+def test_serve_scenario_flies_unshaped_unless_params_set_shaping(tmp_path):
+    from fcu import shaping
+
+    port = f"udpout:127.0.0.1:{free_udp_port()}"
+    on = tmp_path / "shaping.params"
+    on.write_text("SHP_ENABLE 1\nMPC_XY_CRUISE 3\n")
+    for args, want in ((["--scenario", "paper-test2"], 0.0),
+                       (["--scenario", "paper-test2", "--params", str(on)], 1.0),
+                       ([], 1.0)):
+        server = _build("--link", port, *args)
+        try:
+            assert server.vehicle.params["SHP_ENABLE"] == want, args
+            assert server.vehicle.lim[shaping.LIM.SHAPING] == want  # what the shaper reads
+        finally:
+            server.close()
+
+
+def test_a_custom_home_is_where_the_vehicle_spawns():
+    from .lockstep import Gcs
+
+    gcs = Gcs()
+    server = _build("--link", f"udpout:127.0.0.1:{gcs.port}", "--home=-33.856800,151.215300,20.5")
+    try:
+        server.step(1.0)
+        pos = gcs.last("GLOBAL_POSITION_INT")
+        assert (pos.lat, pos.lon, pos.alt, pos.relative_alt) == (-338568000, 1512153000, 20500, 0)
+        gps = gcs.last("GPS_RAW_INT")
+        assert (gps.lat, gps.lon, gps.alt) == (-338568000, 1512153000, 20500)
+        server.step(1.1)
+        home = gcs.last("HOME_POSITION")
+        assert (home.latitude, home.longitude, home.altitude) == (-338568000, 1512153000, 20500)
+    finally:
+        server.close()
+        gcs.close()
+
+
+def test_serve_params_file_end_to_end(tmp_path):
+    path = tmp_path / "saved.params"
+    path.write_text("# a saved set\n1\t1\tMIS_TAKEOFF_ALT\t3.5\t9\nCF_ENABLE 0\n")
+    with served("--params", str(path)) as (gcs, _):
+        gcs.mav.param_request_read_send(1, 1, b"MIS_TAKEOFF_ALT", -1)
+        assert gcs.recv("PARAM_VALUE", 5, lambda m: m.param_id == "MIS_TAKEOFF_ALT").param_value == 3.5
+        gcs.mav.param_request_read_send(1, 1, b"CF_ENABLE", -1)
+        msg = gcs.recv("PARAM_VALUE", 5, lambda m: m.param_id == "CF_ENABLE")
+        assert struct.unpack("<i", struct.pack("<f", msg.param_value))[0] == 0
+        # MAVSDK and QGroundControl take off to MIS_TAKEOFF_ALT: the loaded value is flown
+        gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+        gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert _wait_mode(gcs, AUTO, LOITER, 20) is not None
+        pos = gcs.recv("GLOBAL_POSITION_INT", 5)
+        assert pos.relative_alt == pytest.approx(3500, abs=100)

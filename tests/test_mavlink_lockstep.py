@@ -201,17 +201,47 @@ def test_reposition_and_return_to_launch(rig):
 
 
 def test_two_instances_fly_without_cross_talk():
+    """Two vehicles fly at once, side by side in one process, each to its own point; a
+    command sent on one vehicle's link for the other system is ignored there."""
     a = Rig(system_id=1)
     b = Rig(system_id=2)
+    rigs = (a, b)
     try:
-        # a command to system 2 sent on system 1's link is ignored there
         ack = a.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2)
-        assert ack is None and not a.vehicle.commander.armed
-        b.take_off()
-        assert b.vehicle.position_m[2] == pytest.approx(2.5, abs=0.1)
-        a.step(1.0)
-        assert a.vehicle.position_m[2] == 0.0 and not a.vehicle.commander.armed
-        assert b.gcs.last("HEARTBEAT").get_srcSystem() == 2
+        assert ack is None and not a.vehicle.commander.armed and a.link.stats.dropped_foreign >= 1
+        # takeoff to 2 m (a) and 3.5 m (b) above home; then a goes 4 m north, b 3 m east
+        for rig, alt in ((a, 2.0), (b, 3.5)):
+            rig.gcs.mav.command_long_send(rig.system_id, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan,
+                                          math.nan, math.nan, 488.0 + alt)
+            rig.gcs.mav.command_long_send(rig.system_id, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+
+        def both(seconds):
+            for _ in range(int(round(seconds / 0.05))):
+                for rig in rigs:
+                    rig.step(0.05)
+
+        both(0.1)
+        assert a.vehicle.commander.armed and b.vehicle.commander.armed
+        both(6.0)
+        assert a.vehicle.position_m[2] == pytest.approx(2.0, abs=0.1)
+        assert b.vehicle.position_m[2] == pytest.approx(3.5, abs=0.1)
+        for rig, (dn, de) in ((a, (4.0, 0.0)), (b, (0.0, 3.0))):
+            here = rig.server.ctx.lla(rig.vehicle.position_m)
+            lat = int((here[0] + dn / 111_320.0) * 1e7)
+            lon = int((here[1] + de / (111_320.0 * math.cos(math.radians(here[0])))) * 1e7)
+            rig.gcs.mav.command_int_send(rig.system_id, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0,
+                                         0, math.nan, lat, lon, math.nan)
+        both(8.0)
+        for rig, (n, e, alt) in ((a, (4.0, 0.0, 2.0)), (b, (0.0, 3.0, 3.5))):
+            local = rig.gcs.last("LOCAL_POSITION_NED")
+            assert (local.x, local.y, -local.z) == pytest.approx((n, e, alt), abs=0.1)
+            acks = rig.gcs.take("COMMAND_ACK")
+            assert [k.command for k in acks] == [M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_COMPONENT_ARM_DISARM,
+                                                 M.MAV_CMD_DO_REPOSITION]
+            assert all(k.result == M.MAV_RESULT_ACCEPTED for k in acks)
+            rig.gcs.pump()
+            assert {m.get_srcSystem() for m in rig.gcs.inbox} == {rig.system_id}  # nothing from the other one
+            assert rig.link.stats.dropped_foreign == (1 if rig is a else 0)
     finally:
         a.close()
         b.close()
@@ -401,3 +431,453 @@ def test_global_int_setpoint_with_velocity_feed_forward(rig):
                                                 2_000_000_000, 0, 2.5, 0, 0, 0, 0, 0, 0, 0, 0)
     rig.step(0.05)
     assert "out of range" in "".join(gcs.texts())  # (a long text comes in 50-character chunks)
+
+
+# --- retries ----------------------------------------------------------------------------------------------------
+
+def _said(rig) -> str:
+    """Every STATUSTEXT since the last call, joined (long texts come in 50-character chunks)."""
+    return "".join(rig.gcs.texts())
+
+
+def _send_long(rig, command, *params, confirmation=0):
+    p = list(params) + [0.0] * (7 - len(params))
+    rig.gcs.mav.command_long_send(1, 1, command, confirmation, *p)
+    rig.step(0.02)
+    return [a for a in rig.gcs.take("COMMAND_ACK") if a.command == command]
+
+
+def test_a_retried_command_with_nan_parameters_is_acknowledged_again_but_carried_out_once(rig):
+    nan = math.nan
+    _said(rig)
+    first = _send_long(rig, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan, confirmation=0)
+    retry = _send_long(rig, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan, confirmation=1)
+    assert [a.result for a in first + retry] == [M.MAV_RESULT_ACCEPTED] * 2
+    assert _said(rig).count("takeoff to 2.5 m at arming") == 1  # NaN != NaN: compared as bytes
+    # a new command (confirmation 0 again), or one that differs, is carried out
+    _send_long(rig, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan, confirmation=0)
+    _send_long(rig, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, 488.0 + 3.0, confirmation=1)
+    said = _said(rig)
+    assert said.count("takeoff to 2.5 m at arming") == 1 and said.count("takeoff to 3.0 m at arming") == 1
+
+
+def test_an_identical_command_int_within_half_a_second_counts_as_a_retry(rig):
+    frame = M.MAV_FRAME_GLOBAL
+    _said(rig)
+    acks = [rig.command_int(M.MAV_CMD_NAV_TAKEOFF, frame, 0, 0, 0, math.nan) for _ in range(2)]
+    assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED] * 2
+    assert _said(rig).count("takeoff to 2.5 m at arming") == 1
+    from fcu.mavlink.server import COMMAND_INT_RETRY_WINDOW_S
+
+    rig.step(COMMAND_INT_RETRY_WINDOW_S + 0.05)  # later: a deliberate repeat, carried out
+    assert rig.command_int(M.MAV_CMD_NAV_TAKEOFF, frame, 0, 0, 0, math.nan).result == M.MAV_RESULT_ACCEPTED
+    assert rig.command_int(M.MAV_CMD_NAV_TAKEOFF, frame, 0, 0, 0, math.nan, z=488.0 + 3.0).result == 0
+    said = _said(rig)
+    assert said.count("takeoff to 2.5 m at arming") == 1 and said.count("takeoff to 3.0 m at arming") == 1
+
+
+# --- DO_REPOSITION ---------------------------------------------------------------------------------------------
+
+def test_reposition_yaw_is_in_radians_and_all_nan_pauses(rig):
+    rig.take_off()
+    ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.pi / 2)  # turn east in place
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    rig.step(4.0)
+    assert rig.vehicle.attitude_rad[2] == pytest.approx(-math.pi / 2, abs=math.radians(1))  # east: -90 deg in NWU
+    assert rig.gcs.last("GLOBAL_POSITION_INT").hdg == pytest.approx(9000, abs=100)
+    assert math.degrees(rig.gcs.last("ATTITUDE").yaw) == pytest.approx(90.0, abs=1.0)
+    x0, y0, _ = rig.vehicle.position_m
+    assert math.hypot(x0, y0) < 0.1  # turned on the spot
+    # fly 8 m north, then pause half way: every field NaN holds where the vehicle is
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    north = int((here[0] + 8.0 / 111_320.0) * 1e7)
+    assert rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan, x=north).result == 0
+    assert rig.until(lambda: rig.vehicle.position_m[0] > 3.0, 10)
+    ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    assert rig.vehicle.commander.mode is Mode.HOLD
+    rig.step(5.0)
+    x, _, z = rig.vehicle.position_m
+    assert 3.0 < x < 6.0 and abs(rig.vehicle.velocity_m_s[0]) < 0.05 and z == pytest.approx(2.5, abs=0.1)
+
+
+# --- bad packets are counted --------------------------------------------------------------------------------------
+
+def test_truncated_wrong_crc_and_unknown_packets_are_counted(rig):
+    import struct
+
+    from pymavlink.generator.mavcrc import x25crc
+
+    stats = rig.link.stats
+    packet = rig.gcs.mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(
+        rig.gcs.mav)
+    payload = b"\x01\x02\x03"
+    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 255, 190, 0xCDE, 0x0A)  # id 0x0A0CDE: unknown
+    unknown = header + payload + struct.pack("<H", x25crc(header[1:] + payload).crc)
+    corrupt = bytearray(packet)
+    corrupt[12] ^= 0xFF
+
+    def after(data: bytes):
+        before = (stats.bad, stats.unknown, stats.received)
+        rig.send_raw(data)
+        rig.step(0.02)
+        return stats.bad - before[0], stats.unknown - before[1], stats.received - before[2]
+
+    assert after(packet[:20]) == (1, 0, 0)  # truncated
+    assert after(bytes(corrupt)) == (1, 0, 0)  # wrong CRC
+    assert after(unknown) == (0, 1, 0)  # an id this dialect does not know
+    # a good packet and the start of another in one datagram: one received, one bad
+    good = rig.gcs.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0).pack(rig.gcs.mav)
+    assert after(good + packet[:15]) == (1, 0, 1)
+    assert not rig.vehicle.commander.armed  # nothing broken got through
+    assert after(packet) == (0, 0, 1) and rig.vehicle.commander.armed  # the parser is clean for the next one
+
+
+# --- geofence -------------------------------------------------------------------------------------------------
+
+def test_geofence_refuses_takeoff_and_reposition_targets_outside_it(rig):
+    rig.vehicle.set_param("GF_MAX_HOR_DIST", 5.0)
+    rig.vehicle.set_param("GF_MAX_VER_DIST", 4.0)
+    _said(rig)
+    ack = rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 6.0)
+    assert ack.result == M.MAV_RESULT_DENIED
+    assert "takeoff refused: 6.0 m is above the geofence (4 m above home)" in _said(rig)
+    rig.take_off()  # 2.5 m: inside
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    far = int((here[0] + 8.0 / 111_320.0) * 1e7)
+    ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan, x=far)
+    assert ack.result == M.MAV_RESULT_DENIED
+    assert "reposition refused: the target is outside the geofence (5 m from home)" in _said(rig)
+    ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, -1, 0, 0, math.nan, z=5.0)
+    assert ack.result == M.MAV_RESULT_DENIED and "above the geofence" in _said(rig)
+    near = int((here[0] + 3.0 / 111_320.0) * 1e7)
+    ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan, x=near)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    assert rig.until(lambda: abs(rig.vehicle.position_m[0] - 3.0) < 0.05, 10)
+
+
+@pytest.mark.parametrize("axis", ["horizontal", "vertical"])
+def test_flying_out_of_the_geofence_holds_at_the_boundary(rig, axis):
+    """Velocity setpoints are not refused by the fence (they have no position); flying out of it
+    switches to hold at the boundary, as PX4's GF_ACTION hold."""
+    rig.take_off()
+    gcs = rig.gcs
+    vel_only = 0b1100_1100_0111
+    if axis == "horizontal":
+        rig.vehicle.set_param("GF_MAX_HOR_DIST", 5.0)
+        velocity, limit, coord = (2.0, 0.0, 0.0), 5.0, 0
+    else:
+        rig.vehicle.set_param("GF_MAX_VER_DIST", 4.0)
+        velocity, limit, coord = (0.0, 0.0, -1.0), 4.0, 2  # NED: up is -z
+    _said(rig)
+    worst = [0.0]
+
+    def check():
+        worst[0] = max(worst[0], rig.vehicle.position_m[coord])
+
+    _offboard(rig, lambda: gcs.mav.set_position_target_local_ned_send(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, vel_only, 0, 0, 0, *velocity, 0, 0, 0, 0, 0), 8.0, check)
+    assert rig.vehicle.commander.mode is Mode.HOLD
+    assert "geofence breached" in _said(rig)
+    assert worst[0] < limit + 1.5  # the braking distance past the boundary (no breach prediction)
+    rig.step(4.0)
+    assert rig.vehicle.position_m[coord] == pytest.approx(limit, abs=0.01)
+    assert rig.vehicle.commander.armed
+
+
+def test_rtl_returns_below_the_vertical_geofence(rig):
+    rig.take_off()
+    rig.vehicle.set_param("GF_MAX_VER_DIST", 4.0)  # RTL_RETURN_ALT stays 60 m
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    north = int((here[0] + 4.0 / 111_320.0) * 1e7)
+    assert rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan, x=north).result == 0
+    assert rig.until(lambda: abs(rig.vehicle.position_m[0] - 4.0) < 0.05, 10)
+    assert rig.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == M.MAV_RESULT_ACCEPTED
+    top = [0.0]
+    assert rig.until(lambda: (top.__setitem__(0, max(top[0], rig.vehicle.position_m[2])),
+                              not rig.vehicle.commander.armed)[1], 60)
+    assert top[0] == pytest.approx(4.0, abs=0.15)
+    assert math.hypot(*rig.vehicle.position_m[:2]) < 0.1
+
+
+# --- setpoints ------------------------------------------------------------------------------------------------
+
+def test_acceleration_only_setpoints_are_flown(rig):
+    """Acceleration-only setpoints (PX4 accepts them) integrate into a velocity, from the
+    velocity of the target flown before (0 in a hold); the vertical part (acceleration 0)
+    holds the altitude."""
+    rig.take_off()
+    gcs = rig.gcs
+    acc_only = 0b1000_0011_1111  # use afx, afy, afz and yaw
+    accel = [1.0]
+
+    def send():
+        gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, acc_only, 0, 0, 0, 0, 0, 0,
+                                                   accel[0], 0, 0, 0, 0)
+
+    x0 = rig.vehicle.position_m[0]
+    _offboard(rig, send, 2.2)  # offboard after 0.2 s, then 2 s at 1 m/s^2 north
+    assert rig.vehicle.commander.mode is Mode.OFFBOARD
+    assert rig.vehicle.velocity_m_s[0] == pytest.approx(2.0, abs=0.4)
+    accel[0] = -1.0  # and 2 s of braking
+    _offboard(rig, send, 2.0)
+    accel[0] = 0.0
+    _offboard(rig, send, 2.0)
+    x, y, z = rig.vehicle.position_m
+    assert x - x0 == pytest.approx(3.9, abs=0.4)  # 1.95 s of 1 m/s^2 (offboard from 0.25 s), 2 s of braking
+    assert abs(rig.vehicle.velocity_m_s[0]) < 0.1 and abs(y) < 0.01 and z == pytest.approx(2.5, abs=0.01)
+
+
+def test_global_int_nan_check_follows_the_type_mask(rig):
+    rig.take_off()
+    gcs = rig.gcs
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    pos_only = 0b1101_1111_1000  # position (velocity, acceleration, yaw rate ignored), yaw
+    pos_vel = 0b1101_1100_0000
+
+    def send(mask, vx):
+        gcs.mav.set_position_target_global_int_send(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
+                                                    int((here[0] + 1.0 / 111_320.0) * 1e7), int(here[1] * 1e7),
+                                                    2.5, vx, 0, 0, 0, 0, 0, 0, 0)
+        rig.step(0.05)
+
+    _said(rig)
+    send(pos_vel, math.nan)  # NaN in a used field: refused
+    assert "NaN or infinite" in _said(rig) and rig.vehicle.commander._offboard is None
+    for _ in range(5):
+        send(pos_only, math.nan)  # NaN in an ignored field: fine
+    assert "NaN" not in _said(rig)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == 0
+    for _ in range(60):
+        send(pos_only, math.nan)
+    assert rig.vehicle.position_m[0] == pytest.approx(1.0, abs=0.05)
+
+
+def test_setpoints_in_an_unsupported_frame_or_with_infinity_are_refused(rig):
+    gcs = rig.gcs
+    _said(rig)
+    gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_GLOBAL, POS_YAW, 1, 0, -2, 0, 0, 0, 0, 0, 0, 0, 0)
+    rig.step(0.05)
+    assert "setpoint refused: frame 0 is not supported" in _said(rig)
+    gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW, math.inf, 0, -2, 0, 0, 0,
+                                               0, 0, 0, 0, 0)
+    rig.step(0.05)
+    assert "setpoint refused: NaN or infinite value in a used field" in _said(rig)
+    gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, VEL_YAW, 0, 0, 0, -math.inf, 0, 0,
+                                               0, 0, 0, 0, 0)
+    rig.step(0.05)
+    assert "infinite" in _said(rig)
+    assert rig.vehicle.commander._offboard is None  # none of them reached the commander
+
+
+# --- refusals and events say why -------------------------------------------------------------------------------
+
+def test_set_message_interval_denied_says_why(rig):
+    _said(rig)
+    for args, needle in (((M.MAVLINK_MSG_ID_HEARTBEAT, 100_000), "HEARTBEAT is always sent at 1 Hz"),
+                         ((M.MAVLINK_MSG_ID_ATTITUDE, -5), "-5 us"),
+                         ((M.MAVLINK_MSG_ID_ATTITUDE, math.nan), "nan us is not finite")):
+        ack = rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, *args)
+        assert ack.result == M.MAV_RESULT_DENIED, args
+        said = _said(rig)
+        assert "message interval refused" in said and needle in said, (args, said)
+    assert rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100_000).result == M.MAV_RESULT_UNSUPPORTED
+
+
+def test_controller_failsafe_is_critical_in_the_heartbeat_and_said_once(rig):
+    from fcu.controller import CS
+
+    rig.take_off()
+    assert rig.gcs.last("HEARTBEAT").system_status == M.MAV_STATE_ACTIVE
+    _said(rig)
+    rig.vehicle.cs[CS.FAILSAFE] = 1.0  # as the controller latches it after FS_HOLD_T of invalid samples
+    rig.step(1.5)
+    hb = rig.gcs.last("HEARTBEAT")
+    assert hb.system_status == M.MAV_STATE_CRITICAL
+    assert not rig.gcs.last("SYS_STATUS").onboard_control_sensors_health & M.MAV_SYS_STATUS_AHRS
+    rig.step(1.0)
+    assert _said(rig).count("failsafe: invalid sensor samples") == 1
+
+
+def test_auto_disarm_after_landing_announces_the_switch_to_hold(rig):
+    rig.take_off()
+    rig.command(M.MAV_CMD_NAV_LAND)
+    rig.gcs.texts()
+    assert rig.until(lambda: not rig.vehicle.commander.armed, 30)
+    rig.step(0.1)
+    texts = rig.gcs.texts()
+    assert "disarmed: landed" in texts and "mode: hold" in texts
+    assert texts.index("mode: hold") > texts.index("disarmed: landed")
+    assert px4_mode_of(rig.gcs.last("HEARTBEAT")) == (4, 3)  # AUTO.LOITER
+
+
+def px4_mode_of(hb) -> tuple[int, int]:
+    return (hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF
+
+
+def test_the_land_detector_needs_low_thrust(rig):
+    """Hovering still 3 cm above the ground is not landed: the commanded thrust is the weight."""
+    from fcu.controller import CS
+
+    rig.take_off()
+    gcs = rig.gcs
+    v = rig.vehicle
+
+    def send():
+        gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW, 0, 0, -0.03, 0, 0, 0,
+                                                   0, 0, 0, 0, 0)
+
+    _offboard(rig, send, 6.0)  # down to 3 cm, shaped
+    v.set_param("SHP_ENABLE", 0)  # then the setpoint as the reference: at rest, not descending
+    for _ in range(60):
+        send()
+        rig.step(0.05)
+    assert v.position_m[2] == pytest.approx(0.03, abs=0.01) and math.hypot(*v.velocity_m_s) < 0.05
+    assert not v.on_ground and v.commander.armed
+    assert rig.gcs.last("EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_IN_AIR
+    assert v.cs[CS.U1] > v.params["LND_THR_FRAC"] * v.params["VEH_MASS"] * v.params["VEH_G"]
+    # and a landing is still detected (ground contact, low thrust, low speed)
+    assert rig.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
+    assert rig.until(lambda: v.on_ground, 5)
+    assert rig.until(lambda: not v.commander.armed, 5)
+
+
+# --- arming --------------------------------------------------------------------------------------------------
+
+def test_force_disarm_in_the_air_then_arming_refused_while_not_landed(rig):
+    from fcu.mavlink.server import FORCE_MAGIC
+
+    rig.take_off()
+    _said(rig)
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_DENIED
+    assert "disarming refused: not landed" in _said(rig)
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_MAGIC).result == M.MAV_RESULT_ACCEPTED
+    assert not rig.vehicle.commander.armed and "disarmed (forced)" in _said(rig)
+    assert not rig.gcs.last("HEARTBEAT").base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    rig.step(0.2)
+    assert rig.vehicle.velocity_m_s[2] < -1.0  # motors cut: it falls
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_DENIED
+    assert "arming refused: not landed" in _said(rig)
+
+
+def test_px4_prearm_refusals_say_why():
+    from fcu.mavlink.server import FORCE_MAGIC
+
+    rig = Rig()
+    try:
+        # RTL selected on the ground
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 5).result == 0
+        _said(rig)
+        assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_DENIED
+        assert "arming refused in rtl mode" in _said(rig)
+        # LAND: cut the motors while landing, then try to arm on the ground
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3).result == 0
+        rig.take_off()
+        rig.command(M.MAV_CMD_NAV_LAND)
+        rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_MAGIC)
+        rig.step(2.0)
+        assert rig.vehicle.on_ground and rig.vehicle.commander.mode is Mode.LAND
+        _said(rig)
+        assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_DENIED
+        assert "arming refused in land mode" in _said(rig)
+        # offboard entered with a stream that then stopped
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3).result == 0
+        for _ in range(5):
+            rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW,
+                                                           0, 0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
+            rig.step(0.05)
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == 0
+        rig.step(1.5)
+        _said(rig)
+        assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_DENIED
+        assert "arming refused: no offboard setpoints" in _said(rig)
+        assert not rig.vehicle.commander.armed
+    finally:
+        rig.close()
+
+
+def test_takeoff_when_flying_and_reposition_when_not_are_refused(rig):
+    _said(rig)
+    ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan, z=500.0)
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "reposition refused: not flying" in _said(rig)
+    rig.take_off()
+    ack = rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    assert ack.result == M.MAV_RESULT_DENIED
+    assert "takeoff refused: already flying" in _said(rig)
+
+
+# --- requests ------------------------------------------------------------------------------------------------
+
+def test_requests_not_served_are_unsupported_and_home_comes_after_the_ack(rig):
+    for msg_id in (397, 435):  # COMPONENT_METADATA, AVAILABLE_MODES
+        assert rig.command(M.MAV_CMD_REQUEST_MESSAGE, msg_id).result == M.MAV_RESULT_UNSUPPORTED
+    rig.step(0.05)
+    rig.gcs.pump()
+    rig.gcs.inbox.clear()
+    rig.gcs.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_HOME_POSITION,
+                                  0, 0, 0, 0, 0, 0)
+    rig.step(0.02)
+    rig.gcs.pump()
+    kinds = [m.get_type() for m in rig.gcs.inbox]
+    ack = next(m for m in rig.gcs.inbox if m.get_type() == "COMMAND_ACK")
+    assert ack.command == M.MAV_CMD_REQUEST_MESSAGE and ack.result == M.MAV_RESULT_ACCEPTED
+    assert "HOME_POSITION" in kinds[kinds.index("COMMAND_ACK"):]
+    home = next(m for m in rig.gcs.inbox if m.get_type() == "HOME_POSITION")
+    assert home.latitude == 473977420 and home.altitude == 488000
+
+
+@pytest.mark.parametrize("flavor", [Flavor.PX4, Flavor.ARDUPILOT])
+def test_autopilot_capabilities(flavor):
+    rig = Rig(flavor)
+    try:
+        ack = rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        ver = rig.gcs.last("AUTOPILOT_VERSION")
+        assert ver is not None
+        caps = ver.capabilities
+        for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+                    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT):
+            assert caps & bit, bit
+        bytewise = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        c_cast = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        assert (bool(caps & bytewise), bool(caps & c_cast)) == ((True, False) if flavor is Flavor.PX4
+                                                                 else (False, True))
+        sw = ver.flight_sw_version
+        assert sw & 0xFF == M.FIRMWARE_VERSION_TYPE_DEV and (sw >> 24, (sw >> 16) & 0xFF) == (1, 15)
+    finally:
+        rig.close()
+
+
+def test_mission_request_list_is_answered_for_every_mission_type(rig):
+    for mission_type in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY):
+        rig.gcs.mav.mission_request_list_send(1, 1, mission_type)
+        rig.step(0.02)
+        (count,) = rig.gcs.take("MISSION_COUNT")
+        assert count.count == 0 and count.mission_type == mission_type
+        assert (count.target_system, count.target_component) == (255, 190)
+
+
+# --- stream rates ----------------------------------------------------------------------------------------------
+
+def test_default_stream_rates_are_px4s_and_no_stream_goes_past_100_hz():
+    from fcu.mavlink.telemetry import RATES_NORMAL
+
+    def count(rig, kind, seconds=2.0):
+        rig.gcs.take(kind)
+        rig.step(seconds)
+        return len(rig.gcs.take(kind)) / seconds
+
+    onboard, normal = Rig(), Rig(rates=RATES_NORMAL)
+    try:
+        assert count(onboard, "ATTITUDE") == pytest.approx(100, abs=1)
+        assert count(onboard, "GPS_RAW_INT") == pytest.approx(100, abs=1)  # PX4's "unlimited"
+        assert count(onboard, "HIGHRES_IMU") == pytest.approx(50, abs=1)
+        assert count(normal, "ATTITUDE") == pytest.approx(15, abs=1)
+        assert count(normal, "GPS_RAW_INT") == pytest.approx(5, abs=1)
+        ack = normal.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 1000)  # 1 kHz asked
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert count(normal, "VFR_HUD") == pytest.approx(100, abs=1)
+    finally:
+        onboard.close()
+        normal.close()

@@ -320,8 +320,9 @@ def test_px4_parameters(tmp_path):
 
 
 def test_px4_parameters_with_mavproxy_default_modules(tmp_path):
-    """MAVProxy's default module list: `param` first tries MAVLink FTP (@PARAM/param.pck), which the emulator
-    does not answer; MAVProxy falls back to PARAM_REQUEST_LIST after its FTP timeout (about 12 s)."""
+    """MAVProxy's default module list: `param` first tries MAVLink FTP (@PARAM/param.pck); the emulator serves
+    no files and answers every FTP request at once with a NAK (UnknownCommand), so MAVProxy falls back to
+    PARAM_REQUEST_LIST without waiting for its FTP timeout (about 12 s)."""
     defaults = ("log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,rc,auxopt,misc,cmdlong,"
                 "battery,output,layout")  # MAVProxy 1.8.75's, less terrain and adsb (numpy / Pillow)
     with mavproxy_session(tmp_path, speed=5.0, modules=defaults) as (mp, _obs):

@@ -30,7 +30,7 @@ MAX_DATAGRAM = 65535
 class LinkStats:
     received: int = 0
     sent: int = 0
-    bad: int = 0  # malformed, bad CRC, bad or missing signature
+    bad: int = 0  # malformed, truncated (a datagram ending inside a packet), bad CRC, bad or missing signature
     unknown: int = 0  # well-formed but an id this dialect does not know
     dropped_foreign: int = 0  # for another system
 
@@ -105,6 +105,10 @@ class Link:
                 else:
                     self.stats.received += 1
                     out.append(msg)
+            if self.datagrams and len(self.codec.buf) > self.codec.buf_index:
+                # the datagram ended inside a packet (truncated): what is left can never complete
+                self.stats.bad += 1
+                self._reset_parser()
         return out
 
     def _reset_parser(self) -> None:

@@ -31,6 +31,11 @@ from .links import Link
 M = mavlink
 FORCE_MAGIC = 21196
 STATUSTEXT_CHUNK = 50
+#: a COMMAND_LONG retry (confirmation > 0, the same bytes) within this long is acknowledged again, not redone
+RETRY_WINDOW_S = 3.0
+#: COMMAND_INT has no confirmation field: the same bytes from the same source within this long count
+#: as a retry (PX4 does not deduplicate COMMAND_INT; kept short so a deliberate repeat is carried out)
+COMMAND_INT_RETRY_WINDOW_S = 0.5
 
 _RESULT = {
     None: M.MAV_RESULT_ACCEPTED,
@@ -48,12 +53,17 @@ _IGN_YAW, _IGN_YAW_RATE = 1024, 2048
 
 
 class LinkStreams:
-    """The stream table of one link: message name -> interval (s of simulated time)."""
+    """The stream table of one link: message name -> interval (s of simulated time, at
+    least :data:`telemetry.STREAM_TICK_S`: no stream is faster than 100 Hz)."""
 
     def __init__(self, link: Link, rates_hz: dict[str, float]) -> None:
         self.link = link
         self.default_hz = dict(rates_hz)
-        self.interval_s: dict[str, float] = {k: 1.0 / v for k, v in rates_hz.items() if v > 0}
+        self.interval_s: dict[str, float] = {}
+        for name, hz in rates_hz.items():
+            interval = telemetry.interval_s(hz)
+            if interval is not None:
+                self.interval_s[name] = interval
         self.next_s: dict[str, float] = {}
 
     def set_interval(self, name: str, interval_s: float | None) -> None:
@@ -64,8 +74,7 @@ class LinkStreams:
         self.next_s.pop(name, None)
 
     def default(self, name: str) -> None:
-        hz = self.default_hz.get(name, 0.0)
-        self.set_interval(name, 1.0 / hz if hz > 0 else None)
+        self.set_interval(name, telemetry.interval_s(self.default_hz.get(name, 0.0)))
 
 
 class MavlinkServer:
@@ -92,7 +101,8 @@ class MavlinkServer:
         self._next_heartbeat_s = 0.0
         self._last_heartbeat_wall = 0.0
         self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
-        self._recent_commands: dict[tuple[int, int, int], tuple[tuple[float, ...], int, float]] = {}
+        # (source system, source component, command, COMMAND_INT?) -> (packed fields, result, simulated time)
+        self._recent_commands: dict[tuple[int, int, int, bool], tuple[bytes, int, float]] = {}
         self._statustext_id = 0
         self._after_ack: list[mavlink.MAVLink_message] = []
         self._stopping = False
@@ -345,24 +355,36 @@ class MavlinkServer:
 
     def _command_long(self, link: Link, msg) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._command(link, msg, int(msg.command), params, int(msg.confirmation), frame=None)
+        # compared as packed bytes: a NaN parameter (NaN != NaN) is the same parameter again
+        packed = struct.pack("<7f", *params)
+        confirmation = int(msg.confirmation)
+        self._command(link, msg, int(msg.command), params, frame=None, packed=packed,
+                      retry_window_s=RETRY_WINDOW_S if confirmation > 0 else None)
 
     def _command_int(self, link: Link, msg) -> None:
         x = math.nan if msg.x == 0x7FFFFFFF else msg.x / 1e7
         y = math.nan if msg.y == 0x7FFFFFFF else msg.y / 1e7
         params = (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z)
-        self._command(link, msg, int(msg.command), params, 0, frame=int(msg.frame))
+        packed = struct.pack("<4fiifBBB", msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z,
+                             msg.frame, msg.current, msg.autocontinue)
+        self._command(link, msg, int(msg.command), params, frame=int(msg.frame), packed=packed,
+                      retry_window_s=COMMAND_INT_RETRY_WINDOW_S)
 
-    def _command(self, link: Link, msg, command: int, params, confirmation: int, frame) -> None:
-        key = (msg.get_srcSystem(), msg.get_srcComponent(), command)
+    def _command(self, link: Link, msg, command: int, params, frame, packed: bytes,
+                 retry_window_s: float | None) -> None:
+        """Carry out a command and acknowledge it; a retry (the same bytes from the same source
+        within ``retry_window_s`` of simulated time; None: this one cannot be a retry) is
+        acknowledged again with the first result but not carried out again."""
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), command, frame is not None)
         now = self.vehicle.t_s
         recent = self._recent_commands.get(key)
-        if confirmation > 0 and recent is not None and recent[0] == tuple(params) and now - recent[2] < 3.0:
+        if (retry_window_s is not None and recent is not None and recent[0] == packed
+                and now - recent[2] < retry_window_s):
             self._ack(link, msg, command, recent[1])  # a retry: acknowledged again, carried out once
             return
         self._after_ack = []
         result = self._execute(link, command, params, frame)
-        self._recent_commands[key] = (tuple(params), result, now)
+        self._recent_commands[key] = (packed, result, now)
         self._ack(link, msg, command, result)
         for reply in self._after_ack:  # what a command asked for follows its ACK
             link.send(reply)
@@ -435,9 +457,11 @@ class MavlinkServer:
                                                 msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _reposition(self, p, frame) -> Outcome:
+        """DO_REPOSITION: param4 yaw (rad, NED heading, as PX4 reads it and MAVSDK's
+        goto_location sends it), param5-7 the point; NaN keeps the current value, all NaN pauses."""
         cmd = self.vehicle.commander
-        yaw_deg, lat, lon, alt = p[3], p[4], p[5], p[6]
-        if not any(math.isfinite(v) for v in (yaw_deg, lat, lon, alt)):
+        yaw_ned, lat, lon, alt = p[3], p[4], p[5], p[6]
+        if not any(math.isfinite(v) for v in (yaw_ned, lat, lon, alt)):
             return cmd.pause()
         here = self.vehicle.position_m
         here_lla = self.ctx.lla(here)
@@ -451,24 +475,27 @@ class MavlinkServer:
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             return Outcome.denied("reposition refused: latitude or longitude out of range")
         x, y, z = self.ctx.nwu_from_lla(lat, lon, alt)
-        yaw = frames.yaw_flu_from_ned(math.radians(yaw_deg)) if math.isfinite(yaw_deg) else None
+        yaw = frames.yaw_flu_from_ned(yaw_ned) if math.isfinite(yaw_ned) else None
         return cmd.reposition((x, y, z), yaw)
 
     def _message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
         name = telemetry.BUILDER_IDS.get(int(msg_id)) if math.isfinite(msg_id) else None
-        if name is None or name == "HEARTBEAT":
-            return M.MAV_RESULT_UNSUPPORTED if name is None else M.MAV_RESULT_DENIED
+        if name is None:
+            return M.MAV_RESULT_UNSUPPORTED
+        if name == "HEARTBEAT":
+            return self._outcome(link, Outcome.denied("message interval refused: HEARTBEAT is always sent at 1 Hz"))
         streams = next(s for s in self.streams if s.link is link)
         if not math.isfinite(interval_us):
-            return M.MAV_RESULT_DENIED
+            return self._outcome(link, Outcome.denied(f"message interval refused: {interval_us!r} us is not finite"))
         if interval_us == -1:
             streams.set_interval(name, None)
         elif interval_us == 0:
             streams.default(name)
         elif interval_us > 0:
-            streams.set_interval(name, max(interval_us * 1e-6, DT_S))
+            streams.set_interval(name, max(interval_us * 1e-6, telemetry.STREAM_TICK_S))
         else:
-            return M.MAV_RESULT_DENIED
+            return self._outcome(link, Outcome.denied(
+                f"message interval refused: {interval_us:g} us (give > 0, 0 for the default or -1 for off)"))
         return M.MAV_RESULT_ACCEPTED
 
     def _request_message(self, link: Link, msg_id: float) -> int:
@@ -494,7 +521,7 @@ class MavlinkServer:
         streams = next(s for s in self.streams if s.link is link)
         rate = float(msg.req_message_rate)
         for name in names:
-            streams.set_interval(name, 1.0 / rate if msg.start_stop and rate > 0 else None)
+            streams.set_interval(name, telemetry.interval_s(rate) if msg.start_stop else None)
 
     # -- setpoints --------------------------------------------------------------------------
     def _setpoint_local(self, link: Link, msg) -> None:
@@ -555,14 +582,16 @@ class MavlinkServer:
             yaw_rad=frames.yaw_flu_from_ned(msg.yaw) if use_yaw else None,
             yaw_rate_rad_s=frames.yaw_flu_from_ned(msg.yaw_rate) if use_rate and not use_yaw else None,
         )
-        if not (use_xy or use_vxy) or not (use_z or use_vz):
-            # PX4 needs both a horizontal and a vertical part; hold what is missing
+        if not use_a and (not (use_xy or use_vxy) or not (use_z or use_vz)):
+            # a part (horizontal, vertical) with no position, velocity or acceleration: hold it
             hx, hy, hz = v.position_m
             sp.position_m = (
                 sp.position_m[0] if use_xy else (None if use_vxy else hx),
                 sp.position_m[1] if use_xy else (None if use_vxy else hy),
                 sp.position_m[2] if use_z else (None if use_vz else hz),
             )
+        # (with the acceleration used, a part without position and velocity flies the acceleration:
+        # the commander integrates it into a velocity, see fcu.commander.Setpoint)
         if sp.yaw_rad is None and sp.yaw_rate_rad_s is None:
             sp.yaw_rad = v.commander.target.yaw_rad if v.commander.target.yaw_rad is not None else heading
         self._geofence_or(link, sp)
@@ -576,8 +605,20 @@ class MavlinkServer:
         if not use_pos:
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: global setpoints need a position", link)
             return
-        values = [msg.alt, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz, msg.yaw, msg.yaw_rate]
-        if not all(math.isfinite(v) for v in values):
+        use_vel = not mask & (_IGN_VX | _IGN_VY | _IGN_VZ)
+        use_acc = not mask & (_IGN_AX | _IGN_AY | _IGN_AZ)
+        use_yaw = not mask & _IGN_YAW
+        use_rate = not mask & _IGN_YAW_RATE
+        used = [msg.alt]  # (latitude and longitude are integers)
+        if use_vel:
+            used += [msg.vx, msg.vy, msg.vz]
+        if use_acc:
+            used += [msg.afx, msg.afy, msg.afz]
+        if use_yaw:
+            used.append(msg.yaw)
+        if use_rate:
+            used.append(msg.yaw_rate)
+        if not all(math.isfinite(v) for v in used):
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
             return
         alt = msg.alt
@@ -587,10 +628,6 @@ class MavlinkServer:
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: latitude or longitude out of range", link)
             return
         pos = self.ctx.nwu_from_lla(msg.lat_int / 1e7, msg.lon_int / 1e7, alt)
-        use_vel = not mask & (_IGN_VX | _IGN_VY | _IGN_VZ)
-        use_acc = not mask & (_IGN_AX | _IGN_AY | _IGN_AZ)
-        use_yaw = not mask & _IGN_YAW
-        use_rate = not mask & _IGN_YAW_RATE
         # velocities and accelerations of the global setpoint are NED (m/s, m/s^2): the feed-forward
         vel = frames.nwu_from_ned(msg.vx, msg.vy, msg.vz) if use_vel else (None, None, None)
         sp = Setpoint(
@@ -604,15 +641,10 @@ class MavlinkServer:
         self._geofence_or(link, sp)
 
     def _geofence_or(self, link: Link, sp: Setpoint) -> None:
-        p = self.vehicle.params
-        home = self.vehicle.commander.home_m
-        x, y, z = sp.position_m
-        hor, ver = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
-        if hor > 0 and x is not None and y is not None and math.hypot(x - home[0], y - home[1]) > hor:
-            self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: outside the geofence ({hor:g} m)", link)
-            return
-        if ver > 0 and z is not None and z - home[2] > ver:
-            self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: above the geofence ({ver:g} m)", link)
+        """Hand ``sp`` to the commander unless its position lies outside the geofence."""
+        where = self.vehicle.commander.fence_violation(sp.position_m)
+        if where is not None:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: {where}", link)
             return
         self.vehicle.commander.offboard_setpoint(sp)
 

@@ -292,16 +292,30 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message]] = {
 #: message id -> name of every message a builder makes
 BUILDER_IDS = {getattr(M, f"MAVLINK_MSG_ID_{name}"): name for name in BUILDERS}
 
-#: PX4's stream rates (Hz) for a ground-station link ("normal") and an API link ("onboard")
+#: the shortest stream interval (s of simulated time): no stream goes faster than 100 Hz
+STREAM_TICK_S = 0.01
+#: PX4's "unlimited" rate (a message for every new sample): here every STREAM_TICK_S
+UNLIMITED = math.inf
+
+#: PX4's default stream rates (Hz; src/modules/mavlink/mavlink_main.cpp, configure_streams_to_default,
+#: v1.15 to v1.16) for a ground-station link (MAVLINK_MODE_NORMAL) and an API link (MAVLINK_MODE_ONBOARD).
+#: One departure: PX4 does not stream HIGHRES_IMU and SYSTEM_TIME on a normal link; here they go at 1 Hz.
 RATES_NORMAL = {
-    "ATTITUDE": 20.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 1.0, "GLOBAL_POSITION_INT": 5.0,
-    "GPS_RAW_INT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
+    "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 1.0, "GLOBAL_POSITION_INT": 5.0,
+    "GPS_RAW_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0,
 }
 RATES_ONBOARD = {
-    "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
-    "GPS_RAW_INT": 5.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
+    "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
+    "GPS_RAW_INT": UNLIMITED, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0,
 }
+
+
+def interval_s(rate_hz: float) -> float | None:
+    """A stream's interval (s) at ``rate_hz`` (None: off), never shorter than STREAM_TICK_S."""
+    if not rate_hz > 0:
+        return None
+    return max(1.0 / rate_hz, STREAM_TICK_S)
