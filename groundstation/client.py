@@ -301,7 +301,7 @@ def _normalise(url: str) -> str:
     assert m is not None
     scheme, rest = m.group(1), m.group(2)
     if scheme == "serial":
-        return rest
+        return "serial:" + rest
     host, _, port = rest.rpartition(":")
     if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise ConnectError(f"connection URL {url!r}: expected {scheme}:HOST:PORT with PORT a number 0-65535")
@@ -347,14 +347,19 @@ class Client:
         self.url = url
         self.clock: Clock = clock or WallClock()
         device = _normalise(url)
-        if device.startswith("udpin:"):
+        if device.startswith("serial:"):
+            device, _, rate = device[7:].rpartition(":")
+            if not device or not rate.isdigit() or int(rate) <= 0:
+                device, rate = device or rate, str(baud)
+            baud = int(rate)
+        elif device.startswith("udpin:"):
             host, _, port = device[6:].rpartition(":")
             _probe_udp_port(host, int(port), url)
         try:
             self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=system_id,
                                                    source_component=component_id, dialect="common",
                                                    autoreconnect=False)
-        except (OSError, ValueError) as exc:
+        except Exception as exc:  # pyserial's SerialException, OSError, ValueError
             raise ConnectError(f"{url}: cannot open: {exc}") from None
         self.mav = self.conn.mav
         self.target_system = target_system or 0  # 0 until a heartbeat says
@@ -374,11 +379,13 @@ class Client:
         self._vehicle_time: tuple[float, float] | None = None  # (vehicle time_boot s, clock s) of the last stamp
         self._link_ok = False
         self._link_listeners: list[Callable[[bool], None]] = []
+        self._text_chunk: tuple[int, int] | None = None  # (id, chunk_seq) of the last STATUSTEXT chunk
         self._send_lock = threading.RLock()
         self._state = threading.Condition()
         self._recorders: list[Any] = []
         self._closed = False
         self._thread: threading.Thread | None = None
+        frames.wrap_pi(0.0)  # a compiled kernel: loaded now, not in the middle of a setpoint stream
         if not self.clock.lockstep:
             self._thread = threading.Thread(target=self._service_loop, name=f"mavlink {url}", daemon=True)
             self._thread.start()
@@ -504,7 +511,16 @@ class Client:
         self.telemetry.target = Position(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz)
 
     def _on_statustext(self, m: Any) -> None:
-        self.telemetry.status_texts.append((self.clock.now(), m.severity, m.text))
+        # MAVLink 2 splits a text longer than 50 characters into chunks with one id and a
+        # chunk_seq: put them back together as one text
+        chunk_id, seq = int(getattr(m, "id", 0) or 0), int(getattr(m, "chunk_seq", 0) or 0)
+        texts = self.telemetry.status_texts
+        if chunk_id and seq > 0 and texts and self._text_chunk == (chunk_id, seq - 1):
+            t, severity, text = texts[-1]
+            texts[-1] = (t, severity, text + m.text)
+        else:
+            texts.append((self.clock.now(), m.severity, m.text))
+        self._text_chunk = (chunk_id, seq) if chunk_id else None
 
     def _on_command_ack(self, m: Any) -> None:
         self._acks.append(m)
@@ -628,7 +644,7 @@ class Client:
         while self._rate_window and now - self._rate_window[0][0] > window_s:
             self._rate_window.popleft()
         out: dict[str, float] = {}
-        for _, kind in self._rate_window:
+        for _, kind in list(self._rate_window):  # a copy: the service thread appends meanwhile
             out[kind] = out.get(kind, 0.0) + 1.0 / window_s
         return out
 
@@ -912,6 +928,11 @@ class Client:
                     raise ParamError(f"parameter {name}: {value:g} not taken, it is {got:g} ({reason})")
                 return got
         raise ParamError(f"{self.url}: parameter {name!r}: no PARAM_VALUE echo")
+
+    def param_type(self, name: str) -> int | None:
+        """The MAV_PARAM_TYPE the vehicle last reported for ``name`` (None if not yet seen)."""
+        entry = self._params.get(name)
+        return None if entry is None else int(entry[1])
 
     def params(self, timeout_s: float = 10.0) -> dict[str, float]:
         """Every parameter (PARAM_REQUEST_LIST), missing ones asked for again by index."""

@@ -30,6 +30,7 @@ def _rotor_rows(m: Mapping[str, Any]) -> list[tuple[str, Callable[[Mapping[str, 
 def tables(title: str, cases: Sequence[tuple[str, Mapping[str, Any]]], paper: Mapping[str, float] | None = None):
     """Two rich tables: the ISE per axis (beside the paper's where given), then the other metrics."""
     from rich.table import Table
+    from rich.text import Text
 
     ise = Table(title=title)
     ise.add_column("axis")
@@ -56,5 +57,5 @@ def tables(title: str, cases: Sequence[tuple[str, Mapping[str, Any]]], paper: Ma
          lambda m: f"{m['max_position_error_after_settle_m']:.3f}"),
     ]
     for name, fmt in rows:
-        other.add_row(name, *[fmt(m) for _, m in cases])
+        other.add_row(Text(name), *[fmt(m) for _, m in cases])  # plain text: "[m s]" is a unit, not markup
     return ise, other

@@ -154,3 +154,75 @@ def test_speed_mode_runs_on_the_wall_clock():
         c.arm()
         c.advance_until(lambda: _altitude(c) > 1.4, 10.0, "the climb")  # wall seconds
         assert sitl.vehicle.t_s > 1.0
+
+
+class _NullModem:
+    """Two pseudo-terminals wired back to back (what a USB-serial cable pair would be)."""
+
+    def __init__(self) -> None:
+        import os
+        import tty
+
+        self.a_master, a_slave = os.openpty()
+        self.b_master, b_slave = os.openpty()
+        self._slaves = (a_slave, b_slave)
+        for fd in (self.a_master, a_slave, self.b_master, b_slave):
+            tty.setraw(fd)
+        for fd in (self.a_master, self.b_master):
+            os.set_blocking(fd, False)
+        self.a_name, self.b_name = os.ttyname(a_slave), os.ttyname(b_slave)
+
+    def pump(self) -> None:
+        import os
+
+        for src, dst in ((self.a_master, self.b_master), (self.b_master, self.a_master)):
+            while True:
+                try:
+                    data = os.read(src, 65536)
+                except (BlockingIOError, OSError):
+                    break
+                if not data:
+                    break
+                os.write(dst, data)
+
+    def close(self) -> None:
+        import os
+
+        for fd in (self.a_master, self.b_master, *self._slaves):
+            os.close(fd)
+
+
+def test_the_client_flies_over_a_serial_link():
+    from fcu.mavlink.links import SerialLink
+    from fcu.mavlink.server import MavlinkServer
+    from fcu.mavlink.telemetry import RATES_NORMAL
+    from fcu.sitl import SimVehicle
+
+    modem = _NullModem()
+    server = MavlinkServer(SimVehicle(), [(SerialLink(modem.a_name, 57600, 1, 1), RATES_NORMAL)])
+
+    class SerialLockstep:
+        lockstep = True
+
+        def now(self) -> float:
+            return server.vehicle.t_s
+
+        def sleep(self, seconds: float) -> None:
+            modem.pump()
+            server.step(seconds)
+            modem.pump()
+
+    client = Client(f"serial:{modem.b_name}:57600", clock=SerialLockstep())
+    try:
+        server.send_heartbeat()
+        client.wait_ready(timeout_s=3.0)
+        assert client.flavor == "px4"
+        client.takeoff(2.0)
+        client.arm()
+        client.advance(8.0)
+        assert server.vehicle.position_m[2] == pytest.approx(2.0, abs=0.1)
+        assert client.get_param("MIS_TAKEOFF_ALT") == pytest.approx(2.5)
+    finally:
+        client.close()
+        server.close()
+        modem.close()
