@@ -212,9 +212,10 @@ def cmd_takeoff(args: argparse.Namespace) -> int:
                 with contextlib.suppress(GroundStationError):
                     target = client.get_param("MIS_TAKEOFF_ALT")
         if not client.telemetry.armed:
-            _say(f"takeoff to {target:.2f} m above home accepted: the vehicle climbs when it is armed")
-        else:
-            _say(f"taking off to {target:.2f} m above home")
+            _say(f"takeoff to {target:.2f} m above home accepted: the vehicle climbs when it is armed"
+                 + (" (not waiting for a climb that has not begun)" if args.wait else ""))
+            return EXIT_OK
+        _say(f"taking off to {target:.2f} m above home")
         if args.wait:
             client.home()
             _wait(client, lambda: abs(_altitude_above_home(client) - target) < 0.1, args.wait_timeout,
