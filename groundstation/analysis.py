@@ -40,6 +40,7 @@ from .client import GroundStationError
 from .record import setpoint_row
 
 DT_S = 0.001  # the flight core's control tick
+EXTRAPOLATE_S = 0.05  # how far the grid may reach past the first or last telemetry sample
 
 
 @dataclasses.dataclass
@@ -117,7 +118,8 @@ def _unwrap(a: np.ndarray) -> np.ndarray:
 
 def reconstruct(rec: Recording, window_s: tuple[float, float] | None = None) -> Grid:
     """Put a recording on the 1 ms grid over ``window_s`` (vehicle time; default: from the
-    first setpoint to the last), cut to the span the telemetry covers."""
+    first setpoint to the last), cut to the span the telemetry covers (give or take
+    EXTRAPOLATE_S)."""
     sp = rec.setpoints
     sp = sp[np.all(np.isfinite(sp[:, 1:4]), axis=1)] if len(sp) else sp
     if len(sp) < 2:
@@ -126,9 +128,10 @@ def reconstruct(rec: Recording, window_s: tuple[float, float] | None = None) -> 
     if len(rec.position) < 4 or len(rec.attitude) < 4:
         raise GroundStationError(f"{rec.path or 'recording'}: too little LOCAL_POSITION_NED / ATTITUDE telemetry")
     t_start, t_end = (sp[0, 0], sp[-1, 0]) if window_s is None else window_s
-    # never beyond the telemetry: the interpolation would extrapolate
-    t_start = max(t_start, rec.position[0, 0], rec.attitude[0, 0])
-    t_end = min(t_end, rec.position[-1, 0], rec.attitude[-1, 0])
+    # never far beyond the telemetry: a cubic extrapolates well for a sample interval or so,
+    # not for seconds
+    t_start = max(t_start, max(rec.position[0, 0], rec.attitude[0, 0]) - EXTRAPOLATE_S)
+    t_end = min(t_end, min(rec.position[-1, 0], rec.attitude[-1, 0]) + EXTRAPOLATE_S)
     n = int(round((t_end - t_start) / DT_S))
     if n < 2:
         raise GroundStationError(f"{rec.path or 'recording'}: the scoring window is empty")

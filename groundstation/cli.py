@@ -286,6 +286,8 @@ class _LinkEvents:
     def attach(self, client: Client) -> None:
         client.on_link_change(self.on_link)
         client.subscribe("HEARTBEAT", self.on_heartbeat)
+        if client.link_ok and not self.events:  # the first heartbeat came before we listened
+            self.on_link(True)
 
     def on_link(self, ok: bool) -> None:
         self.events.append((time.time(), ok))
@@ -502,11 +504,29 @@ class VehicleRateClock:
             samples.popleft()
         span = wall - samples[0][0]
         if span >= self.BASELINE_S and wall - self._updated >= 0.25:
-            rate = (boot - samples[0][1]) / span
+            rate = self._slope(list(samples))
             if rate > 0:
                 self._set_rate(1.0 if abs(rate - 1.0) < self.SNAP else rate)
                 self._updated = wall
                 self.measured = True
+
+    @staticmethod
+    def _slope(samples: list[tuple[float, float]]) -> float:
+        """Vehicle seconds per wall second. A message is seen late, never early (the link,
+        the reader thread), so the slope is taken between the least-delayed sample of the
+        first quarter of the window and that of the last quarter, refined twice."""
+        n = len(samples)
+        head, tail = samples[: max(1, n // 4)], samples[-max(1, n // 4):]
+        rate = (samples[-1][1] - samples[0][1]) / max(samples[-1][0] - samples[0][0], 1e-9)
+        for _ in range(2):
+            if rate <= 0:
+                return rate
+            a = min(head, key=lambda p: p[0] - p[1] / rate)
+            b = min(tail, key=lambda p: p[0] - p[1] / rate)
+            if b[0] - a[0] <= 1e-9:
+                return rate
+            rate = (b[1] - a[1]) / (b[0] - a[0])
+        return rate
 
     def _set_rate(self, rate: float) -> None:
         with self._lock:
