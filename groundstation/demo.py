@@ -36,7 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"where the logs and plots go (default: quadgcs-out/{SCENARIO})")
     p.add_argument("--json", type=Path, default=None, metavar="PATH",
                    help="also write the figures as JSON, shaped as quadfcu fly's")
-    p.add_argument("--uncertainty", default="-0.3,0,0.3", metavar="LIST",
+    p.add_argument("--uncertainty", type=_cases, default=[-0.3, 0.0, 0.3], metavar="LIST",
                    help="mass and inertia error of each case, comma-separated fractions (default -0.3,0,0.3)")
     p.add_argument("--flavor", choices=["px4", "ardupilot"], default="px4", help="the emulator's dialect")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -46,9 +46,9 @@ def _cases(text: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise SystemExit(f"quadgcs demo: --uncertainty {text!r}: expected comma-separated fractions") from None
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated fractions") from None
     if not values or any(not -0.9 <= v <= 0.9 for v in values):
-        raise SystemExit(f"quadgcs demo: --uncertainty {text!r}: each fraction must lie within -0.9..0.9")
+        raise argparse.ArgumentTypeError(f"{text!r}: each fraction must lie within -0.9..0.9")
     return values
 
 
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     console = Console(highlight=False)
     scenario = scenarios.get(SCENARIO)
-    cases = _cases(args.uncertainty)
+    cases: list[float] = args.uncertainty
     out_dir: Path = args.out if args.out is not None else Path("quadgcs-out") / SCENARIO
     trajectory = from_scenario(scenario)
     console.print(f"[bold]quadgcs demo[/]: {scenario.description}, over MAVLink (UDP loopback, lock-step, "

@@ -52,3 +52,21 @@ def test_demo_writes_logs_that_score_again_and_plots(demo):
     assert rescored["ise"] == pytest.approx(case["ise"], rel=1e-9)
     header = (out / "paper-test2_nominal.csv").read_text().splitlines()[0]
     assert header.startswith("t_s,mode,armed") and "err_north_m" in header
+
+
+def test_quadgcs_demo_runs_as_a_command(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "groundstation.cli", "demo", "--uncertainty", "0", "--no-plots",
+                           "--out", str(out), "--json", str(tmp_path / "d.json")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "paper Table 3" in done.stdout and "real time" in done.stdout
+    summary = json.loads((tmp_path / "d.json").read_text())
+    assert [c["uncertainty"] for c in summary["cases"]] == [0.0]
+    assert (out / "paper-test2_nominal.tlog").stat().st_size > 100_000
+    bad = subprocess.run([sys.executable, "-m", "groundstation.cli", "demo", "--uncertainty", "lots"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--uncertainty" in bad.stderr and "Traceback" not in bad.stderr
