@@ -50,6 +50,20 @@ _IGN_VX, _IGN_VY, _IGN_VZ = 8, 16, 32
 _IGN_AX, _IGN_AY, _IGN_AZ = 64, 128, 256
 _FORCE = 512
 _IGN_YAW, _IGN_YAW_RATE = 1024, 2048
+_IGN_A = _IGN_AX | _IGN_AY | _IGN_AZ
+
+#: The fields each type_mask group makes the vehicle use (a group is used when none of its
+#: bits is set): SET_POSITION_TARGET_LOCAL_NED, then SET_POSITION_TARGET_GLOBAL_INT.
+_LOCAL_FIELDS = ((_IGN_X | _IGN_Y, ("x", "y")), (_IGN_Z, ("z",)), (_IGN_VX | _IGN_VY, ("vx", "vy")),
+                 (_IGN_VZ, ("vz",)), (_IGN_A, ("afx", "afy", "afz")), (_IGN_YAW, ("yaw",)),
+                 (_IGN_YAW_RATE, ("yaw_rate",)))
+_GLOBAL_FIELDS = ((_IGN_X | _IGN_Y | _IGN_Z, ("alt",)), (_IGN_VX | _IGN_VY | _IGN_VZ, ("vx", "vy", "vz")),
+                  (_IGN_A, ("afx", "afy", "afz")), (_IGN_YAW, ("yaw",)), (_IGN_YAW_RATE, ("yaw_rate",)))
+
+
+def _used_fields_finite(msg, mask: int, groups) -> bool:
+    """No field that the type_mask uses is NaN or infinite."""
+    return all(math.isfinite(getattr(msg, name)) for bits, names in groups if not mask & bits for name in names)
 
 
 class LinkStreams:
@@ -541,22 +555,7 @@ class MavlinkServer:
         use_a = not mask & (_IGN_AX | _IGN_AY | _IGN_AZ)
         use_yaw = not mask & _IGN_YAW
         use_rate = not mask & _IGN_YAW_RATE
-        used = []
-        if use_xy:
-            used += [msg.x, msg.y]
-        if use_z:
-            used.append(msg.z)
-        if use_vxy:
-            used += [msg.vx, msg.vy]
-        if use_vz:
-            used.append(msg.vz)
-        if use_a:
-            used += [msg.afx, msg.afy, msg.afz]
-        if use_yaw:
-            used.append(msg.yaw)
-        if use_rate:
-            used.append(msg.yaw_rate)
-        if not all(math.isfinite(v) for v in used):
+        if not _used_fields_finite(msg, mask, _LOCAL_FIELDS):
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
             return
         v = self.vehicle
@@ -609,16 +608,7 @@ class MavlinkServer:
         use_acc = not mask & (_IGN_AX | _IGN_AY | _IGN_AZ)
         use_yaw = not mask & _IGN_YAW
         use_rate = not mask & _IGN_YAW_RATE
-        used = [msg.alt]  # (latitude and longitude are integers)
-        if use_vel:
-            used += [msg.vx, msg.vy, msg.vz]
-        if use_acc:
-            used += [msg.afx, msg.afy, msg.afz]
-        if use_yaw:
-            used.append(msg.yaw)
-        if use_rate:
-            used.append(msg.yaw_rate)
-        if not all(math.isfinite(v) for v in used):
+        if not _used_fields_finite(msg, mask, _GLOBAL_FIELDS):  # (latitude and longitude are integers)
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
             return
         alt = msg.alt
