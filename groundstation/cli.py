@@ -561,7 +561,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from .trajectory import SHAPES, TrajectoryError, resolve
 
     try:
-        trajectory = resolve(args.trajectory)  # a bad file: exit 2, before connecting
+        trajectory = resolve(args.trajectory, args.interpolation)  # a bad file: exit 2, before connecting
     except TrajectoryError as exc:
         raise UsageError(str(exc)) from None
     spec = args.trajectory
@@ -981,6 +981,9 @@ def build_parser(with_demo: bool = True) -> argparse.ArgumentParser:
                         "the vehicle is asked to hold and the log is complete (exit 130).")
     p.add_argument("trajectory", metavar="SCENARIO|FILE|SHAPE")
     p.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="setpoints per second (default 50)")
+    p.add_argument("--interpolation", choices=["cubic", "quintic", "linear"], default="cubic",
+                   help="between a file's waypoints: a clamped cubic spline (default), a quintic one (also at rest "
+                   "in acceleration at both ends), or straight lines")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="where the logs (and plots) go (default quadgcs-out/NAME)")
     p.add_argument("--json", type=Path, default=None, metavar="PATH",

@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import BSpline, CubicSpline, make_interp_spline
 
 from fcu import frames
 from sim import scenarios as _scenarios
@@ -74,7 +74,7 @@ __all__ = [
     "waypoints",
 ]
 
-INTERPOLATIONS = ("cubic", "linear")
+INTERPOLATIONS = ("cubic", "quintic", "linear")
 SUFFIXES = (".csv", ".json")
 
 #: Waypoint fields of the files: the required ones, then the optional yaw.
@@ -238,6 +238,8 @@ class WaypointTrajectory(Trajectory):
       velocity, acceleration and yaw rate are its exact derivatives. A clamped cubic fixes
       only the end velocities: the acceleration at the first and last waypoint is in general
       not zero, so the acceleration feed-forward steps there from (and to) the held rest.
+    * ``"quintic"``: a C4 quintic spline through the waypoints with zero velocity and zero
+      acceleration at the first and last one: no step in any feed-forward at the ends.
     * ``"linear"``: piecewise linear; the velocity (and yaw rate) feed-forward is the
       segment's slope (at a waypoint, that of the segment starting there), acceleration 0.
 
@@ -269,9 +271,12 @@ class WaypointTrajectory(Trajectory):
         self.position_waypoints_ned_m = p.copy()
         self.yaw_waypoints_rad = _short_way(yaw)
         values = np.column_stack((self.position_waypoints_ned_m, self.yaw_waypoints_rad))
-        self._spline: CubicSpline | None = None
+        self._spline: CubicSpline | BSpline | None = None
         if self.interpolation == "cubic":
             self._spline = CubicSpline(self.t_waypoints_s, values, bc_type="clamped")
+        elif self.interpolation == "quintic":
+            rest = [(1, np.zeros(4)), (2, np.zeros(4))]  # velocity and acceleration 0 at both ends
+            self._spline = make_interp_spline(self.t_waypoints_s, values, k=5, bc_type=(rest, rest))
         self._values = values
         self._slopes = np.diff(values, axis=0) / np.diff(self.t_waypoints_s)[:, None]
 
@@ -772,16 +777,17 @@ def shape(name: str, **options: Any) -> Trajectory:
 # ---------------------------------------------------------------- CLI strings
 
 
-def resolve(spec: str) -> Trajectory:
+def resolve(spec: str, interpolation: str = "cubic") -> Trajectory:
     """A trajectory named on a command line: a scenario (``sim.scenarios.SCENARIOS``), a shape
-    (:data:`SHAPES`, default options) or a path to a ``.csv`` / ``.json`` waypoint file."""
+    (:data:`SHAPES`, default options) or a path to a ``.csv`` / ``.json`` waypoint file
+    (interpolated as ``interpolation`` says unless a JSON file says otherwise)."""
     if spec in _scenarios.SCENARIOS:
         return from_scenario(_scenarios.get(spec))
     if spec in SHAPES:
         return shape(spec)
     path = Path(spec)
     if path.is_file():
-        return load(path)
+        return load(path, interpolation)
     raise TrajectoryError(
         f"{spec!r} is not a scenario ({', '.join(_scenarios.SCENARIOS)}), not a shape ({', '.join(SHAPES)}) "
         f"and no file {spec!r} was found (waypoint files: {', '.join(SUFFIXES)})"

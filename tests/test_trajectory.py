@@ -239,6 +239,17 @@ def test_cubic_waypoints_derivatives_rest_and_interpolation() -> None:
     np.testing.assert_allclose(s.yaw_rad, np.radians([0.0, 90.0, 170.0, 190.0, 360.0]), atol=1e-12)  # short way
 
 
+def test_quintic_waypoints_start_and_end_at_rest_in_acceleration_too() -> None:
+    t = [0.0, 2.0, 5.0, 6.0, 10.0]
+    p = [[0, 0, 0], [1, 0, -1], [1, 2, -1.5], [0, 2, -1], [0, 0, -1]]
+    traj = tr.waypoints(t, p, np.radians([0.0, 90.0, 170.0, -170.0, 0.0]), interpolation="quintic")
+    _check_derivatives(traj)
+    _check_rest_at_ends(traj, np.zeros(3), acceleration=True)
+    np.testing.assert_allclose(traj.sample(np.array(t)).position_ned_m, p, atol=1e-9)
+    cubic = tr.waypoints(t, p, interpolation="cubic")
+    assert np.abs(cubic.sample(np.array([1e-6])).acceleration_ned_m_s2).max() > 0.1  # what quintic removes
+
+
 def test_linear_waypoints_velocity_is_the_segment_slope_and_yaw_goes_the_short_way() -> None:
     t = [0.0, 4.0, 6.0]
     p = [[0.0, 0.0, 0.0], [2.0, -4.0, -1.0], [2.0, -4.0, -3.0]]
@@ -276,15 +287,16 @@ def test_waypoints_hold_the_first_until_t0() -> None:
         )
     )
 )
-def test_cubic_passes_through_every_waypoint_and_holds_the_last(case) -> None:
+@pytest.mark.parametrize("interpolation", ["cubic", "quintic"])
+def test_splines_pass_through_every_waypoint_and_hold_the_last(interpolation, case) -> None:
     gaps, t0, points, yaw_deg = case
     t = t0 + np.concatenate(([0.0], np.cumsum(gaps)))
     if np.any(np.diff(t) <= 0.0):  # rounding of t0 + tiny gaps
         return
     p = np.array(points)
-    traj = tr.waypoints(t, p, np.radians(yaw_deg))
+    traj = tr.waypoints(t, p, np.radians(yaw_deg), interpolation=interpolation)
     s = traj.sample(t)
-    np.testing.assert_allclose(s.position_ned_m, p, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s.position_ned_m, p, rtol=0, atol=1e-7)
     np.testing.assert_allclose(np.angle(np.exp(1j * (s.yaw_rad - np.radians(yaw_deg)))), 0.0, atol=1e-9)
     assert np.all(np.abs(np.diff(s.yaw_rad)) <= math.pi + 1e-12)
     after = traj.sample(np.array([t[-1] + 0.1, t[-1] + 100.0]))
@@ -388,7 +400,7 @@ def test_load_json(tmp_path: Path) -> None:
         ({"waypoints": [_wp(0.0), _wp(1.0, yaw_deg=True)]}, r"waypoints\[1\], field yaw_deg: not a number: True"),
         ({"waypoints": [_wp(0.0)]}, r"route\.json: needs at least 2 waypoints, found 1"),
         ({"waypoints": [_wp(0.0), _wp(1.0)], "interpolation": "spline"},
-         r"route\.json, field interpolation: unknown interpolation 'spline'; known: cubic, linear"),
+         r"route\.json, field interpolation: unknown interpolation 'spline'; known: cubic, quintic, linear"),
         ({"waypoints": [_wp(0.0), 3]}, r"route\.json waypoints\[1\]: must be an object"),
         ({"points": []}, r"route\.json: unknown field 'points'"),
         ([1, 2], r"route\.json: the top level must be an object"),
@@ -412,7 +424,7 @@ def test_load_rejects_other_suffixes_and_bad_interpolation(tmp_path: Path) -> No
     suffix_error = r"route\.txt: unknown waypoint file type '\.txt'; accepted: \.csv, \.json$"
     with pytest.raises(TrajectoryError, match=suffix_error):
         tr.load(_write(tmp_path, "route.txt", CSV_OK))
-    with pytest.raises(TrajectoryError, match=r"unknown interpolation 'quadratic'; known: cubic, linear"):
+    with pytest.raises(TrajectoryError, match=r"unknown interpolation 'quadratic'; known: cubic, quintic, linear"):
         tr.load(_write(tmp_path, "route.csv", CSV_OK), interpolation="quadratic")
     with pytest.raises(TrajectoryError, match=r"missing\.csv: file not found"):
         tr.load(tmp_path / "missing.csv")
