@@ -412,7 +412,6 @@ class _Snapshot:
 
 def cmd_monitor(args: argparse.Namespace) -> int:
     links = _LinkEvents()
-    t_start = time.monotonic()
     try:
         with _connected(args, links.attach) as client:
             t_connect = time.monotonic()
@@ -425,7 +424,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                 client.advance(max(0.0, t_connect + 1.0 - time.monotonic()))  # a second of messages: the rates
                 _say(_Snapshot(client, links, window()).block())
                 return EXIT_OK
-            t_end = math.inf if args.duration is None else t_start + args.duration
+            t_end = math.inf if args.duration is None else time.monotonic() + args.duration  # from the heartbeat on
             console = _console()
             if console.is_terminal:
                 from rich.live import Live
@@ -461,9 +460,11 @@ class VehicleRateClock:
     (``quadfcu serve --speed K``) flies in its own time: streaming a trajectory by the
     wall clock would stretch it in the vehicle's time while its velocity feed-forward stays
     that of the unstretched one. With this clock the stream, its time stamps, the flight's
-    timeouts and the scoring window are all in the vehicle's seconds. The rate is the slope
-    of time_boot_ms over the wall clock across the last few seconds; it is kept when
-    nothing arrives (so a lost link is declared after LINK_TIMEOUT_S of the vehicle's time).
+    timeouts and the scoring window are all in the vehicle's seconds. The rate comes from
+    SYSTEM_TIME where the vehicle sends it (its UNIX time against its boot time: exact);
+    otherwise it is the slope of time_boot_ms over the wall clock of reception across the
+    last few seconds, between the least-delayed messages. It is kept when nothing arrives
+    (so a lost link is declared after LINK_TIMEOUT_S of the vehicle's time).
     """
 
     lockstep = False
@@ -481,6 +482,8 @@ class VehicleRateClock:
         self.measured = False
         self._samples: deque[tuple[float, float]] = deque()
         self._updated = -math.inf
+        self._first_system_time: tuple[float, float] | None = None  # (UNIX s, boot s)
+        self._by_system_time = False
 
     def now(self) -> float:
         with self._lock:
@@ -495,6 +498,11 @@ class VehicleRateClock:
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms is None:
             return
+        if msg.get_type() == "SYSTEM_TIME" and msg.time_unix_usec > 0:
+            self._system_time(msg.time_unix_usec / 1e6, boot_ms / 1000.0)
+            return
+        if self._by_system_time:
+            return
         wall, boot = time.monotonic(), boot_ms / 1000.0
         samples = self._samples
         if samples and boot < samples[-1][1] - 1.0:
@@ -506,9 +514,27 @@ class VehicleRateClock:
         if span >= self.BASELINE_S and wall - self._updated >= 0.25:
             rate = self._slope(list(samples))
             if rate > 0:
-                self._set_rate(1.0 if abs(rate - 1.0) < self.SNAP else rate)
+                rate = 1.0 if abs(rate - 1.0) < self.SNAP else rate
+                # settled: two estimates in a row agree (a reader stalled at the start of the
+                # window, by imports or a busy machine, reads a rate too high at first)
+                self.measured = self.measured or abs(rate - self.rate) <= 0.02 * self.rate
+                self._set_rate(rate)
                 self._updated = wall
-                self.measured = True
+
+    def _system_time(self, unix: float, boot: float) -> None:
+        """SYSTEM_TIME states both clocks at one instant, whenever it arrives: two of them a
+        wall second or more apart give the rate exactly, with no reception delay in it."""
+        first = self._first_system_time
+        if first is None or boot < first[1] or unix < first[0]:
+            self._first_system_time = (unix, boot)
+            return
+        if unix - first[0] < 0.9:
+            return
+        rate = (boot - first[1]) / (unix - first[0])
+        if rate > 0:
+            self._by_system_time = True
+            self.measured = True
+            self._set_rate(1.0 if abs(rate - 1.0) < self.SNAP else rate)
 
     @staticmethod
     def _slope(samples: list[tuple[float, float]]) -> float:
@@ -582,7 +608,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     description = scenario.description if scenario is not None else f"{kind} {spec}"
     clock = VehicleRateClock()
     with _connected(args, lambda c: c.subscribe(None, clock.observe), clock=clock) as client:
-        t_measure = time.monotonic() + 2.0
+        t_measure = time.monotonic() + 4.0
         while not clock.measured and time.monotonic() < t_measure:
             time.sleep(0.02)
         if clock.rate != 1.0:
@@ -814,7 +840,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         client.wait_heartbeat(args.timeout)
         _say(f"recording {client.url} (system {client.target_system}, {client.flavor}) into {recorder.tlog_path} "
              f"and {recorder.csv_path}" + (f" for {args.duration:g} s" if args.duration else "; Ctrl-C to stop"))
-        t_end = math.inf if args.duration is None else t_start + args.duration
+        t_end = math.inf if args.duration is None else time.monotonic() + args.duration  # from the heartbeat on
         shown = 0
         try:
             while time.monotonic() < t_end:

@@ -107,6 +107,16 @@ def fly_trajectory(
             outcome.completed = True
             outcome.reason = "completed"
         if outcome.completed:
+            t_last = outcome.t0_vehicle_s + duration
+
+            def covered() -> bool:  # the log holds the state up to the end of the trajectory
+                p, a = client.telemetry.position, client.telemetry.attitude
+                return p is not None and a is not None and min(p.time_s, a.time_s) >= t_last - 1e-6
+
+            try:
+                client.advance_until(covered, 2.0, "telemetry up to the end of the trajectory")
+            except GroundStationError as exc:
+                warn(f"{exc}; the score covers less")
             if finish == "hold":
                 client.hold()
             elif finish == "land":
