@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import queue
 import re
 import signal
@@ -237,6 +238,21 @@ def test_monitor_once_record_then_link_lost_and_back(tmp_path):
         assert rec.modes == [(rec.modes[0][0], "LOITER")] and len(rec.attitude) > 20  # 15 Hz at 5x for 1 s
         rows = (tmp_path / "rec" / "idle.csv").read_text().splitlines()
         assert rows[0].startswith("t_s,mode,armed") and len(rows) > 3
+        # a recording ended by Ctrl-C: exit 0, and the log is complete up to then
+        rec2 = gcs_start("record", tmp_path / "rec2", "--name", "cut", "--connect", url)
+        rec2.wait_for("Ctrl-C to stop")
+        time.sleep(1.0)
+        rec2.popen.send_signal(signal.SIGINT)
+        rec2.finish(20)
+        rec2.check_clean()
+        assert rec2.rc == 0, rec2.stderr
+        assert len(analysis.read_tlog(tmp_path / "rec2" / "cut.tlog").attitude) > 20
+        # the live view, as on a terminal (rich draws it; FORCE_COLOR makes it think so)
+        live = subprocess.run([sys.executable, "-m", "groundstation.cli", "monitor", "--duration", "2", "--connect",
+                               url], capture_output=True, text=True, timeout=60,
+                              env={**os.environ, "FORCE_COLOR": "1", "COLUMNS": "120"})
+        assert live.returncode == 0 and "Traceback" not in live.stderr, live.stderr
+        assert "quadgcs monitor" in live.stdout and "message rates" in live.stdout and "\x1b[" in live.stdout
         # not on a terminal: a line per second, and the link's changes said as they happen
         mon = gcs_start("monitor", "--duration", "30", "--connect", url)
         mon.wait_for("link up")
