@@ -7,7 +7,7 @@ flight core's 1 ms tick grid:
 
 * the reference is what the vehicle holds between setpoints: each setpoint extrapolated to
   first order with its own velocity and acceleration feed-forward
-  (:func:`groundstation.record.held_setpoint`, vectorised here);
+  (:func:`sim.reference.hold_first_order`, the hold the headless ``--setpoint-rate`` uses);
 * the vehicle's position is a cubic Hermite interpolation of LOCAL_POSITION_NED through the
   reported positions and velocities; its yaw, roll and pitch likewise through ATTITUDE with
   the Euler-angle rates obtained from the body rates (:func:`fcu.frames.euler_rates_from_body_frd`);
@@ -33,10 +33,11 @@ from scipy.interpolate import CubicHermiteSpline
 
 from fcu import frames
 from sim import metrics as metrics_mod
+from sim.reference import hold_first_order
 from sim.state import N_R, N_X, R, X
 from sim.vehicle import VP
 
-from .client import GroundStationError
+from .client import GroundStationError, M
 from .record import setpoint_row
 
 DT_S = 0.001  # the flight core's control tick
@@ -47,7 +48,7 @@ EXTRAPOLATE_S = 0.05  # how far the grid may reach past the first or last teleme
 class Recording:
     """The parts of a tlog the analysis uses, as arrays over the vehicle's time since boot."""
 
-    setpoints: np.ndarray  # (k, 12): t_s, n, e, d, vn, ve, vd, an, ae, ad, yaw, yaw_rate (LOCAL_NED)
+    setpoints: np.ndarray  # (k, 1 + N_R): t_s, then a sim.state.R row in LOCAL_NED (record.setpoint_row)
     position: np.ndarray  # (m, 7): t_s, n, e, d, vn, ve, vd
     attitude: np.ndarray  # (m, 7): t_s, roll, pitch, yaw, p, q, r (body FRD, rad, rad/s)
     rotors: np.ndarray  # (m, 5): t_s, four outputs as fractions 0-1
@@ -77,8 +78,9 @@ def read_tlog(path: str | Path) -> Recording:
                 break
             kind = m.get_type()
             if kind == "SET_POSITION_TARGET_LOCAL_NED":
-                if int(m.coordinate_frame) == 1:  # MAV_FRAME_LOCAL_NED; other frames need the vehicle state
-                    sp.append(setpoint_row(m))
+                if int(m.coordinate_frame) == M.MAV_FRAME_LOCAL_NED:  # other frames need the vehicle state
+                    t_sp, row = setpoint_row(m)
+                    sp.append((t_sp, *row))
             elif kind == "LOCAL_POSITION_NED":
                 last_boot = m.time_boot_ms / 1000.0
                 pos.append((last_boot, m.x, m.y, m.z, m.vx, m.vy, m.vz))
@@ -88,7 +90,7 @@ def read_tlog(path: str | Path) -> Recording:
             elif kind == "SERVO_OUTPUT_RAW":
                 out = [m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw]
                 rot.append((m.time_usec / 1e6, *[min(max((v - 1000) / 1000.0, 0.0), 1.0) for v in out]))
-            elif kind == "HEARTBEAT" and m.type != 6:  # not a ground station's
+            elif kind == "HEARTBEAT" and m.type != M.MAV_TYPE_GCS:  # not a ground station's
                 name = mavutil.mode_string_v10(m)
                 if not modes or modes[-1][1] != name:
                     modes.append((last_boot, name))
@@ -98,7 +100,7 @@ def read_tlog(path: str | Path) -> Recording:
     def arr(rows: list, width: int) -> np.ndarray:
         return np.array(rows, dtype=float).reshape(-1, width)
 
-    return Recording(arr(sp, 12), arr(pos, 7), arr(att, 7), arr(rot, 5), modes, p)
+    return Recording(arr(sp, 1 + N_R), arr(pos, 7), arr(att, 7), arr(rot, 5), modes, p)
 
 
 @dataclasses.dataclass
@@ -110,10 +112,6 @@ class Grid:
     refs: np.ndarray  # (n, N_R)
     rotors: np.ndarray  # (n, 4) fractions
     t0_s: float  # vehicle time of grid row 0
-
-
-def _unwrap(a: np.ndarray) -> np.ndarray:
-    return np.unwrap(a) if len(a) else a
 
 
 def reconstruct(rec: Recording, window_s: tuple[float, float] | None = None) -> Grid:
@@ -138,13 +136,10 @@ def reconstruct(rec: Recording, window_s: tuple[float, float] | None = None) -> 
     t = t_start + np.arange(n) * DT_S
 
     # the reference: each setpoint held to first order until the next one
-    index = np.clip(np.searchsorted(sp[:, 0], t + 1e-9, side="right") - 1, 0, len(sp) - 1)
-    base = sp[index]
-    dt = (t - base[:, 0])[:, None]
-    ref_ned = base[:, 1:4] + base[:, 4:7] * dt + 0.5 * base[:, 7:10] * dt * dt
-    vel_ned = base[:, 4:7] + base[:, 7:10] * dt
-    yaw_sp = np.where(np.isfinite(base[:, 10]), base[:, 10], 0.0)
-    ref_yaw = yaw_sp + base[:, 11] * dt[:, 0]
+    rows = sp[:, 1:].copy()
+    rows[~np.isfinite(rows[:, R.PSI]), R.PSI] = 0.0  # a setpoint without a yaw: heading north
+    held = hold_first_order(rows, sp[:, 0], t)
+    ref_ned, vel_ned, ref_yaw = held[:, [R.X, R.Y, R.Z]], held[:, [R.VX, R.VY, R.VZ]], held[:, R.PSI]
 
     # the vehicle: cubic Hermite through position and velocity
     pos = _dedupe(rec.position)
@@ -152,7 +147,7 @@ def reconstruct(rec: Recording, window_s: tuple[float, float] | None = None) -> 
     p_ned = p_spline(t)
     v_ned = p_spline.derivative()(t)
     att = _dedupe(rec.attitude)
-    roll, pitch, yaw = att[:, 1], att[:, 2], _unwrap(att[:, 3])
+    roll, pitch, yaw = att[:, 1], att[:, 2], np.unwrap(att[:, 3])
     inside = frames.flipped_rows(np.column_stack([roll, pitch, yaw]))
     rates = np.array([frames.euler_rates_from_body_frd(phi, theta, psi, *a[4:7])
                       for (phi, theta, psi), a in zip(inside, att)])  # inside Euler-angle rates

@@ -722,16 +722,13 @@ class Client:
         raise LinkTimeout(f"{self.url}: no COMMAND_ACK for {command_name(command)} after {retries + 1} tries "
                           f"of {timeout_s:g} s")
 
-    def _wait_state(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-        self.advance_until(condition, timeout_s, what)
-
     def arm(self, force: bool = False, timeout_s: float = 3.0) -> None:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE_MAGIC if force else 0)
-        self._wait_state(lambda: self.telemetry.armed, timeout_s, "arming")
+        self.advance_until(lambda: self.telemetry.armed, timeout_s, "arming")
 
     def disarm(self, force: bool = False, timeout_s: float = 3.0) -> None:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_MAGIC if force else 0)
-        self._wait_state(lambda: not self.telemetry.armed, timeout_s, "disarming")
+        self.advance_until(lambda: not self.telemetry.armed, timeout_s, "disarming")
 
     # modes: pymavlink's names (PX4: px4_map; ArduCopter: mode_mapping_acm)
     def mode_names(self) -> list[str]:
@@ -754,7 +751,7 @@ class Client:
             if key not in numbers:
                 raise GroundStationError(f"unknown ArduCopter mode {name!r}; known: {', '.join(numbers)}")
             self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, numbers[key])
-        self._wait_state(lambda: self.telemetry.mode == key, timeout_s, f"mode {key}")
+        self.advance_until(lambda: self.telemetry.mode == key, timeout_s, f"mode {key}")
 
     @property
     def offboard_mode(self) -> str:
@@ -796,14 +793,14 @@ class Client:
         """The home position (asked for with REQUEST_MESSAGE if not yet known)."""
         if self.telemetry.home is None:
             self.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
-            self._wait_state(lambda: self.telemetry.home is not None, timeout_s, "HOME_POSITION")
+            self.advance_until(lambda: self.telemetry.home is not None, timeout_s, "HOME_POSITION")
         assert self.telemetry.home is not None
         return self.telemetry.home
 
     def position(self, timeout_s: float = 3.0) -> Position:
         if self.telemetry.position is None:
             self.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
-            self._wait_state(lambda: self.telemetry.position is not None, timeout_s, "LOCAL_POSITION_NED")
+            self.advance_until(lambda: self.telemetry.position is not None, timeout_s, "LOCAL_POSITION_NED")
         assert self.telemetry.position is not None
         return self.telemetry.position
 
@@ -836,7 +833,7 @@ class Client:
                 raise GroundStationError(f"goto: {name} must be a finite number, got {v!r}")
         here = self.position()
         if self.telemetry.global_position is None:
-            self._wait_state(lambda: self.telemetry.global_position is not None, 3.0, "GLOBAL_POSITION_INT")
+            self.advance_until(lambda: self.telemetry.global_position is not None, 3.0, "GLOBAL_POSITION_INT")
         g = self.telemetry.global_position
         assert g is not None
         lat, lon, alt = frames.global_from_local_ned(north_m - here.north_m, east_m - here.east_m,

@@ -23,7 +23,18 @@ import struct
 from pathlib import Path
 from typing import Any
 
-from .client import Client, GroundStationError
+from sim.reference import HELD_AXES, extrapolate
+from sim.state import N_R, R
+
+from .client import (
+    IGNORE_ACCELERATION,
+    IGNORE_POSITION,
+    IGNORE_VELOCITY,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    Client,
+    GroundStationError,
+)
 
 CSV_COLUMNS = (
     "t_s", "mode", "armed", "landed_state",
@@ -47,7 +58,7 @@ class Recorder:
             raise GroundStationError(f"cannot record into {directory}: {exc.strerror or exc}") from None
         self._csv.write(",".join(CSV_COLUMNS) + "\n")
         self._csv.flush()
-        self._setpoint: tuple[float, ...] | None = None  # (time_boot_s, n, e, d, vn, ve, vd, an, ae, ad, yaw, rate)
+        self._setpoint: tuple[float, list[float]] | None = None  # the last sent: setpoint_row
         self.closed = False
 
     def message(self, msg: Any, client: Client, outgoing: bool) -> None:
@@ -62,7 +73,11 @@ class Recorder:
 
     def _row(self, m: Any, client: Client) -> None:
         t = m.time_boot_ms / 1000.0
-        sp = held_setpoint(self._setpoint, t) if self._setpoint is not None else None
+        sp = None
+        if self._setpoint is not None:  # what the vehicle holds now: the last setpoint, to first order
+            t_sp, row = self._setpoint
+            dt = max(0.0, t - t_sp)
+            sp = tuple(extrapolate(row[ip], row[iv], row[ia], dt)[0] for ip, iv, ia in HELD_AXES)
         tel = client.telemetry
         att = tel.attitude
         bat = tel.battery
@@ -95,22 +110,26 @@ def _f(v: float) -> str:
     return f"{v:.6g}"
 
 
-def setpoint_row(msg: Any) -> tuple[float, ...]:
-    """A LOCAL_NED SET_POSITION_TARGET as (time_boot s, n, e, d, vn, ve, vd, an, ae, ad, yaw,
-    yaw rate), fields its type_mask ignores as 0 (position fields as NaN)."""
+def setpoint_row(msg: Any) -> tuple[float, list[float]]:
+    """A LOCAL_NED SET_POSITION_TARGET as its time (the vehicle's time since boot, s) and a
+    reference row in the ``sim.state.R`` layout, in LOCAL_NED: fields its type_mask ignores
+    as 0 (position and yaw as NaN)."""
     mask = int(msg.type_mask)
-    pos = (math.nan,) * 3 if mask & 0b111 else (msg.x, msg.y, msg.z)
-    vel = (0.0,) * 3 if mask & 0b111000 else (msg.vx, msg.vy, msg.vz)
-    acc = (0.0,) * 3 if mask & 0b111000000 else (msg.afx, msg.afy, msg.afz)
-    yaw = math.nan if mask & 0b100_0000_0000 else msg.yaw
-    rate = 0.0 if mask & 0b1000_0000_0000 else msg.yaw_rate
-    return (msg.time_boot_ms / 1000.0, *pos, *vel, *acc, yaw, rate)
+    row = [0.0] * N_R
+    for bits, columns, fields in _SETPOINT_FIELDS:
+        if not mask & bits:
+            for c, f in zip(columns, fields):
+                row[c] = float(getattr(msg, f))
+        elif bits in (IGNORE_POSITION, IGNORE_YAW):  # not given (a missing rate is 0)
+            for c in columns:
+                row[c] = math.nan
+    return msg.time_boot_ms / 1000.0, row
 
 
-def held_setpoint(row: tuple[float, ...], t: float) -> tuple[float, float, float, float]:
-    """What a vehicle holds at time ``t`` after setpoint ``row``: first order from its
-    velocity and acceleration feed-forward (position n, e, d and yaw)."""
-    dt = max(0.0, t - row[0])
-    n, e, d = (row[1 + i] + row[4 + i] * dt + 0.5 * row[7 + i] * dt * dt for i in range(3))
-    yaw = row[10] + row[11] * dt
-    return n, e, d, yaw
+_SETPOINT_FIELDS = (
+    (IGNORE_POSITION, (R.X, R.Y, R.Z), ("x", "y", "z")),
+    (IGNORE_VELOCITY, (R.VX, R.VY, R.VZ), ("vx", "vy", "vz")),
+    (IGNORE_ACCELERATION, (R.AX, R.AY, R.AZ), ("afx", "afy", "afz")),
+    (IGNORE_YAW, (R.PSI,), ("yaw",)),
+    (IGNORE_YAW_RATE, (R.DPSI,), ("yaw_rate",)),
+)

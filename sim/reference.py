@@ -130,20 +130,29 @@ class Reference:
         return out
 
 
-def hold_first_order(rows: np.ndarray, period_s: float, t: np.ndarray) -> np.ndarray:
-    """What a controller holds between setpoints sent every ``period_s`` (row i at
-    t = i period): each row is extrapolated to ``t`` with its own velocity and
-    acceleration feed-forward (``p + v dt + a dt^2 / 2``, ``v + a dt``, ``a``), yaw
-    likewise with its rates."""
-    index = np.floor(t / period_s + 1e-9).astype(np.int64)
-    index = np.clip(index, 0, len(rows) - 1)
+def hold_first_order(rows: np.ndarray, t_rows: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """What a controller holds between setpoints: row i (``R`` layout, any frame), sent at
+    ``t_rows[i]`` (increasing), is extrapolated to each ``t`` until the next one with its own
+    velocity and acceleration feed-forward (``p + v dt + a dt^2 / 2``, ``v + a dt``, ``a``),
+    yaw likewise with its rates. Before the first row, the first row as it is."""
+    t_rows = np.asarray(t_rows, dtype=float)
+    index = np.clip(np.searchsorted(t_rows, t + 1e-9, side="right") - 1, 0, len(rows) - 1)
     base = rows[index]
-    dt = (t - index * period_s)[:, None]
+    dt = np.maximum(t - t_rows[index], 0.0)
     out = base.copy()
-    for ip, iv, ia in ((R.X, R.VX, R.AX), (R.Y, R.VY, R.AY), (R.Z, R.VZ, R.AZ), (R.PSI, R.DPSI, R.DDPSI)):
-        out[:, ip] = base[:, ip] + base[:, iv] * dt[:, 0] + 0.5 * base[:, ia] * dt[:, 0] ** 2
-        out[:, iv] = base[:, iv] + base[:, ia] * dt[:, 0]
+    for ip, iv, ia in HELD_AXES:
+        out[:, ip], out[:, iv] = extrapolate(base[:, ip], base[:, iv], base[:, ia], dt)
     return out
+
+
+#: (value, rate, acceleration) columns of an R row that a hold extrapolates: x, y, z, psi.
+HELD_AXES = ((R.X, R.VX, R.AX), (R.Y, R.VY, R.AY), (R.Z, R.VZ, R.AZ), (R.PSI, R.DPSI, R.DDPSI))
+
+
+def extrapolate(p, v, a, dt):
+    """First order from a setpoint ``dt`` later: ``(p + v dt + a dt^2 / 2, v + a dt)``, for
+    floats or arrays alike."""
+    return p + v * dt + 0.5 * a * dt * dt, v + a * dt
 
 
 def tick_table(
@@ -163,4 +172,4 @@ def tick_table(
     period = 1.0 / setpoint_rate_hz
     n_samples = int(math.floor(duration_s / period + 1e-9)) + 1
     t_sample = np.arange(n_samples) * period
-    return hold_first_order(reference.sample(t_sample), period, t)
+    return hold_first_order(reference.sample(t_sample), t_sample, t)

@@ -3,7 +3,6 @@ user would run it, and teardown after a failing test."""
 
 from __future__ import annotations
 
-import math
 import re
 import socket
 from pathlib import Path
@@ -93,4 +92,3 @@ def test_unused_plugin_imports_nothing_of_the_emulator(pytester):
         """)
     result = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider")
     result.assert_outcomes(passed=1)
-    assert math.isfinite(1.0)
