@@ -19,7 +19,7 @@ import numpy as np
 
 
 def _single_run(s, params, refs, closed_loop, controller, dynamics, metrics):
-    from fcu.flight import prepare
+    from fcu.lab.flight import prepare
     from sim.state import N_S
 
     x, vp, dp, cp, cs = prepare(s, params)
@@ -43,9 +43,9 @@ def main() -> int:
     args = parser.parse_args()
 
     t0 = time.perf_counter()
-    from fcu import closed_loop, controller
-    from fcu.flight import fly_batch, fly_scenario
-    from fcu.params import DEFAULTS
+    from fcu.control import closed_loop, controller
+    from fcu.control.params import DEFAULTS
+    from fcu.lab.flight import fly_batch, fly_scenario
     from sim import dynamics, metrics, scenarios
     from sim.disturbance import Disturbance
     from sim.reference import tick_table

@@ -27,7 +27,7 @@ from pymavlink.dialects.v20 import common as M
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer
 from fcu.mavlink.telemetry import RATES_NORMAL
-from fcu.sitl import SimVehicle
+from fcu.vehicle.simvehicle import SimVehicle
 
 
 def main() -> int:

@@ -20,11 +20,11 @@ import numpy as np
 
 from sim import scenarios as scenario_mod
 from sim.disturbance import KINDS, Disturbance
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
-from .closed_loop import LOG_UNITS, L
-from .controller import Status
-from .params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet
+from .control.closed_loop import LOG_UNITS, L
+from .control.controller import Status
+from .control.params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet
 
 EXAMPLES = """\
 examples:
@@ -237,7 +237,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     from sim.report import case_label
 
-    from .flight import DT_S, fly_scenario
+    from .lab.flight import DT_S, fly_scenario
 
     console = Console(highlight=False)
     scenario = _scenario_from(args)

@@ -10,15 +10,15 @@ import signal
 import sys
 
 from sim import scenarios
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
+from .control.params import DEFAULTS, load_params_file
 from .mavlink import flightlog, signing
 from .mavlink.links import Link, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
-from .modes import Flavor
-from .params import DEFAULTS, load_params_file
-from .sitl import SimVehicle
+from .vehicle.modes import Flavor
+from .vehicle.simvehicle import SimVehicle
 
 GCS_PORT = 14550
 API_PORT = 14540

@@ -1,6 +1,6 @@
 """An emulator and a connected client in one process: the SITL harness for tests and the demo.
 
-:class:`Sitl` starts a simulated vehicle (:class:`fcu.sitl.SimVehicle`) with its MAVLink
+:class:`Sitl` starts a simulated vehicle (:class:`fcu.vehicle.simvehicle.SimVehicle`) with its MAVLink
 server, and a :class:`groundstation.client.Client` listening on a free UDP port of the
 loopback interface, which the vehicle sends to (as PX4 SITL sends to a ground station).
 Every byte between them travels over real UDP sockets through pymavlink's codecs.
@@ -28,12 +28,12 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
+from fcu.control.params import DEFAULTS, ParamSet
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer
 from fcu.mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
-from fcu.modes import Flavor
-from fcu.params import DEFAULTS, ParamSet
-from fcu.sitl import SimVehicle
+from fcu.vehicle.modes import Flavor
+from fcu.vehicle.simvehicle import SimVehicle
 from sim import scenarios
 from sim.scenarios import Scenario
 

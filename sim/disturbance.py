@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .vehicle import ConfigError
+from .errors import ConfigError
 
 N_GUST = 6  # sinusoids per axis
 

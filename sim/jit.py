@@ -23,11 +23,11 @@ digest of all kernel modules and of the modules they import from: ``$QUADFCU_CAC
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib
 import importlib.util
 import os
-import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -47,39 +47,72 @@ def _identity(fn: F) -> F:
 _cache_ready = False
 
 
-_IMPORT = re.compile(rb"^\s*from\s+(\.|sim\.|fcu\.|\.\.)(\w+)\s+import", re.M)
+def _module_files() -> dict[str, Path]:
+    """Every module of the ``sim`` and ``fcu`` packages (subpackages too), by dotted name."""
+    root = Path(__file__).resolve().parent.parent
+    out: dict[str, Path] = {}
+    for package in ("sim", "fcu"):
+        for path in (root / package).rglob("*.py"):
+            parts = path.relative_to(root).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = path.resolve()
+    return out
+
+
+def _imported(module: str, path: Path, known: dict[str, Path]) -> set[str]:
+    """The modules of ours that ``module`` (at ``path``) imports from, relative imports resolved."""
+    tree = ast.parse(path.read_bytes(), str(path))
+    is_package = path.name == "__init__.py"
+    package = module if is_package else module.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)] if node.level > 1 else base
+                origin = ".".join([*base, node.module] if node.module else base)
+            else:
+                origin = node.module or ""
+            found.add(origin)
+            found.update(f"{origin}.{alias.name}" for alias in node.names)  # ``from . import mixer``
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+    return {name for name in found if name in known}
 
 
 def _sources() -> dict[Path, bytes]:
     """Every kernel module, every module they import from (their layouts and constants are
-    compiled in: ``fcu.params``' indices, ``sim.state``'s ...), and this file."""
-    here = Path(__file__).resolve().parent
-    files = {p.resolve(): p.read_bytes() for package in (here, here.parent / "fcu") for p in package.glob("*.py")}
-    wanted = [p for p, text in files.items() if p.name == "jit.py" or b"jit_for(globals())" in text]
-    seen: dict[Path, bytes] = {}
+    compiled in: ``fcu.control.params``' indices, ``sim.state``'s ...), and this file."""
+    known = _module_files()
+    texts = {name: path.read_bytes() for name, path in known.items()}
+    wanted = [name for name, text in texts.items() if name == __name__ or b"jit_for(globals())" in text]
+    seen: set[str] = set()
     while wanted:
-        path = wanted.pop()
-        if path in seen:
+        name = wanted.pop()
+        if name in seen:
             continue
-        seen[path] = files[path]
-        for prefix, name in _IMPORT.findall(files[path]):
-            folder = {b"sim.": here, b"fcu.": here.parent / "fcu", b"..": path.parent.parent}.get(prefix, path.parent)
-            target = (folder / f"{name.decode()}.py").resolve()
-            if target in files:
-                wanted.append(target)
-    return seen
+        seen.add(name)
+        if name == __name__:
+            continue
+        wanted.extend(_imported(name, known[name], known) - seen)
+    return {known[name]: texts[name] for name in seen}
+
+
+def _label(path: Path) -> str:
+    root = Path(__file__).resolve().parent.parent
+    return path.relative_to(root).as_posix()
 
 
 def kernel_sources() -> list[str]:
-    """The files the kernel cache depends on, as ``package/file.py``."""
-    return sorted(f"{p.parent.name}/{p.name}" for p in _sources())
+    """The files the kernel cache depends on, as ``package/.../file.py``."""
+    return sorted(_label(p) for p in _sources())
 
 
 def kernel_digest() -> str:
     """A digest of :func:`kernel_sources`."""
     h = hashlib.sha256()
     for path, text in sorted(_sources().items()):
-        h.update(f"{path.parent.name}/{path.name}".encode())
+        h.update(_label(path).encode())
         h.update(text)
     return h.hexdigest()[:16]
 
@@ -149,8 +182,10 @@ def plain(module_name: str) -> ModuleType:
     return twin
 
 
-def dependency(module_globals: dict[str, Any], module_name: str) -> ModuleType:
-    """Import kernel module ``module_name`` in the same form as the importing module."""
+def dependency(module_globals: dict[str, Any], module: ModuleType) -> ModuleType:
+    """Kernel module ``module`` (imported by the caller, so that a reader following imports
+    sees the stages) in the same form as the importing module: itself, or in a plain twin
+    its plain twin."""
     if is_plain(module_globals):
-        return plain(module_name)
-    return importlib.import_module(module_name)
+        return plain(module.__name__)
+    return module

@@ -14,12 +14,13 @@ import math
 
 import numpy as np
 
+from . import dynamics
 from .jit import dependency, jit_for
 from .state import R, X
 from .vehicle import VP
 
 kernel = jit_for(globals())
-_dyn = dependency(globals(), "sim.dynamics")
+_dyn = dependency(globals(), dynamics)
 wrap_pi = _dyn.wrap_pi
 
 

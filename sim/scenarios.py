@@ -24,8 +24,9 @@ import math
 from collections.abc import Callable
 
 from .disturbance import NONE, PAPER, Disturbance
+from .errors import ConfigError
 from .reference import Axis, Const, Cos, Exp, Linear, Reference, Sin, steps
-from .vehicle import PAPER_VEHICLE, ConfigError, Vehicle
+from .vehicle import PAPER_VEHICLE, Vehicle
 
 #: The paper's Table 3, proposed BSMC-ANFTSMC column (ISE over 0-60 s of flight test 2).
 PAPER_TABLE3 = {"x": 0.0924, "y": 0.0187, "z": 0.0272, "psi": 0.0575}

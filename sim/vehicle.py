@@ -25,11 +25,8 @@ import math
 
 import numpy as np
 
+from .errors import ConfigError
 from .units import f32
-
-
-class ConfigError(ValueError):
-    """A scenario, vehicle or option that makes no sense; the message names the field."""
 
 
 class VP(enum.IntEnum):

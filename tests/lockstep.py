@@ -11,8 +11,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer
 from fcu.mavlink.telemetry import RATES_ONBOARD
-from fcu.modes import Flavor
-from fcu.sitl import SimVehicle
+from fcu.vehicle.modes import Flavor
+from fcu.vehicle.simvehicle import SimVehicle
 
 M = mavlink
 
@@ -119,7 +119,7 @@ class Rig:
         self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
         ack = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        from fcu.modes import Mode
+        from fcu.vehicle.modes import Mode
 
         # PX4 ends a takeoff in hold, ArduCopter in GUIDED (our offboard)
         assert self.until(lambda: self.vehicle.commander.mode in (Mode.HOLD, Mode.OFFBOARD)

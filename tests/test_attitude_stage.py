@@ -1,4 +1,4 @@
-"""Attitude stage (fcu.attitude): varpi (eqs 31-36), axis_torque (eq 49), adapt (eq 52)."""
+"""Attitude stage (fcu.control.attitude): varpi (eqs 31-36), axis_torque (eq 49), adapt (eq 52)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fcu.attitude import adapt, axis_torque, varpi
+from fcu.control.attitude import adapt, axis_torque, varpi
 
 #: (p, q, rho): Table 2's values first, then other odd p < q and thresholds
 CASES = [(3, 5, 0.05), (1, 3, 0.05), (3, 7, 0.1), (5, 7, 0.01), (7, 9, 0.3), (1, 5, 0.5), (5, 9, 1e-3)]

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from fcu.flight import fly_scenario
+from fcu.lab.flight import fly_scenario
 from groundstation import analysis
 from groundstation.demo import main
 from sim import scenarios

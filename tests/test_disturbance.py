@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from fcu.flight import fly_scenario
+from fcu.lab.flight import fly_scenario
 from sim import dynamics, scenarios
 from sim.disturbance import DP, Disturbance
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
 
 def _wind_at(dp, t):

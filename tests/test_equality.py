@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fcu import controller
-from fcu.closed_loop import L
-from fcu.controller import CS, Status
-from fcu.flight import fly_batch, fly_scenario
-from fcu.params import ATT_BASE, ATT_OFFSET, DEFAULTS
+from fcu.control import controller
+from fcu.control.closed_loop import L
+from fcu.control.controller import CS, Status
+from fcu.control.params import ATT_BASE, ATT_OFFSET, DEFAULTS
+from fcu.lab.flight import fly_batch, fly_scenario
 from sim import scenarios
 from sim.disturbance import Disturbance
 from sim.jit import plain
@@ -59,7 +59,7 @@ def test_tick_by_tick_from_random_states():
     rng = np.random.default_rng(7)
     from sim import dynamics
 
-    ctl_plain = plain("fcu.controller")
+    ctl_plain = plain("fcu.control.controller")
     dyn_plain = plain("sim.dynamics")
     kinds = ("none", "paper", "wind", "gusts")
     disturbances = [Disturbance(kind=k, wind_m_s=(1.0, -2.0, 0.3)).to_array() for k in kinds]
@@ -136,6 +136,9 @@ def test_the_kernel_cache_depends_on_what_the_kernels_compile_in():
 
     sources = set(kernel_sources())
     # the kernel modules, and the layouts and constants they import (compiled in as numbers)
-    assert {"fcu/controller.py", "fcu/mixer.py", "sim/dynamics.py", "fcu/params.py", "sim/state.py",
-            "sim/vehicle.py"} <= sources
-    assert not {"fcu/cli.py", "fcu/commander.py", "fcu/sitl.py"} & sources
+    assert {"fcu/control/controller.py", "fcu/control/mixer.py", "fcu/control/position.py", "fcu/control/attitude.py",
+            "fcu/control/cmdfilter.py", "fcu/control/shaping.py", "fcu/control/closed_loop.py", "sim/dynamics.py",
+            "fcu/control/params.py", "sim/state.py", "sim/vehicle.py", "sim/errors.py", "sim/jit.py"} <= sources
+    # nothing of the vehicle logic, the MAVLink edge or the command line: editing them recompiles nothing
+    assert not [s for s in sources if s.startswith(("fcu/vehicle/", "fcu/mavlink/", "fcu/lab/"))]
+    assert "fcu/cli.py" not in sources

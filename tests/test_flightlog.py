@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as M
 from fcu.mavlink import flightlog, signing
 from fcu.mavlink.flightlog import COLUMNS, FlightLog, attach
 from fcu.mavlink.links import UdpInLink, UdpOutLink
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
 
 def receive_until(link, n: int, timeout_s: float = 2.0) -> list[M.MAVLink_message]:
@@ -192,7 +192,7 @@ def test_log_directory_problems_are_config_errors(tmp_path):
 
 # -- the state CSV ----------------------------------------------------------------------------------
 def test_csv_has_the_header_and_the_true_state_rows(tmp_path):
-    from fcu.sitl import SimVehicle
+    from fcu.vehicle.simvehicle import SimVehicle
 
     v = SimVehicle()
     expected = []

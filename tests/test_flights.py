@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from fcu import controller
-from fcu.closed_loop import L
-from fcu.controller import CS, Status
-from fcu.flight import fly_scenario
-from fcu.params import DEFAULTS
+from fcu.control import controller
+from fcu.control.closed_loop import L
+from fcu.control.controller import CS, Status
+from fcu.control.params import DEFAULTS
+from fcu.lab.flight import fly_scenario
 from sim import scenarios
 from sim.reference import Axis, Const, Exp, Linear, Reference, steps
 from sim.scenarios import Scenario

@@ -7,7 +7,7 @@ import socket
 
 import pytest
 
-from fcu.params import SPECS
+from fcu.control.params import SPECS
 from groundstation.client import Client, CommandRefused, ConnectError, LinkTimeout, ParamError, Setpoint
 from groundstation.record import Recorder
 from groundstation.sitl import Sitl, fleet
@@ -196,7 +196,7 @@ def test_the_client_flies_over_a_serial_link():
     from fcu.mavlink.links import SerialLink
     from fcu.mavlink.server import MavlinkServer
     from fcu.mavlink.telemetry import RATES_NORMAL
-    from fcu.sitl import SimVehicle
+    from fcu.vehicle.simvehicle import SimVehicle
 
     modem = _NullModem()
     server = MavlinkServer(SimVehicle(), [(SerialLink(modem.a_name, 57600, 1, 1), RATES_NORMAL)])

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from fcu.params import SPECS
+from fcu.control.params import SPECS
 
 from .mavclient import NAN, M, free_udp_port, px4_mode, served
 
@@ -357,7 +357,7 @@ def _build(*args: str):
 
 
 def test_serve_scenario_flies_unshaped_unless_params_set_shaping(tmp_path):
-    from fcu import shaping
+    from fcu.control import shaping
 
     port = f"udpout:127.0.0.1:{free_udp_port()}"
     on = tmp_path / "shaping.params"

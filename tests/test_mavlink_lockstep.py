@@ -8,9 +8,9 @@ import os
 import numpy as np
 import pytest
 
-from fcu.commander import Landed
-from fcu.modes import Flavor, Mode
-from fcu.sitl import SimVehicle
+from fcu.vehicle.commander import Landed
+from fcu.vehicle.modes import Flavor, Mode
+from fcu.vehicle.simvehicle import SimVehicle
 
 from .lockstep import M, Rig
 
@@ -287,8 +287,8 @@ def test_serial_link_through_a_pseudo_terminal():
 
 
 def test_params_file_and_its_refusals(tmp_path):
-    from fcu.params import load_params_file
-    from sim.vehicle import ConfigError
+    from fcu.control.params import load_params_file
+    from sim.errors import ConfigError
 
     good = tmp_path / "good.params"
     good.write_text("# saved by a ground station\nMPC_XY_CRUISE 3.5\n1\t1\tMIS_TAKEOFF_ALT\t4.0\t9\n")
@@ -310,7 +310,7 @@ def test_params_file_and_its_refusals(tmp_path):
 
 
 def test_offboard_needs_a_stream_but_not_two_setpoints_before_the_first_second(rig):
-    from fcu.commander import Setpoint
+    from fcu.vehicle.commander import Setpoint
 
     cmd = rig.vehicle.commander
     rig.take_off()
@@ -685,7 +685,7 @@ def test_set_message_interval_denied_says_why(rig):
 
 
 def test_controller_failsafe_is_critical_in_the_heartbeat_and_said_once(rig):
-    from fcu.controller import CS
+    from fcu.control.controller import CS
 
     rig.take_off()
     assert rig.gcs.last("HEARTBEAT").system_status == M.MAV_STATE_ACTIVE
@@ -717,7 +717,7 @@ def px4_mode_of(hb) -> tuple[int, int]:
 
 def test_the_land_detector_needs_low_thrust(rig):
     """Hovering still 3 cm above the ground is not landed: the commanded thrust is the weight."""
-    from fcu.controller import CS
+    from fcu.control.controller import CS
 
     rig.take_off()
     gcs = rig.gcs

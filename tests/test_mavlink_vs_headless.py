@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from fcu import frames
-from fcu.closed_loop import L
-from fcu.flight import fly_scenario
+from fcu.control.closed_loop import L
+from fcu.lab.flight import fly_scenario
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer
 from fcu.mavlink.telemetry import RATES_NORMAL
-from fcu.sitl import SimVehicle
+from fcu.vehicle.simvehicle import SimVehicle
 from sim import scenarios
 from sim.state import R
 

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import pytest
 
-from fcu.params import SPECS
+from fcu.control.params import SPECS
 
 from .mavclient import Client, M, free_udp_port, px4_mode
 

@@ -1,4 +1,4 @@
-"""Mixer (fcu.mixer): the inverse of eq 9 and the desaturation order."""
+"""Mixer (fcu.control.mixer): the inverse of eq 9 and the desaturation order."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from fcu.mixer import inverse, mix
+from fcu.control.mixer import inverse, mix
 from sim.dynamics import wrench_from_squares
 from sim.vehicle import Vehicle
 

@@ -1,4 +1,4 @@
-"""Declared parameters (fcu.params) and the airframe's validation (sim.vehicle)."""
+"""Declared parameters (fcu.control.params) and the airframe's validation (sim.vehicle)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from fcu.params import DEFAULTS, N_P, SPEC_BY_NAME, SPECS, P, ParamSet
-from sim.vehicle import PAPER_VEHICLE, ConfigError, Vehicle
+from fcu.control.params import DEFAULTS, N_P, SPEC_BY_NAME, SPECS, P, ParamSet
+from sim.errors import ConfigError
+from sim.vehicle import PAPER_VEHICLE, Vehicle
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.name)

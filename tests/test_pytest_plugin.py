@@ -88,7 +88,7 @@ def test_unused_plugin_imports_nothing_of_the_emulator(pytester):
     pytester.makepyfile(test_plain="""
         import sys
         def test_plain():
-            assert "fcu.sitl" not in sys.modules and "groundstation.client" not in sys.modules
+            assert "fcu.vehicle.simvehicle" not in sys.modules and "groundstation.client" not in sys.modules
         """)
     result = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider")
     result.assert_outcomes(passed=1)

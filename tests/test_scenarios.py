@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from sim import scenarios
+from sim.errors import ConfigError
 from sim.reference import tick_table
 from sim.state import R
-from sim.vehicle import ConfigError
 
 BREAKS = (15.0, 25.0, 35.0, 45.0)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fcu import shaping
+from fcu.control import shaping
 from sim import scenarios
 from sim.reference import tick_table
 from sim.state import R

@@ -1,4 +1,4 @@
-"""Reference shaping (fcu.shaping): limits, minimum time, straight paths, yaw, pass-through,
+"""Reference shaping (fcu.control.shaping): limits, minimum time, straight paths, yaw, pass-through,
 invalid targets, and the compiled kernels against their plain-Python twin."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from fcu import shaping
-from fcu.shaping import LIM, N_SH, SH, TG, Status, default_limits, make_target
+from fcu.control import shaping
+from fcu.control.shaping import LIM, N_SH, SH, TG, Status, default_limits, make_target
 from sim.jit import plain
 from sim.state import N_R, R
 
@@ -356,7 +356,7 @@ def test_random_targets_keep_every_limit():
 
 
 def test_compiled_equals_plain_twin():
-    twin = plain("fcu.shaping")
+    twin = plain("fcu.control.shaping")
     rng = np.random.default_rng(23)
     plan = _mixed_targets(rng, 6)
     bad = plan[2][1].copy()

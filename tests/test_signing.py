@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as M
 
 from fcu.mavlink import signing
 from fcu.mavlink.links import UdpInLink
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
 KEY = hashlib.sha256(b"correct horse battery staple").digest()
 OTHER_KEY = hashlib.sha256(b"not the key").digest()

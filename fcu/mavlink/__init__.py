@@ -1,3 +1,4 @@
 """The MAVLink edge: links, the message handlers and the streams (pymavlink does all
-encoding and decoding). Nothing here flies; it turns messages into the commands and
-targets of :mod:`fcu.commander` and telemetry into messages."""
+encoding and decoding), signing and flight logs. The only package of ``fcu`` that knows
+pymavlink. Nothing here flies; it turns messages into the commands and targets of
+:mod:`fcu.vehicle.commander` and the vehicle's state into telemetry."""

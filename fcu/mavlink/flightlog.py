@@ -52,7 +52,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
 from .links import Link
 
@@ -142,7 +142,7 @@ class FlightLog:
             self.packets_out += 1
 
     def state(self, vehicle: Any, t_wall: float | None = None) -> None:
-        """One CSV row of ``vehicle``'s true state (a :class:`fcu.sitl.SimVehicle`, or anything
+        """One CSV row of ``vehicle``'s true state (a :class:`fcu.vehicle.simvehicle.SimVehicle`, or anything
         with its ``t_s``, ``position_m``, ``velocity_m_s``, ``attitude_rad``, ``euler_rates_rad_s``,
         ``rotor_speeds_rad_s`` and ``armed``)."""
         t = self._clock() if t_wall is None else t_wall

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
 MAX_DATAGRAM = 65535
 

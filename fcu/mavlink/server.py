@@ -1,6 +1,6 @@
 """The MAVLink edge of the emulator: it answers ground tools the way PX4 SITL does.
 
-Messages become calls on :class:`fcu.commander.Commander` and parameter changes on the
+Messages become calls on :class:`fcu.vehicle.commander.Commander` and parameter changes on the
 vehicle; telemetry goes out as streams at per-link rates. Frames convert only in
 :mod:`fcu.frames` (through :class:`fcu.mavlink.telemetry.Context`). Time is the
 vehicle's simulated time: streams, timeouts and ``time_boot_ms`` all run on it.
@@ -17,13 +17,13 @@ from collections.abc import Callable, Sequence
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
 from .. import frames
-from ..commander import Outcome, Refusal, Setpoint
-from ..modes import Flavor, mode_from_custom, px4_mode
-from ..params import SPEC_BY_NAME, SPECS
-from ..sitl import DT_S, SimVehicle
+from ..control.params import SPEC_BY_NAME, SPECS
+from ..vehicle.commander import Outcome, Refusal, Setpoint
+from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
+from ..vehicle.simvehicle import DT_S, SimVehicle
 from . import telemetry
 from .flightlog import FlightLog
 from .links import Link
@@ -590,7 +590,7 @@ class MavlinkServer:
                 sp.position_m[2] if use_z else (None if use_vz else hz),
             )
         # (with the acceleration used, a part without position and velocity flies the acceleration:
-        # the commander integrates it into a velocity, see fcu.commander.Setpoint)
+        # the commander integrates it into a velocity, see fcu.vehicle.commander.Setpoint)
         if sp.yaw_rad is None and sp.yaw_rate_rad_s is None:
             sp.yaw_rad = v.commander.target.yaw_rad if v.commander.target.yaw_rad is not None else heading
         self._geofence_or(link, sp)

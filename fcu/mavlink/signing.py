@@ -58,7 +58,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.vehicle import ConfigError
+from sim.errors import ConfigError
 
 from .links import Link
 

@@ -11,10 +11,10 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from .. import frames
-from ..commander import Landed
-from ..controller import CS
-from ..modes import Flavor, Mode, custom_mode
-from ..sitl import SimVehicle
+from ..control.controller import CS
+from ..vehicle.commander import Landed
+from ..vehicle.modes import Flavor, Mode, custom_mode
+from ..vehicle.simvehicle import SimVehicle
 
 M = mavlink
 # sensor bits PX4 reports (present, enabled, healthy)

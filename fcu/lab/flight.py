@@ -15,9 +15,9 @@ from sim.reference import tick_table
 from sim.scenarios import Scenario
 from sim.state import N_S
 
-from . import closed_loop, controller
-from .controller import Status
-from .params import DEFAULTS, ParamSet
+from ..control import closed_loop, controller
+from ..control.controller import Status
+from ..control.params import DEFAULTS, ParamSet
 
 DT_S = closed_loop.DT_S
 
@@ -43,7 +43,7 @@ def _kernels(compiled: bool) -> tuple[ModuleType, ModuleType, ModuleType]:
         from sim import dynamics
 
         return closed_loop, controller, dynamics
-    return plain("fcu.closed_loop"), plain("fcu.controller"), plain("sim.dynamics")
+    return plain("fcu.control.closed_loop"), plain("fcu.control.controller"), plain("sim.dynamics")
 
 
 def prepare(scenario: Scenario, params: ParamSet, noise_seed: int = 0):

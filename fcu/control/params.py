@@ -17,8 +17,9 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
+from sim.errors import ConfigError
 from sim.units import f32
-from sim.vehicle import PAPER_VEHICLE, ConfigError, Vehicle
+from sim.vehicle import PAPER_VEHICLE, Vehicle
 
 
 @dataclasses.dataclass(frozen=True)

@@ -114,11 +114,12 @@ import math
 
 import numpy as np
 
+from sim import dynamics
 from sim.jit import dependency, jit_for
 from sim.state import N_R, R
 
 kernel = jit_for(globals())
-_dyn = dependency(globals(), "sim.dynamics")
+_dyn = dependency(globals(), dynamics)
 wrap_pi = _dyn.wrap_pi
 
 

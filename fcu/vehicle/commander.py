@@ -22,8 +22,8 @@ import dataclasses
 import enum
 import math
 
+from ..control.params import ParamSet
 from .modes import Mode
-from .params import ParamSet
 
 #: how far (m) a point may lie beyond a geofence limit and still count as inside (rounding)
 FENCE_TOLERANCE_M = 1e-6

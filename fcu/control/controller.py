@@ -10,7 +10,7 @@
                    -> adaptation (eq 52) on the axes the mixer delivered
 
 State lives in a flat array laid out by :class:`CS`; the gains in the parameter array
-of :data:`fcu.params.P`. Nothing here knows about clocks, MAVLink or the plant: time
+of :data:`fcu.control.params.P`. Nothing here knows about clocks, MAVLink or the plant: time
 comes in as ``dt``, the vehicle as a sensor sample (layout :class:`sim.state.S`) and the
 target as a reference row (layout :class:`sim.state.R`).
 
@@ -32,17 +32,19 @@ import math
 
 import numpy as np
 
+from sim import dynamics
 from sim.jit import dependency, jit_for
 from sim.state import R, S
 
+from . import attitude, cmdfilter, mixer, position
 from .params import ATT_BASE, ATT_OFFSET, P
 
 kernel = jit_for(globals())
-_dyn = dependency(globals(), "sim.dynamics")
-_pos = dependency(globals(), "fcu.position")
-_att = dependency(globals(), "fcu.attitude")
-_cf = dependency(globals(), "fcu.cmdfilter")
-_mix = dependency(globals(), "fcu.mixer")
+_dyn = dependency(globals(), dynamics)
+_pos = dependency(globals(), position)
+_att = dependency(globals(), attitude)
+_cf = dependency(globals(), cmdfilter)
+_mix = dependency(globals(), mixer)
 euler_drift = _dyn.euler_drift
 rho_coefficients = _dyn.rho_coefficients
 wrap_pi = _dyn.wrap_pi

@@ -23,10 +23,11 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+from sim import dynamics
 from sim.jit import dependency, jit_for
 
 kernel = jit_for(globals())
-_dyn = dependency(globals(), "sim.dynamics")
+_dyn = dependency(globals(), dynamics)
 wrench_from_squares = _dyn.wrench_from_squares
 
 #: Mixer result: rotor speeds (rad/s), achieved wrench (N, N m) and what was cut.

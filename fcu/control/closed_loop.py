@@ -13,17 +13,19 @@ import enum
 import numpy as np
 from numba import prange
 
+from sim import dynamics, metrics
 from sim.jit import dependency, jit_for, parallel_jit_for
 from sim.state import N_R, N_RIGID, N_S, X
 
+from . import controller, shaping
 from .controller import CS
 
 kernel = jit_for(globals())
 parallel_kernel = parallel_jit_for(globals())
-_dyn = dependency(globals(), "sim.dynamics")
-_met = dependency(globals(), "sim.metrics")
-_ctl = dependency(globals(), "fcu.controller")
-_shp = dependency(globals(), "fcu.shaping")
+_dyn = dependency(globals(), dynamics)
+_met = dependency(globals(), metrics)
+_ctl = dependency(globals(), controller)
+_shp = dependency(globals(), shaping)
 sense = _dyn.sense
 plant_step = _dyn.plant_step
 accumulate = _met.accumulate
@@ -174,7 +176,7 @@ def fly_batch(xs, vps, dps, cps, css, refs, dt, metrics, status_seen):
 @kernel
 def fly_target(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen):
     """Fly ``n`` ticks from time t0 towards a target through the reference shaper
-    (:mod:`fcu.shaping`): per tick, shape, sense, control, step the plant.
+    (:mod:`fcu.control.shaping`): per tick, shape, sense, control, step the plant.
 
     ``ref`` receives the last reference row, ``last_v`` the velocity before the last
     plant step; ``status_seen`` the OR of the controller's and the shaper's status bits.

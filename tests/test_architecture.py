@@ -1,0 +1,85 @@
+"""The rooms of the house (docs/architecture.md): which package may import which, read
+from the import statements of every module."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: room -> the rooms of ours it may import from (besides itself); "pymavlink" is listed where allowed
+ALLOWED = {
+    "sim": set(),
+    "fcu.control": {"sim"},
+    "fcu.vehicle": {"sim", "fcu.control"},
+    "fcu.lab": {"sim", "fcu.control"},
+    "fcu.mavlink": {"sim", "fcu.control", "fcu.vehicle", "fcu.frames", "pymavlink"},
+    "fcu.frames": {"sim"},
+}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for package in ("sim", "fcu", "groundstation"):
+        for path in (ROOT / package).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                origin = ".".join([*base, node.module] if node.module else base)
+            else:
+                origin = node.module or ""
+            found.add(origin)
+            found.update(f"{origin}.{a.name}" for a in node.names)  # ``from . import mixer`` names a module
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+    return found
+
+
+def _room(name: str) -> str | None:
+    for room in sorted(ALLOWED, key=len, reverse=True):
+        if name == room or name.startswith(room + "."):
+            return room
+    return None
+
+
+MODULES = _modules()
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if _room(m)))
+def test_a_module_imports_only_what_its_room_may(module):
+    room = _room(module)
+    bad = []
+    for name in _imports(module, MODULES[module]):
+        top = name.split(".")[0]
+        if top == "pymavlink":
+            if "pymavlink" not in ALLOWED[room]:
+                bad.append(name)
+            continue
+        if top not in ("sim", "fcu", "groundstation"):
+            continue  # the standard library and third-party packages
+        target = _room(name)
+        if target == room or target in ALLOWED[room]:
+            continue
+        if name in ("fcu", "sim"):  # a bare package import (``from sim import dynamics`` is resolved below)
+            continue
+        bad.append(name)
+    assert not bad, f"{module} ({room}) may not import {sorted(bad)}"
+
+
+def test_the_rules_see_the_imports():
+    """The checker resolves relative imports: a control kernel's stage imports are found."""
+    found = _imports("fcu.control.controller", MODULES["fcu.control.controller"])
+    assert {"fcu.control.position", "fcu.control.mixer", "fcu.control.params", "sim.dynamics"} <= found
+    assert _room("fcu.vehicle.commander") == "fcu.vehicle" and _room("groundstation.cli") is None
