@@ -1,0 +1,149 @@
+"""``quadgcs arm|disarm|takeoff|land|rtl|goto|mode``: one command to the vehicle each,
+optionally waiting (``--wait``) until it has got there."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+
+from ..client import Client, GroundStationError
+from .common import (
+    EXIT_OK,
+    Shared,
+    UsageError,
+    _connected,
+    _finite,
+    _ned,
+    _positive,
+    _say,
+    _wait,
+    add_command,
+)
+
+
+def _distance_to(client: Client, target: tuple[float, float, float]) -> float:
+    p = client.telemetry.position
+    return math.inf if p is None else math.dist((p.north_m, p.east_m, p.down_m), target)
+
+
+def _altitude_above_home(client: Client) -> float:
+    p, home = client.telemetry.position, client.telemetry.home
+    if p is None:
+        return math.nan
+    return -(p.down_m - (home.down_m if home is not None else 0.0))
+
+
+def cmd_arm(args: argparse.Namespace) -> int:
+    with _connected(args) as client:
+        client.arm(force=args.force)
+        _say("armed" + (" (forced)" if args.force else ""))
+    return EXIT_OK
+
+
+def cmd_disarm(args: argparse.Namespace) -> int:
+    with _connected(args) as client:
+        client.disarm(force=args.force)
+        _say("disarmed" + (" (forced)" if args.force else ""))
+    return EXIT_OK
+
+
+def cmd_takeoff(args: argparse.Namespace) -> int:
+    with _connected(args) as client:
+        client.takeoff(args.altitude)
+        target = args.altitude
+        if target is None:
+            target = 2.5
+            if client.flavor == "px4":
+                with contextlib.suppress(GroundStationError):
+                    target = client.get_param("MIS_TAKEOFF_ALT")
+        if not client.telemetry.armed:
+            _say(f"takeoff to {target:.2f} m above home accepted: the vehicle climbs when it is armed"
+                 + (" (not waiting for a climb that has not begun)" if args.wait else ""))
+            return EXIT_OK
+        _say(f"taking off to {target:.2f} m above home")
+        if args.wait:
+            client.home()
+            _wait(client, lambda: abs(_altitude_above_home(client) - target) < 0.1, args.wait_timeout,
+                  f"the climb to {target:.2f} m", lambda: f"at {_altitude_above_home(client):.2f} m above home")
+            _say(f"at {_altitude_above_home(client):.2f} m above home")
+    return EXIT_OK
+
+
+def _wait_disarmed(client: Client, args: argparse.Namespace, what: str) -> None:
+    _wait(client, lambda: not client.telemetry.armed, args.wait_timeout, what,
+          lambda: f"{client.telemetry.landed_state.lower()}, {_altitude_above_home(client):.2f} m above home")
+
+
+def cmd_land(args: argparse.Namespace) -> int:
+    with _connected(args) as client:
+        client.land()
+        _say("landing")
+        if args.wait:
+            _wait_disarmed(client, args, "landing and disarm")
+            _say("landed and disarmed")
+    return EXIT_OK
+
+
+def cmd_rtl(args: argparse.Namespace) -> int:
+    with _connected(args) as client:
+        client.return_to_launch()
+        _say("returning to launch")
+        if args.wait:
+            _wait_disarmed(client, args, "return, landing and disarm")
+            _say("landed at home and disarmed")
+    return EXIT_OK
+
+
+def cmd_goto(args: argparse.Namespace) -> int:
+    target = (args.north, args.east, args.down)
+    with _connected(args) as client:
+        client.goto(*target, yaw_deg=args.yaw)
+        _say(f"flying to {_ned(*target)} (m, local NED)" + (f", yaw {args.yaw:g} deg" if args.yaw is not None else ""))
+        if args.wait:
+            _wait(client, lambda: _distance_to(client, target) < 0.2, args.wait_timeout, "the arrival",
+                  lambda: f"{_distance_to(client, target):.2f} m to go")
+            p = client.telemetry.position
+            assert p is not None
+            _say(f"arrived: {_ned(p.north_m, p.east_m, p.down_m)} ({_distance_to(client, target):.2f} m off)")
+    return EXIT_OK
+
+
+def cmd_mode(args: argparse.Namespace) -> int:
+    with _connected(args) as client:
+        names = client.mode_names()
+        if args.name.upper() not in names:
+            raise UsageError(f"mode {args.name!r} is not a {client.flavor} mode; known: {', '.join(names)}")
+        client.set_mode(args.name)
+        _say(f"mode {client.telemetry.mode}")
+    return EXIT_OK
+
+
+def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], shared: Shared) -> None:
+    link, waits = shared.link, shared.waits
+    p = add_command(sub, "arm", cmd_arm, "arm the motors", link)
+    p.add_argument("--force", action="store_true", help="force it (skips the vehicle's pre-arm checks)")
+    p = add_command(sub, "disarm", cmd_disarm, "disarm the motors", link)
+    p.add_argument("--force", action="store_true", help="force it, even in the air (the vehicle falls)")
+    p = add_command(sub, "takeoff", cmd_takeoff, "take off", link, waits,
+                    description="Take off to --altitude above home. PX4 takes the command before arming and "
+                                "climbs at arming; ArduPilot is switched to GUIDED and must be armed.")
+    p.add_argument("--altitude", type=_positive, default=None, metavar="M",
+                   help="metres above home (default: the vehicle's, PX4's MIS_TAKEOFF_ALT)")
+    p.add_argument("--wait", action="store_true", help="until within 0.1 m of the altitude")
+    p = add_command(sub, "land", cmd_land, "land where the vehicle is", link, waits)
+    p.add_argument("--wait", action="store_true", help="until landed and disarmed")
+    p = add_command(sub, "rtl", cmd_rtl, "return to launch and land", link, waits)
+    p.add_argument("--wait", action="store_true", help="until landed and disarmed")
+    p = add_command(sub, "goto", cmd_goto, "fly to a point of the local NED frame and hold there", link, waits,
+                    description="Fly to NORTH EAST DOWN (m, the vehicle's LOCAL_NED frame: down is negative "
+                                "above the origin) and hold there. Example: quadgcs goto 2 1 -2.5 --wait")
+    p.add_argument("north", type=_finite, help="m")
+    p.add_argument("east", type=_finite, help="m")
+    p.add_argument("down", type=_finite, help="m (negative is up)")
+    p.add_argument("--yaw", type=_finite, default=None, metavar="DEG",
+                   help="heading, degrees clockwise from north (default: keep)")
+    p.add_argument("--wait", action="store_true", help="until within 0.2 m of the point")
+    p = add_command(sub, "mode", cmd_mode, "set a flight mode by the flavor's name (LOITER, OFFBOARD, GUIDED ...)",
+                    link)
+    p.add_argument("name", help="PX4: LOITER, POSCTL, OFFBOARD, LAND, RTL ...; ArduPilot: GUIDED, LOITER, LAND ...")
