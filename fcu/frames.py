@@ -24,13 +24,14 @@ about x leaves ``Rx(phi)`` alone and reverses ``Ry`` and ``Rz``,
 are ``(roll, pitch, yaw) = (phi, -theta, -psi)``, in the same ZYX order. Vectors given in
 the body frame (angular rates, specific force) change as ``(x, -y, -z)`` too.
 
-Geodesy: a local position (n, e, d) about a home point is mapped onto the WGS-84
-ellipsoid by the ellipsoidal azimuthal equidistant projection centred at home, the
-ellipsoidal form of PX4's ``map_projection``: the horizontal distance ``hypot(n, e)`` and
-the azimuth ``atan2(e, n)`` are those of the geodesic from home (Vincenty's direct and
-inverse solutions, accurate to well below a millimetre at these ranges and exact inverses
-of each other up to rounding). Altitude is flat-earth, as in PX4: ``alt = home_alt - d``.
-The projection is undefined with home at a pole.
+Geodesy: as PX4 does it (``MapProjection``), so that local and global positions agree
+with what PX4 tools compute: a local position (n, e, d) about a home point is mapped by
+the azimuthal equidistant projection centred at home on a sphere of radius 6371 km. The
+horizontal distance ``hypot(n, e)`` and the azimuth ``atan2(e, n)`` are those of the great
+circle from home. On the WGS-84 ellipsoid this would differ by up to about 0.3 %
+(east offsets at mid latitudes); GPS-grade agreement with PX4 matters more here than
+geodesy. Altitude is flat-earth, as in PX4: ``alt = home_alt - d``. The projection is
+undefined with home at a pole.
 
 All functions are pure (math only) and take and return plain floats, SI units and
 radians, except where a name says degrees.
@@ -45,8 +46,7 @@ import numpy as np
 from sim.dynamics import wrap_pi  # the one definition (a compiled kernel, callable from Python)
 
 __all__ = [
-    "WGS84_A_M",
-    "WGS84_F",
+    "EARTH_RADIUS_M",
     "body_rates_frd",
     "euler_from_quaternion_frd",
     "euler_rates_from_body_frd",
@@ -66,13 +66,8 @@ __all__ = [
     "yaw_flu_from_ned",
 ]
 
-#: WGS-84 semi-major axis (m) and flattening.
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-_B_M = WGS84_A_M * (1.0 - WGS84_F)
-_EP2 = (WGS84_A_M * WGS84_A_M - _B_M * _B_M) / (_B_M * _B_M)  # second eccentricity squared
-
-_MAX_ITER = 50
+#: The earth's radius (m) of PX4's projection (CONSTANTS_RADIUS_OF_EARTH).
+EARTH_RADIUS_M = 6371000.0
 
 
 # ---------------------------------------------------------------- positions, velocities
@@ -224,38 +219,7 @@ def specific_force_frd(
     return float(f_flu[0]), -float(f_flu[1]), -float(f_flu[2])
 
 
-# ---------------------------------------------------------------- geodesy (WGS-84)
-
-
-def _reduced_latitude(lat_rad: float) -> tuple[float, float]:
-    """(sin U, cos U) of the reduced latitude, ``tan U = (1 - f) tan lat``."""
-    u = math.atan2((1.0 - WGS84_F) * math.sin(lat_rad), math.cos(lat_rad))
-    return math.sin(u), math.cos(u)
-
-
-def _vincenty_ab(cos2_alpha: float) -> tuple[float, float]:
-    u2 = cos2_alpha * _EP2
-    a = 1.0 + u2 / 16384.0 * (4096.0 + u2 * (-768.0 + u2 * (320.0 - 175.0 * u2)))
-    b = u2 / 1024.0 * (256.0 + u2 * (-128.0 + u2 * (74.0 - 47.0 * u2)))
-    return a, b
-
-
-def _delta_sigma(b: float, sin_s: float, cos_s: float, cos_2sm: float) -> float:
-    c2 = cos_2sm * cos_2sm
-    return b * sin_s * (
-        cos_2sm
-        + b / 4.0 * (cos_s * (-1.0 + 2.0 * c2) - b / 6.0 * cos_2sm * (-3.0 + 4.0 * sin_s * sin_s) * (-3.0 + 4.0 * c2))
-    )
-
-
-def _lambda_correction(
-    cos2_alpha: float, sin_alpha: float, sigma: float, sin_s: float, cos_s: float, cos_2sm: float
-) -> float:
-    """Vincenty's lambda - L: longitude on the auxiliary sphere minus longitude on the ellipsoid."""
-    c = WGS84_F / 16.0 * cos2_alpha * (4.0 + WGS84_F * (4.0 - 3.0 * cos2_alpha))
-    return (1.0 - c) * WGS84_F * sin_alpha * (
-        sigma + c * sin_s * (cos_2sm + c * cos_s * (-1.0 + 2.0 * cos_2sm * cos_2sm))
-    )
+# ---------------------------------------------------------------- geodesy (PX4's sphere)
 
 
 def global_from_local_ned(
@@ -263,40 +227,22 @@ def global_from_local_ned(
 ) -> tuple[float, float, float]:
     """Latitude (deg), longitude (deg, in (-180, 180]) and altitude (m) of the local NED point (n, e, d) m.
 
-    The horizontal distance and azimuth from home are those of the WGS-84 geodesic
-    (Vincenty's direct solution); the altitude is ``home_alt_m - d``.
+    PX4's reprojection: the point at great-circle distance ``hypot(n, e)`` and azimuth
+    ``atan2(e, n)`` from home on a sphere of radius :data:`EARTH_RADIUS_M`; the altitude is
+    ``home_alt_m - d``.
     """
-    s = math.hypot(n, e)
     alt = home_alt_m - d
-    if s == 0.0:
+    x_rad, y_rad = n / EARTH_RADIUS_M, e / EARTH_RADIUS_M
+    c = math.hypot(x_rad, y_rad)
+    if c == 0.0:
         return float(home_lat_deg), float(home_lon_deg), alt
-    alpha1 = math.atan2(e, n)
-    sin_a1, cos_a1 = math.sin(alpha1), math.cos(alpha1)
-    sin_u1, cos_u1 = _reduced_latitude(math.radians(home_lat_deg))
-    sigma1 = math.atan2(sin_u1, cos_u1 * cos_a1)
-    sin_alpha = cos_u1 * sin_a1
-    cos2_alpha = 1.0 - sin_alpha * sin_alpha
-    a_coef, b_coef = _vincenty_ab(cos2_alpha)
-    sigma0 = s / (_B_M * a_coef)
-    sigma = sigma0
-    for _ in range(_MAX_ITER):
-        cos_2sm = math.cos(2.0 * sigma1 + sigma)
-        new = sigma0 + _delta_sigma(b_coef, math.sin(sigma), math.cos(sigma), cos_2sm)
-        done = abs(new - sigma) <= 1e-15
-        sigma = new
-        if done:
-            break
-    sin_s, cos_s = math.sin(sigma), math.cos(sigma)
-    cos_2sm = math.cos(2.0 * sigma1 + sigma)
-    tmp = sin_u1 * sin_s - cos_u1 * cos_s * cos_a1
-    lat2 = math.atan2(
-        sin_u1 * cos_s + cos_u1 * sin_s * cos_a1,
-        (1.0 - WGS84_F) * math.sqrt(sin_alpha * sin_alpha + tmp * tmp),
-    )
-    lam = math.atan2(sin_s * sin_a1, cos_u1 * cos_s - sin_u1 * sin_s * cos_a1)
-    dlon = lam - _lambda_correction(cos2_alpha, sin_alpha, sigma, sin_s, cos_s, cos_2sm)
+    lat0 = math.radians(home_lat_deg)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    lat = math.asin(min(1.0, max(-1.0, cos_c * sin_lat0 + x_rad * sin_c * cos_lat0 / c)))
+    dlon = math.atan2(y_rad * sin_c, c * cos_lat0 * cos_c - x_rad * sin_lat0 * sin_c)
     lon = math.degrees(wrap_pi(math.radians(home_lon_deg) + dlon))
-    return math.degrees(lat2), lon, alt
+    return math.degrees(lat), lon, alt
 
 
 def local_ned_from_global(
@@ -304,39 +250,17 @@ def local_ned_from_global(
 ) -> tuple[float, float, float]:
     """Local NED position (n, e, d) m of a point given by latitude, longitude (deg) and altitude (m).
 
-    The inverse of :func:`global_from_local_ned` (Vincenty's inverse solution).
+    PX4's projection, the inverse of :func:`global_from_local_ned`: the great-circle
+    distance ``c`` (rad) from home scales the tangent-plane direction by ``c / sin c``.
     """
-    d = home_alt_m - alt_m
-    sin_u1, cos_u1 = _reduced_latitude(math.radians(home_lat_deg))
-    sin_u2, cos_u2 = _reduced_latitude(math.radians(lat_deg))
-    big_l = wrap_pi(math.radians(lon_deg - home_lon_deg))
-    # sin(U2 - U1), written out to keep its precision when the points are close
-    sin_du = sin_u2 * cos_u1 - cos_u2 * sin_u1
-    lam = big_l
-    sin_s = cos_s = sigma = sin_alpha = cos2_alpha = cos_2sm = 0.0
-    for _ in range(_MAX_ITER):
-        sin_l, cos_l = math.sin(lam), math.cos(lam)
-        half = math.sin(0.5 * lam)
-        north = sin_du + 2.0 * sin_u1 * cos_u2 * half * half  # cos U1 sin U2 - sin U1 cos U2 cos lam
-        east = cos_u2 * sin_l
-        sin_s = math.hypot(east, north)
-        if sin_s == 0.0:
-            return 0.0, 0.0, d
-        cos_s = sin_u1 * sin_u2 + cos_u1 * cos_u2 * cos_l
-        sigma = math.atan2(sin_s, cos_s)
-        sin_alpha = cos_u1 * cos_u2 * sin_l / sin_s
-        cos2_alpha = 1.0 - sin_alpha * sin_alpha
-        cos_2sm = cos_s - 2.0 * sin_u1 * sin_u2 / cos2_alpha if cos2_alpha != 0.0 else 0.0
-        new = big_l + _lambda_correction(cos2_alpha, sin_alpha, sigma, sin_s, cos_s, cos_2sm)
-        done = abs(new - lam) <= 1e-15
-        lam = new
-        if done:
-            break
-    sin_l, cos_l = math.sin(lam), math.cos(lam)
-    half = math.sin(0.5 * lam)
-    north = sin_du + 2.0 * sin_u1 * cos_u2 * half * half
-    east = cos_u2 * sin_l
-    a_coef, b_coef = _vincenty_ab(cos2_alpha)
-    s = _B_M * a_coef * (sigma - _delta_sigma(b_coef, sin_s, cos_s, cos_2sm))
-    alpha1 = math.atan2(east, north)
-    return s * math.cos(alpha1), s * math.sin(alpha1), d
+    lat0, lat = math.radians(home_lat_deg), math.radians(lat_deg)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    sin_lat, cos_lat = math.sin(lat), math.cos(lat)
+    dlon = wrap_pi(math.radians(lon_deg - home_lon_deg))
+    cos_dlon = math.cos(dlon)
+    north = cos_lat0 * sin_lat - sin_lat0 * cos_lat * cos_dlon
+    east = cos_lat * math.sin(dlon)
+    # the angle from its sine and cosine: acos alone loses half the digits near home
+    c = math.atan2(math.hypot(north, east), sin_lat0 * sin_lat + cos_lat0 * cos_lat * cos_dlon)
+    k = c / math.sin(c) if c != 0.0 else 1.0
+    return k * north * EARTH_RADIUS_M, k * east * EARTH_RADIUS_M, home_alt_m - alt_m

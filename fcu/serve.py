@@ -12,11 +12,12 @@ import sys
 from sim import scenarios
 from sim.errors import ConfigError
 
-from .control.params import DEFAULTS, load_params_file
+from .control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
 from .mavlink import flightlog, signing
 from .mavlink.links import Link, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
+from .paramfile import read_params_file
 from .vehicle.modes import Flavor
 from .vehicle.simvehicle import SimVehicle
 
@@ -59,6 +60,26 @@ def _home(text: str) -> tuple[float, float, float]:
     if not (-90.0 < lat < 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
         raise ConfigError(f"--home {text!r}: latitude or longitude out of range")
     return lat, lon, alt
+
+
+def load_params_file(path: str, base: ParamSet = DEFAULTS) -> ParamSet:
+    """``base`` with the parameters of a file (QGroundControl's .params format or ``NAME
+    VALUE`` lines, read by :func:`fcu.paramfile.read_params_file`, as ``quadgcs params
+    load`` reads it). A bad line, an unknown name or a value out of range is refused with
+    the file, the line and the reason."""
+    try:
+        lines = read_params_file(path)
+    except ConfigError as exc:
+        raise ConfigError(f"--params {exc}") from None
+    values: dict[str, float] = {}
+    for entry in lines:
+        if entry.name not in SPEC_BY_NAME:
+            raise ConfigError(f"--params {path} line {entry.line}: unknown parameter {entry.name!r}")
+        values[entry.name] = entry.value
+    try:
+        return ParamSet({**dict(base), **values})
+    except ConfigError as exc:
+        raise ConfigError(f"--params {path}: {exc}") from None
 
 
 def build(args: argparse.Namespace) -> MavlinkServer:

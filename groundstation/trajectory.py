@@ -52,6 +52,7 @@ from scipy.interpolate import BSpline, CubicSpline, make_interp_spline
 
 from fcu import frames
 from sim import scenarios as _scenarios
+from sim.errors import ConfigError
 from sim.state import R
 
 __all__ = [
@@ -89,7 +90,7 @@ _TWO_PI = 2.0 * math.pi
 _YAW_NED_PER_PSI = frames.yaw_flu_from_ned(1.0)
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(ConfigError):
     """A trajectory that cannot be built: a bad file, name, option or value."""
 
 

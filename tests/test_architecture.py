@@ -18,7 +18,12 @@ ALLOWED = {
     "fcu.lab": {"sim", "fcu.control"},
     "fcu.mavlink": {"sim", "fcu.control", "fcu.vehicle", "fcu.frames", "pymavlink"},
     "fcu.frames": {"sim"},
+    "fcu.paramfile": {"sim"},
 }
+
+#: what the ground side may import of ``fcu``: the pure modules; only its SITL harness starts a vehicle
+GROUND_MAY_USE = {"fcu.frames", "fcu.paramfile"}
+GROUND_STARTS_A_VEHICLE = {"groundstation.sitl"}
 
 
 def _modules() -> dict[str, Path]:
@@ -83,3 +88,56 @@ def test_the_rules_see_the_imports():
     found = _imports("fcu.control.controller", MODULES["fcu.control.controller"])
     assert {"fcu.control.position", "fcu.control.mixer", "fcu.control.params", "sim.dynamics"} <= found
     assert _room("fcu.vehicle.commander") == "fcu.vehicle" and _room("groundstation.cli") is None
+
+
+def _attribute_chain(node: ast.AST) -> list[str]:
+    names = []
+    while isinstance(node, ast.Attribute):
+        names.append(node.attr)
+        node = node.value
+    if isinstance(node, ast.Name):
+        names.append(node.id)
+    return names[::-1]
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith("fcu.mavlink")))
+def test_the_edge_changes_the_vehicle_only_through_calls(module):
+    """The MAVLink edge never assigns to the vehicle's or the commander's attributes (their
+    flags, queues, state): it calls their public methods."""
+    bad = []
+    for node in ast.walk(ast.parse(MODULES[module].read_text())):
+        if isinstance(node, ast.Assign):
+            targets = node.targets
+        elif isinstance(node, (ast.AugAssign, ast.AnnAssign)):
+            targets = [node.target]
+        else:
+            continue
+        for target in targets:
+            chain = _attribute_chain(target) if isinstance(target, ast.Attribute) else []
+            if {"vehicle", "commander", "cmd"} & set(chain[:-1]):
+                bad.append(f"line {node.lineno}: {ast.unparse(target)}")
+    assert not bad, f"{module} writes into the vehicle: {bad}"
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith(("fcu.", "sim."))))
+def test_no_module_reads_another_objects_private_attributes(module):
+    bad = []
+    for node in ast.walk(ast.parse(MODULES[module].read_text())):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            base = node.value
+            if isinstance(base, ast.Name) and base.id in ("self", "cls"):
+                continue
+            if module == "fcu.mavlink.flightlog" and node.attr == "_flightlog":
+                continue  # its own marker on the links it wraps
+            bad.append(f"line {node.lineno}: {ast.unparse(node)}")
+    assert not bad, f"{module} reaches into private state: {bad}"
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith("groundstation")))
+def test_the_ground_side_uses_only_the_pure_modules_of_the_vehicle(module):
+    if module in GROUND_STARTS_A_VEHICLE:
+        return
+    found = {name for name in _imports(module, MODULES[module]) if name.split(".")[0] == "fcu"}
+    bad = {name for name in found if name != "fcu" and not any(name == m or name.startswith(m + ".")
+                                                               for m in GROUND_MAY_USE)}
+    assert not bad, f"{module} imports {sorted(bad)} of the vehicle"

@@ -238,47 +238,48 @@ KILLED_LOGGER = textwrap.dedent(
                               attitude_rad=(0.0, 0.0, 0.5), euler_rates_rad_s=(0.0, 0.0, 0.0),
                               rotor_speeds_rad_s=(400.0, 400.0, 400.0, 400.0), armed=True)
     n = 0
-    while True:  # 10 Hz: far less than a stdio buffer fills in the 1.5 s the test lets it run
+    while True:  # 10 Hz, told on stdout after each write
         v.t_s = time.monotonic() - t0
         log.state(v)
         msg = M.MAVLink_system_time_message(int(time.time() * 1e6), n)
         codec.send(msg)
         log.record("out", msg)
-        if n == 0:
-            print("ready", flush=True)
         n += 1
+        print(n, flush=True)  # what is on disk now: n rows, n records
         time.sleep(0.1)
     """
 )
 
 
-def test_sigkilled_logger_leaves_everything_but_the_last_second_on_disk(tmp_path):
+def test_sigkilled_logger_leaves_everything_it_wrote_on_disk(tmp_path):
+    """Killed after it said it had written 15 rows and records: all of them are on disk, whole
+    (counted in the logger's own writes, not in wall-clock time, so a loaded machine cannot fail it)."""
     proc = subprocess.Popen([sys.executable, "-c", KILLED_LOGGER, str(tmp_path)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
+    written = 0
     try:
-        ready, _, _ = select.select([proc.stdout], [], [], 30.0)
-        assert ready and proc.stdout.readline().strip() == "ready", proc.stderr.read() if proc.poll() else ""
-        t_ready = time.monotonic()
-        time.sleep(1.5)
+        end = time.monotonic() + 60.0
+        while written < 15 and time.monotonic() < end:
+            ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+            if ready:
+                line = proc.stdout.readline()
+                assert line, proc.stderr.read()
+                written = int(line)
         proc.send_signal(signal.SIGKILL)
-        t_kill_mono, t_kill_wall = time.monotonic(), time.time()
         proc.wait(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    assert written >= 15
     assert proc.returncode == -signal.SIGKILL
-    ran_s = t_kill_mono - t_ready  # the child ran at least this long (its clock started before "ready")
     (csv_path,) = tmp_path.glob("*.csv")
     (tlog_path,) = tmp_path.glob("*.tlog")
     lines = csv_path.read_text().splitlines()
     assert lines[0] == ",".join(COLUMNS)
     assert all(len(ln.split(",")) == len(COLUMNS) for ln in lines[1:])  # no torn rows
-    times = [float(ln.split(",")[0]) for ln in lines[1:]]
-    assert len(times) >= 10
-    assert times[-1] >= ran_s - 1.0, f"last row at {times[-1]:.2f} s of a {ran_s:.2f} s run"
+    assert len(lines) - 1 >= written
     msgs = read_tlog(tlog_path)
     assert [m.get_type() for m in msgs] == ["SYSTEM_TIME"] * len(msgs)
     assert [m.time_boot_ms for m in msgs] == list(range(len(msgs)))
-    assert len(msgs) >= 10
-    assert msgs[-1]._timestamp >= t_kill_wall - 1.0
+    assert len(msgs) >= written

@@ -8,12 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.integrate import quad
 
 import sim.jit
 from fcu.frames import (
-    WGS84_A_M,
-    WGS84_F,
+    EARTH_RADIUS_M,
     body_rates_frd,
     euler_from_quaternion_frd,
     euler_rates_from_body_frd,
@@ -33,7 +31,7 @@ from sim.vehicle import Vehicle
 
 G = 9.81
 HOME = (47.397742, 8.545594, 488.0)  # PX4's default SITL home (Zurich)
-E2 = WGS84_F * (2.0 - WGS84_F)
+R_EARTH = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH
 T = np.diag([1.0, -1.0, -1.0])  # NWU <-> NED and FLU <-> FRD
 FAST = settings(deadline=None, max_examples=60)
 
@@ -74,10 +72,24 @@ def _rz(a):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def _radii(lat_deg):
-    """Meridian and prime-vertical radii of curvature (m) of WGS-84 at a latitude."""
-    s2 = math.sin(math.radians(lat_deg)) ** 2
-    return WGS84_A_M * (1 - E2) / (1 - E2 * s2) ** 1.5, WGS84_A_M / math.sqrt(1 - E2 * s2)
+def _destination(lat_deg, lon_deg, bearing_rad, distance_m):
+    """The great-circle destination on PX4's sphere (spherical trigonometry, an independent
+    reference for the projection: azimuthal equidistant keeps distance and azimuth from home)."""
+    lat, lon, delta = math.radians(lat_deg), math.radians(lon_deg), distance_m / R_EARTH
+    lat2 = math.asin(math.sin(lat) * math.cos(delta) + math.cos(lat) * math.sin(delta) * math.cos(bearing_rad))
+    lon2 = lon + math.atan2(math.sin(bearing_rad) * math.sin(delta) * math.cos(lat),
+                            math.cos(delta) - math.sin(lat) * math.sin(lat2))
+    return math.degrees(lat2), math.degrees(math.remainder(lon2, 2.0 * math.pi))
+
+
+def _distance_bearing(lat1_deg, lon1_deg, lat2_deg, lon2_deg):
+    """Haversine distance (m) and initial bearing (rad) on PX4's sphere."""
+    p1, p2 = math.radians(lat1_deg), math.radians(lat2_deg)
+    dl = math.radians(lon2_deg - lon1_deg)
+    h = math.sin((p2 - p1) / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
+    bearing = math.atan2(math.sin(dl) * math.cos(p2),
+                         math.cos(p1) * math.sin(p2) - math.sin(p1) * math.cos(p2) * math.cos(dl))
+    return 2 * R_EARTH * math.asin(math.sqrt(h)), bearing
 
 
 # ------------------------------------------------------------------------ positions
@@ -101,78 +113,60 @@ def test_position_round_trips(a, b, c):
 
 
 def test_five_metres_north_west_and_two_up():
-    m_radius, n_radius = _radii(HOME[0])
     lat, lon, alt = global_from_local_ned(*ned_from_nwu(5.0, 0.0, 0.0), *HOME)
     assert lat > HOME[0]
     assert lat - HOME[0] == pytest.approx(5.0 / 111_320.0, rel=1e-2)
-    assert math.radians(lat - HOME[0]) == pytest.approx(5.0 / m_radius, rel=1e-7)
+    assert math.radians(lat - HOME[0]) == pytest.approx(5.0 / R_EARTH, rel=1e-9)
     assert lon == HOME[1] and alt == HOME[2]
 
     n, e, d = ned_from_nwu(0.0, 5.0, 0.0)
     assert (n, e, d) == (0.0, -5.0, 0.0)
     lat, lon, alt = global_from_local_ned(n, e, d, *HOME)
     assert lon < HOME[1]
-    assert math.radians(HOME[1] - lon) == pytest.approx(5.0 / (n_radius * math.cos(math.radians(HOME[0]))), rel=1e-7)
-    assert lat == pytest.approx(HOME[0], abs=1e-10)  # 5 m along the east-west geodesic: 2 um of curvature
+    assert math.radians(HOME[1] - lon) == pytest.approx(5.0 / (R_EARTH * math.cos(math.radians(HOME[0]))), rel=1e-7)
+    assert lat == pytest.approx(HOME[0], abs=1e-10)  # 5 m along the east-west great circle: 2 um of curvature
 
     n, e, d = ned_from_nwu(0.0, 0.0, 2.0)
-    assert d == -2.0
     lat, lon, alt = global_from_local_ned(n, e, d, *HOME)
     assert (lat, lon) == HOME[:2]
     assert alt == pytest.approx(HOME[2] + 2.0, abs=1e-12)
     assert local_ned_from_global(lat, lon, alt, *HOME) == pytest.approx((0.0, 0.0, -2.0), abs=1e-12)
 
 
-def test_one_kilometre_north_is_the_meridian_arc():
-    lat, lon, _ = global_from_local_ned(1000.0, 0.0, 0.0, *HOME)
-    arc, _ = quad(lambda phi: _radii(math.degrees(phi))[0], math.radians(HOME[0]), math.radians(lat), epsabs=1e-12)
-    assert arc == pytest.approx(1000.0, abs=1e-6)
-    assert lon == HOME[1]
-
-
-def _ecef(lat_deg, lon_deg):
-    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
-    n_radius = _radii(lat_deg)[1]
-    horizontal = n_radius * math.cos(lat)
-    return np.array([horizontal * math.cos(lon), horizontal * math.sin(lon), n_radius * (1 - E2) * math.sin(lat)])
-
-
-def _ned_by_chord(lat_deg, lon_deg, home_lat_deg, home_lon_deg):
-    """Horizontal (n, e) of a point on the ellipsoid from the ECEF chord, an independent reference.
-
-    The chord's azimuth in home's tangent plane is the normal section's, within ~1e-10 rad of
-    the geodesic's at these ranges; the arc follows from the chord with the normal section's
-    radius of curvature (Euler's formula), to well under a micrometre.
-    """
-    chord = _ecef(lat_deg, lon_deg) - _ecef(home_lat_deg, home_lon_deg)
-    lat, lon = math.radians(home_lat_deg), math.radians(home_lon_deg)
-    east = np.array([-math.sin(lon), math.cos(lon), 0.0])
-    north = np.array([-math.sin(lat) * math.cos(lon), -math.sin(lat) * math.sin(lon), math.cos(lat)])
-    az = math.atan2(chord @ east, chord @ north)
-    m_radius, n_radius = _radii(home_lat_deg)
-    rho = 1.0 / (math.cos(az) ** 2 / m_radius + math.sin(az) ** 2 / n_radius)
-    c = float(np.linalg.norm(chord))
-    s = c * (1.0 + c * c / (24.0 * rho * rho))
-    return s * math.cos(az), s * math.sin(az)
+def test_the_projection_is_px4s_sphere():
+    """PX4 projects on a sphere of 6371 km, not on the WGS-84 ellipsoid: 1 km east of its SITL
+    home is 0.3 % further in longitude on the ellipsoid, 2.6 m, which PX4 tools would see."""
+    assert EARTH_RADIUS_M == R_EARTH
+    _, lon, _ = global_from_local_ned(0.0, 1000.0, 0.0, *HOME)
+    _, lon_ref = _destination(HOME[0], HOME[1], math.pi / 2, 1000.0)
+    east_error_m = math.radians(lon - lon_ref) * R_EARTH * math.cos(math.radians(HOME[0]))
+    assert abs(east_error_m) < 1e-6
 
 
 @pytest.mark.parametrize("home", [HOME, (0.0, 179.9995, 0.0), (-62.5, -60.0, 10.0), (80.0, 0.0, 0.0)])
-def test_geodesy_matches_an_ecef_reference_over_a_kilometre(home):
+def test_geodesy_matches_great_circles_over_three_kilometres(home):
     for k in range(12):
         az = k * math.pi / 6.0 + 0.1
-        n, e = 1000.0 * math.cos(az), 1000.0 * math.sin(az)
-        lat, lon, _ = global_from_local_ned(n, e, 0.0, *home)
-        assert -180.0 < lon <= 180.0
-        n_ref, e_ref = _ned_by_chord(lat, lon, home[0], home[1])
-        assert math.hypot(n - n_ref, e - e_ref) < 1e-5  # 10 um
+        for dist in (0.3, 40.0, 3000.0):
+            n, e = dist * math.cos(az), dist * math.sin(az)
+            lat, lon, _ = global_from_local_ned(n, e, 0.0, *home)
+            assert -180.0 < lon <= 180.0
+            lat_ref, lon_ref = _destination(home[0], home[1], az, dist)
+            assert math.radians(lat - lat_ref) * R_EARTH == pytest.approx(0.0, abs=1e-6)
+            assert math.radians(math.remainder(lon - lon_ref, 360.0)) * R_EARTH * math.cos(math.radians(lat)) \
+                == pytest.approx(0.0, abs=1e-6)
+            # and back: the local offset has the great circle's length and bearing
+            n2, e2, _ = local_ned_from_global(lat_ref, lon_ref, 0.0, home[0], home[1], 0.0)
+            dist_ref, bearing_ref = _distance_bearing(home[0], home[1], lat_ref, lon_ref)
+            assert math.hypot(n2, e2) == pytest.approx(dist_ref, abs=1e-6)
+            assert math.atan2(e2, n2) == pytest.approx(bearing_ref, abs=1e-9 + 1e-6 / dist)
 
 
-def test_east_is_the_geodesic_not_the_parallel():
-    # 1 km east along the geodesic ends south of the parallel by s^2 tan(lat) / (2 N), ~8.5 cm here
+def test_east_is_the_great_circle_not_the_parallel():
+    # 1 km east along the great circle ends south of the parallel by s^2 tan(lat) / (2 R), ~8.5 cm here
     lat, _, _ = global_from_local_ned(0.0, 1000.0, 0.0, *HOME)
-    n_radius = _radii(HOME[0])[1]
-    drop_m = math.radians(HOME[0] - lat) * _radii(HOME[0])[0]
-    assert drop_m == pytest.approx(1000.0**2 * math.tan(math.radians(HOME[0])) / (2.0 * n_radius), rel=1e-3)
+    drop_m = math.radians(HOME[0] - lat) * R_EARTH
+    assert drop_m == pytest.approx(1000.0**2 * math.tan(math.radians(HOME[0])) / (2.0 * R_EARTH), rel=1e-3)
 
 
 @FAST
@@ -191,9 +185,8 @@ def test_geodesy_round_trips(n, e, d, home_lat, home_lon, home_alt):
     assert math.hypot(n2 - n, e2 - e) < 1e-6
     assert d2 == pytest.approx(d, abs=1e-9)
     lat2, lon2, alt2 = global_from_local_ned(n2, e2, d2, *home)
-    m_radius, n_radius = _radii(lat)
-    assert abs(math.radians(lat2 - lat)) * m_radius < 1e-6
-    assert abs(math.radians(math.remainder(lon2 - lon, 360.0))) * n_radius * math.cos(math.radians(lat)) < 1e-6
+    assert abs(math.radians(lat2 - lat)) * R_EARTH < 1e-6
+    assert abs(math.radians(math.remainder(lon2 - lon, 360.0))) * R_EARTH * math.cos(math.radians(lat)) < 1e-6
     assert alt2 == pytest.approx(alt, abs=1e-9)
 
 

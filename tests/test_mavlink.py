@@ -203,16 +203,7 @@ def test_refusals_and_unsupported():
         gcs.mav.mission_count_send(1, 1, 3, M.MAV_MISSION_TYPE_MISSION)
         ack = gcs.recv("MISSION_ACK", 5)
         assert ack.type != M.MAV_MISSION_ACCEPTED
-        # a retried command is acknowledged again but carried out once
-        gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        gcs.texts.clear()
-        ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, confirmation=0)
-        assert ack.result == M.MAV_RESULT_ACCEPTED
-        ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, confirmation=1)
-        assert ack.result == M.MAV_RESULT_ACCEPTED
-        time.sleep(0.3)
-        gcs.recv(timeout=0.3)
-        assert sum("disarmed" in t for t in gcs.texts) == 1
+        # (a retried command: tests/test_mavlink_lockstep.py, on simulated time)
         # messages for another system are ignored
         ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target_system=7, timeout=1.0)
         assert ack is None
@@ -302,14 +293,33 @@ def test_log_writes_a_tlog_and_the_state(tmp_path):
     assert rows[0].startswith("t_s,") and len(rows) > 10
 
 
-def test_instance_shifts_the_system_id_and_the_api_port():
+def test_instance_shifts_the_api_port():
+    """The default links of --instance 3, built but never started (no test sends to the
+    well-known ports 14550 / 14540+N, where a real ground station may listen)."""
+    import argparse
+
+    from fcu import serve
+
+    parser = argparse.ArgumentParser()
+    serve.add_arguments(parser)
+    server = serve.build(parser.parse_args(["--instance", "3"]))
+    try:
+        assert server.system_id == 4
+        assert sorted(link.remote for link in server.links) == [("127.0.0.1", 14543), ("127.0.0.1", 14550)]
+    finally:
+        server.close()
+
+
+def test_instance_shifts_the_system_id():
     import subprocess
     import sys
 
     from .mavclient import Client, stop
 
-    api = Client(14540 + 3)  # PX4 SITL's API port of instance 3
-    proc = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--instance", "3", "--speed", "5"],
+    port = free_udp_port()
+    api = Client(port)
+    proc = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--instance", "3", "--speed", "5",
+                             "--no-default-links", "--link", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         hb = api.heartbeat()

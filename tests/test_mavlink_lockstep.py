@@ -11,6 +11,7 @@ import pytest
 from fcu.vehicle.commander import Landed
 from fcu.vehicle.modes import Flavor, Mode
 from fcu.vehicle.simvehicle import SimVehicle
+from sim.state import R, X
 
 from .lockstep import M, Rig
 
@@ -287,7 +288,7 @@ def test_serial_link_through_a_pseudo_terminal():
 
 
 def test_params_file_and_its_refusals(tmp_path):
-    from fcu.control.params import load_params_file
+    from fcu.serve import load_params_file
     from sim.errors import ConfigError
 
     good = tmp_path / "good.params"
@@ -301,7 +302,7 @@ def test_params_file_and_its_refusals(tmp_path):
         assert rig.vehicle.params["MIX_W_MAX"] == pytest.approx(rig.vehicle.vehicle.omega_max_rad_s, rel=1e-6)
     finally:
         rig.close()
-    for text, needle in (("MPC_XY_CRUISE 300\n", "outside its range"), ("NOPE 1\n", ":1: unknown parameter"),
+    for text, needle in (("MPC_XY_CRUISE 300\n", "outside its range"), ("NOPE 1\n", "line 1: unknown parameter"),
                          ("MPC_XY_CRUISE fast\n", "not a number"), ("a b c\n", "expected")):
         bad = tmp_path / "bad.params"
         bad.write_text(text)
@@ -330,10 +331,15 @@ def test_heartbeat_floor_while_the_simulation_is_paused(rig):
     rig.server.keep_alive()
     rig.gcs.take("HEARTBEAT")
     t_sim = rig.vehicle.t_s
-    time.sleep(2.6)  # paused: nobody calls step()
-    beats = rig.gcs.take("HEARTBEAT")
+    arrivals = []
+    end = time.monotonic() + 30.0
+    while len(arrivals) < 3 and time.monotonic() < end:  # paused: nobody calls step()
+        if rig.gcs.take("HEARTBEAT"):
+            arrivals.append(time.monotonic())
+        time.sleep(0.01)
     assert rig.vehicle.t_s == t_sim
-    assert 2 <= len(beats) <= 3
+    assert len(arrivals) == 3  # the floor keeps the link alive ...
+    assert min(np.diff(arrivals)) > 0.9  # ... and never goes faster than 1 Hz (a load can only slow it)
 
 
 def test_timesync_ping_and_long_statustext_chunks(rig):
@@ -361,7 +367,7 @@ def test_home_is_known_before_arming_and_reset_at_arming(rig):
     rig.command(M.MAV_CMD_NAV_LAND)
     assert rig.until(lambda: not rig.vehicle.commander.armed, 30)
     # move on the ground by hand (as if carried) and arm again: home moves there
-    rig.vehicle.x[6] += 3.0  # 3 m north
+    rig.vehicle.x[X.PX] += 3.0  # 3 m north
     rig.step(0.1)
     rig.gcs.take("HOME_POSITION")
     rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -400,7 +406,7 @@ def test_a_velocity_setpoint_pulls_the_reference_on_a_leash(rig):
     _offboard(rig, lambda: gcs.mav.set_position_target_local_ned_send(
         0, 1, 1, M.MAV_FRAME_LOCAL_NED, vel_only, 0, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0), 8.0)
     x = rig.vehicle.position_m[0]
-    ref_x = rig.vehicle.ref[0]
+    ref_x = rig.vehicle.ref[R.X]
     assert ref_x - x <= rig.vehicle.params["MPC_XY_ERR_MAX"] + 0.1  # (clamped every 10 ms)
     assert ref_x - x > 1.5  # the leash is what holds it
 
@@ -423,10 +429,10 @@ def test_global_int_setpoint_with_velocity_feed_forward(rig):
     assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == 0
     send(1.0, 0.5)  # 1 m north, moving north at 0.5 m/s
     rig.step(0.02)
-    x0 = rig.vehicle.ref[0]
+    x0 = rig.vehicle.ref[R.X]
     rig.step(0.2)
-    assert rig.vehicle.ref[0] - x0 == pytest.approx(0.1, abs=1e-6)  # the feed-forward moved it on
-    assert rig.vehicle.ref[3] == pytest.approx(0.5, abs=1e-6)
+    assert rig.vehicle.ref[R.X] - x0 == pytest.approx(0.1, abs=1e-6)  # the feed-forward moved it on
+    assert rig.vehicle.ref[R.VX] == pytest.approx(0.5, abs=1e-6)
     gcs.mav.set_position_target_global_int_send(0, 1, 1, M.MAV_FRAME_GLOBAL_INT, 0b1101_1111_1000,
                                                 2_000_000_000, 0, 2.5, 0, 0, 0, 0, 0, 0, 0, 0)
     rig.step(0.05)
@@ -881,3 +887,125 @@ def test_default_stream_rates_are_px4s_and_no_stream_goes_past_100_hz():
     finally:
         onboard.close()
         normal.close()
+
+
+# --- review: docs against code ---------------------------------------------------------------------------------
+
+def test_a_retried_arm_is_not_carried_out_again(rig):
+    """Observable: the vehicle disarms itself (no takeoff within COM_DISARM_PRFLT) before the
+    ground station, whose ACK was lost, retries; carried out again, the retry would re-arm it."""
+    rig.vehicle.set_param("COM_DISARM_PRFLT", 1.0)
+    assert [a.result for a in _send_long(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)] == [M.MAV_RESULT_ACCEPTED]
+    assert rig.vehicle.armed
+    assert rig.until(lambda: not rig.vehicle.armed, 1.5)
+    retry = _send_long(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, confirmation=1)
+    assert [a.result for a in retry] == [M.MAV_RESULT_ACCEPTED]  # acknowledged again with the first result
+    rig.step(0.1)
+    assert not rig.vehicle.armed
+    assert not rig.gcs.last("HEARTBEAT").base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    # confirmation 0 is a new command: carried out
+    assert [a.result for a in _send_long(rig, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)] == [M.MAV_RESULT_ACCEPTED]
+    assert rig.vehicle.armed
+
+
+def test_vfr_hud_throttle_follows_the_thrust_with_unlimited_rotors():
+    from sim.vehicle import PAPER_VEHICLE
+
+    assert not math.isfinite(PAPER_VEHICLE.omega_max_rad_s)
+    rig = Rig(vehicle=SimVehicle(vehicle=PAPER_VEHICLE))
+    try:
+        rig.gcs.take("VFR_HUD")
+        assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 5.0).result == 0
+        assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        rig.step(8.0)
+        climb = [m.throttle for m in rig.gcs.take("VFR_HUD")]
+        rig.step(4.0)
+        hover = [m.throttle for m in rig.gcs.take("VFR_HUD")][-10:]
+    finally:
+        rig.close()
+    assert hover == [25] * 10  # hover thrust over the full scale of twice the hover speed: 1/4
+    assert max(climb) > 28 and min(climb) < 22  # accelerating up, then braking the climb
+    assert len(set(climb)) > 5
+
+
+def test_set_message_interval_of_a_message_that_is_not_streamed_is_unsupported(rig):
+    _said(rig)
+    ack = rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 100_000)
+    assert ack.result == M.MAV_RESULT_UNSUPPORTED
+    assert "not streamed" in _said(rig)
+    rig.step(1.0)
+    assert rig.gcs.take("AUTOPILOT_VERSION") == []
+    ack = rig.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)  # still sent on request
+    assert ack.result == M.MAV_RESULT_ACCEPTED and len(rig.gcs.take("AUTOPILOT_VERSION")) == 1
+    assert rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 99_999, 100_000).result == M.MAV_RESULT_UNSUPPORTED
+
+
+@pytest.mark.parametrize(("frame", "alt", "height_m"), [
+    (M.MAV_FRAME_GLOBAL_INT, 488.0 + 4.0, 4.0),                # AMSL
+    (M.MAV_FRAME_GLOBAL, 488.0 + 4.0, 4.0),
+    (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 3.0, 3.0),          # above home
+    (M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, 3.5, 3.5),           # above the (flat) ground
+    (M.MAV_FRAME_GLOBAL_TERRAIN_ALT, 3.5, 3.5),
+])
+def test_global_int_setpoint_altitude_follows_its_frame(rig, frame, alt, height_m):
+    rig.take_off()
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    mask = 0b1101_1111_1000  # position and yaw
+
+    def send():
+        rig.gcs.mav.set_position_target_global_int_send(0, 1, 1, frame, mask, int(here[0] * 1e7), int(here[1] * 1e7),
+                                                        alt, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    _offboard(rig, send, 8.0)
+    assert rig.vehicle.position_m[2] == pytest.approx(height_m, abs=0.05)
+
+
+@pytest.mark.parametrize("frame", [M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_MISSION])
+def test_global_int_setpoint_in_a_frame_that_is_not_global_is_refused(rig, frame):
+    rig.take_off()
+    _said(rig)
+    here = rig.server.ctx.lla(rig.vehicle.position_m)
+    rig.gcs.mav.set_position_target_global_int_send(0, 1, 1, frame, 0b1101_1111_1000, int(here[0] * 1e7),
+                                                    int(here[1] * 1e7), 4.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    rig.step(0.05)
+    assert f"frame {frame} is not a global frame" in _said(rig)
+    assert rig.vehicle.commander.target.position_m[2] == pytest.approx(2.5, abs=0.05)  # still the takeoff hold
+    ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, frame, -1, 0, 0, math.nan, x=int(here[0] * 1e7),
+                          y=int(here[1] * 1e7), z=10.0)
+    assert ack.result == M.MAV_RESULT_DENIED
+
+
+def test_param_set_of_an_unknown_name_is_told_but_not_echoed(rig):
+    _said(rig)
+    rig.gcs.take("PARAM_VALUE")
+    rig.gcs.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)
+    rig.step(0.5)
+    assert "unknown parameter 'NO_SUCH_PARAM'" in _said(rig)
+    assert rig.gcs.take("PARAM_VALUE") == []  # no value to echo (PX4 sends none either)
+    rig.gcs.mav.param_set_send(1, 1, b"MPC_XY_CRUISE", 4.0, M.MAV_PARAM_TYPE_REAL32)
+    rig.step(0.05)
+    assert [m.param_id for m in rig.gcs.take("PARAM_VALUE")] == ["MPC_XY_CRUISE"]  # a known one is echoed
+
+
+@pytest.mark.parametrize("speed", [1.0, 20.0])
+def test_the_state_csv_has_a_row_every_10_ms_of_simulated_time(tmp_path, speed):
+    """The wall-clock loop advances one tick at a time when it is on time: rows still come at 100 Hz."""
+    import csv
+
+    from fcu.mavlink.flightlog import FlightLog
+
+    rig = Rig()
+    log = rig.server.log = FlightLog(tmp_path)
+    try:
+        t0 = rig.vehicle.t_s
+        rig.server.run(speed=speed, duration_s=0.5)
+        t1 = rig.vehicle.t_s
+    finally:
+        rig.close()
+        log.close()
+    (path,) = tmp_path.glob("*.csv")
+    with path.open() as fh:
+        times = [float(row["t_s"]) for row in csv.DictReader(fh)]
+    assert len(times) == pytest.approx((t1 - t0) / 0.01, abs=2)
+    steps = np.diff(times)
+    assert steps.min() > 0.0099 and steps.max() < 0.0101

@@ -137,3 +137,31 @@ def test_uncertainty_scales_mass_and_inertia(fraction):
     if fraction == -0.3:
         assert v.mass_kg == pytest.approx(0.35, rel=1e-7)
         assert v.jx_kg_m2 == pytest.approx(0.7 * 0.00485, rel=1e-7)
+
+
+# -- parameter files: one reader for quadfcu serve --params and quadgcs params load ----------------------
+
+def test_a_params_file_means_the_same_to_the_vehicle_and_the_ground_station(tmp_path):
+    from fcu.paramfile import params_file_text, read_params_file
+    from fcu.serve import load_params_file
+    from sim.errors import ConfigError
+
+    # as QGroundControl saves it on Windows: a byte-order mark, CRLF line ends
+    saved = tmp_path / "qgc.params"
+    text = params_file_text([("MPC_XY_CRUISE", 3.5, 9), ("CF_ENABLE", 1, 6)], 1, 1, ["Onboard parameters", ""])
+    saved.write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode())
+    assert [(e.name, e.value) for e in read_params_file(saved)] == [("MPC_XY_CRUISE", 3.5), ("CF_ENABLE", 1.0)]
+    params = load_params_file(str(saved))
+    assert params["MPC_XY_CRUISE"] == 3.5 and params["CF_ENABLE"] == 1
+    for bad, needle in (("MPC_XY_CRUISE inf\n", "line 1, field value of MPC_XY_CRUISE: must be finite"),
+                        ("# only a comment\n", "no parameters in the file"),
+                        ("1\t1\tMPC_XY_CRUISE\n", "line 1: expected 'SYS COMP NAME VALUE TYPE'"),
+                        ("\n\nMPC_XY_CRUISE fast\n", "line 3, field value of MPC_XY_CRUISE: not a number")):
+        path = tmp_path / "bad.params"
+        path.write_text(bad)
+        with pytest.raises(ConfigError) as ground:
+            read_params_file(path)
+        with pytest.raises(ConfigError) as vehicle:
+            load_params_file(str(path))
+        assert needle in str(ground.value)
+        assert str(vehicle.value) == f"--params {ground.value}"  # the same words, under the option's name

@@ -66,11 +66,11 @@ def test_a_mavlink_setpoint_with_feed_forward_is_held_to_first_order():
         rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask,
                                                        1.0, 0.0, -2.5, 0.5, 0, 0, 0, 0, 0, 0, 0)
         rig.step(0.02)  # the setpoint is in use from the next 10 ms boundary
-        ref0 = rig.vehicle.ref[0]
+        ref0 = rig.vehicle.ref[R.X]
         rig.step(0.2)
-        ref1 = rig.vehicle.ref[0]
+        ref1 = rig.vehicle.ref[R.X]
         assert ref1 - ref0 == pytest.approx(0.5 * 0.2, abs=1e-9)  # moved on at 0.5 m/s, north
-        assert rig.vehicle.ref[3] == pytest.approx(0.5)
+        assert rig.vehicle.ref[R.VX] == pytest.approx(0.5)
         assert rig.vehicle.commander.mode.value == "offboard"
     finally:
         rig.close()

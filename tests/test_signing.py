@@ -368,3 +368,58 @@ def test_enable_checks_key_and_link_id():
         assert not signing.is_enabled(link)
     finally:
         link.close()
+
+
+# -- the pymavlink internals the signing code stands on ------------------------------------------------
+
+def test_pymavlink_still_works_the_way_the_signing_code_relies_on():
+    """fcu.mavlink.signing replaces the codec's ``check_signature`` on the instance and
+    subclasses ``MAVLinkSigning``; this fails if a pymavlink release changes either."""
+    import types
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    # the fields of the signing state it reads and writes
+    fields = vars(mavlink.MAVLinkSigning())
+    assert {"secret_key", "timestamp", "link_id", "sign_outgoing", "allow_unsigned_callback", "stream_timestamps",
+            "badsig_count", "goodsig_count", "unsigned_count", "reject_count"} <= set(fields)
+    assert isinstance(fields["stream_timestamps"], dict)
+
+    class Buffer:
+        def __init__(self):
+            self.data = b""
+
+        def write(self, data):
+            self.data += bytes(data)
+
+    key = bytes(range(1, 33))
+    out = Buffer()
+    sender = mavlink.MAVLink(out, srcSystem=255, srcComponent=190)
+    sender.signing.secret_key, sender.signing.link_id, sender.signing.sign_outgoing = key, 7, True
+    sender.signing.timestamp = 123_456
+    sender.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    packet = out.data
+
+    calls = []
+
+    def spy(codec, msgbuf, src_system, src_component, verdict):
+        calls.append((bytes(msgbuf), src_system, src_component))
+        return verdict
+
+    for verdict in (True, False):
+        calls.clear()
+        receiver = mavlink.MAVLink(Buffer(), srcSystem=1, srcComponent=1)
+        receiver.robust_parsing = True
+        receiver.signing.secret_key = key
+        receiver.check_signature = types.MethodType(lambda c, m, s, k, v=verdict: spy(c, m, s, k, v), receiver)
+        msgs = receiver.parse_buffer(packet) or []
+        # the decoder calls the instance's check_signature with the whole packet and the sender's ids
+        assert calls == [(packet, 255, 190)]
+        # where the signature block lies in that buffer: link id, 48-bit timestamp, 6-byte signature
+        msgbuf = calls[0][0]
+        assert msgbuf[-13] == 7 and int.from_bytes(msgbuf[-12:-6], "little") == 123_456
+        assert msgbuf[-6:] == hashlib.sha256(key + msgbuf[:-6]).digest()[:6]
+        if verdict:
+            assert [m.get_type() for m in msgs] == ["COMMAND_LONG"]
+        else:  # refused: robust parsing hands back BAD_DATA saying why (what Link.receive counts)
+            assert [m.get_type() for m in msgs] == ["BAD_DATA"] and msgs[0].reason == "Invalid signature"

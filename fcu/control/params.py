@@ -241,36 +241,3 @@ def _check_cross(values: dict[str, float]) -> None:
 
 
 DEFAULTS = ParamSet()
-
-
-def load_params_file(path: str, base: ParamSet = DEFAULTS) -> ParamSet:
-    """Parameters from a file: ``NAME VALUE`` per line, or QGroundControl's .params format
-    (``SYS COMP NAME VALUE TYPE``, tab separated); ``#`` starts a comment. A bad line is
-    refused with its line number and the reason."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            lines = fh.read().splitlines()
-    except OSError as exc:
-        raise ConfigError(f"--params {path}: {exc.strerror or exc}") from None
-    values: dict[str, float] = {}
-    for number, raw in enumerate(lines, 1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        fields = line.replace(",", " ").split()
-        if len(fields) == 2:
-            name, text = fields
-        elif len(fields) == 5:
-            name, text = fields[2], fields[3]
-        else:
-            raise ConfigError(f"--params {path}:{number}: expected 'NAME VALUE' or 'SYS COMP NAME VALUE TYPE'")
-        if name not in SPEC_BY_NAME:
-            raise ConfigError(f"--params {path}:{number}: unknown parameter {name!r}")
-        try:
-            values[name] = float(text)
-        except ValueError:
-            raise ConfigError(f"--params {path}:{number}: {name}: not a number: {text!r}") from None
-    try:
-        return ParamSet({**dict(base), **values})
-    except ConfigError as exc:
-        raise ConfigError(f"--params {path}: {exc}") from None

@@ -31,6 +31,8 @@ from .links import Link
 M = mavlink
 FORCE_MAGIC = 21196
 STATUSTEXT_CHUNK = 50
+#: the state CSV of ``--log``: one row per 10 ms of simulated time (100 Hz)
+STATE_LOG_INTERVAL_S = 0.01
 #: a COMMAND_LONG retry (confirmation > 0, the same bytes) within this long is acknowledged again, not redone
 RETRY_WINDOW_S = 3.0
 #: COMMAND_INT has no confirmation field: the same bytes from the same source within this long count
@@ -109,7 +111,8 @@ class MavlinkServer:
         self.system_id = system_id
         self.component_id = component_id
         self.ctx = telemetry.Context(vehicle, flavor, home_lla, unix_clock)
-        vehicle.commander.ardupilot = flavor is Flavor.ARDUPILOT
+        vehicle.commander.set_flavor(flavor)
+        self._home_revision = vehicle.commander.home_revision  # HOME_POSITION goes out when home changes
         self.streams = [LinkStreams(link, rates) for link, rates in links]
         self.links = [s.link for s in self.streams]
         self._next_heartbeat_s = 0.0
@@ -122,7 +125,8 @@ class MavlinkServer:
         self._stopping = False
         self._lock = threading.RLock()  # lock-step callers and the keep-alive thread
         self._keepalive: threading.Thread | None = None
-        self.log: FlightLog | None = None  # --log: the true state at 100 Hz of simulated time
+        self.log: FlightLog | None = None  # --log: the true state every STATE_LOG_INTERVAL_S of simulated time
+        self._state_row_slot: int | None = None  # the 10 ms slot of the last state row
         self._handlers = {
             "HEARTBEAT": lambda link, msg: None,
             "PARAM_REQUEST_LIST": self._param_request_list,
@@ -161,7 +165,7 @@ class MavlinkServer:
             self.poll()
             remaining = int(round(seconds / DT_S))
             while remaining > 0:
-                n = min(remaining, 10)
+                n = min(remaining, 10 - self.vehicle.ticks % 10)  # chunks end on the 10 ms grid
                 self.vehicle.advance(n * DT_S)
                 remaining -= n
                 self._after_advance()
@@ -204,7 +208,8 @@ class MavlinkServer:
                 break
             self.poll()
             while self.vehicle.t_s + 0.5 * DT_S < goal and not self._stopping:
-                ticks = max(1, min(10, int((goal - self.vehicle.t_s) / DT_S)))
+                # never past a 10 ms boundary, where streams and state rows fall due
+                ticks = max(1, min(10 - self.vehicle.ticks % 10, int((goal - self.vehicle.t_s) / DT_S)))
                 self.vehicle.advance(ticks * DT_S)
                 self._after_advance()
                 self.poll()
@@ -231,7 +236,15 @@ class MavlinkServer:
         self._announce()
         self._emit_streams()
         if self.log is not None:
-            self.log.state(self.vehicle)
+            # a row whenever the simulated time enters the next 10 ms slot, however the vehicle
+            # was advanced (the wall-clock loop moves one tick at a time when it is on time)
+            slot = math.floor(self.vehicle.t_s / STATE_LOG_INTERVAL_S + 1e-6)
+            if self._state_row_slot is None:  # the first row on the grid
+                on_grid = abs(self.vehicle.t_s - slot * STATE_LOG_INTERVAL_S) < 1e-9
+                self._state_row_slot = slot - 1 if on_grid else slot
+            if slot > self._state_row_slot:
+                self._state_row_slot = slot
+                self.log.state(self.vehicle)
 
     # -- sending ----------------------------------------------------------------------
     def _send_all(self, msg: mavlink.MAVLink_message) -> None:
@@ -258,11 +271,10 @@ class MavlinkServer:
 
     def _announce(self) -> None:
         cmd = self.vehicle.commander
-        while cmd.events:
-            severity, text = cmd.events.pop(0)
-            self.statustext(severity, text)
-        if cmd.home_changed:
-            cmd.home_changed = False
+        for event in cmd.take_events():
+            self.statustext(event.severity, event.text)
+        if cmd.home_revision != self._home_revision:
+            self._home_revision = cmd.home_revision
             self._send_all(telemetry.home_position(self.ctx))
         state = (cmd.mode, cmd.armed)
         if state != self._last_mode:
@@ -482,8 +494,10 @@ class MavlinkServer:
         lat = lat if math.isfinite(lat) else here_lla[0]
         lon = lon if math.isfinite(lon) else here_lla[1]
         if math.isfinite(alt):
-            if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-                alt = alt + self.ctx.lla(cmd.home_m)[2]
+            amsl = self._amsl_m(alt, M.MAV_FRAME_GLOBAL if frame is None else frame)
+            if amsl is None:
+                return Outcome.denied(f"reposition refused: frame {frame} is not a global frame")
+            alt = amsl
         else:
             alt = here_lla[2]
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
@@ -493,11 +507,14 @@ class MavlinkServer:
         return cmd.reposition((x, y, z), yaw)
 
     def _message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
-        name = telemetry.BUILDER_IDS.get(int(msg_id)) if math.isfinite(msg_id) else None
-        if name is None:
-            return M.MAV_RESULT_UNSUPPORTED
+        name = telemetry.BUILDER_IDS.get(int(msg_id)) if math.isfinite(msg_id) and 0 <= msg_id < 2**24 else None
         if name == "HEARTBEAT":
             return self._outcome(link, Outcome.denied("message interval refused: HEARTBEAT is always sent at 1 Hz"))
+        if name not in telemetry.STREAMS:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"message interval: message {msg_id:g} is not streamed "
+                            "(REQUEST_MESSAGE sends it once)" if name else
+                            f"message interval: message {msg_id:g} is not streamed", link)
+            return M.MAV_RESULT_UNSUPPORTED
         streams = next(s for s in self.streams if s.link is link)
         if not math.isfinite(interval_us):
             return self._outcome(link, Outcome.denied(f"message interval refused: {interval_us!r} us is not finite"))
@@ -611,9 +628,12 @@ class MavlinkServer:
         if not _used_fields_finite(msg, mask, _GLOBAL_FIELDS):  # (latitude and longitude are integers)
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
             return
-        alt = msg.alt
-        if int(msg.coordinate_frame) in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
-            alt += self.ctx.lla(self.vehicle.commander.home_m)[2]
+        frame = int(msg.coordinate_frame)
+        alt = self._amsl_m(float(msg.alt), frame)
+        if alt is None:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: frame {frame} is not a global frame "
+                            "(GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT or GLOBAL_TERRAIN_ALT_INT)", link)
+            return
         if not (-90.0 <= msg.lat_int / 1e7 <= 90.0 and -180.0 <= msg.lon_int / 1e7 <= 180.0):
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: latitude or longitude out of range", link)
             return
@@ -629,6 +649,18 @@ class MavlinkServer:
             yaw_rate_rad_s=frames.yaw_flu_from_ned(msg.yaw_rate) if use_rate and not use_yaw else None,
         )
         self._geofence_or(link, sp)
+
+    def _amsl_m(self, alt_m: float, frame: int) -> float | None:
+        """The altitude above mean sea level (m) of ``alt_m`` given in the global ``frame``
+        (None: not a global frame). Relative altitudes count from home; terrain altitudes
+        from the ground below, which is flat at the plant's ground level."""
+        if frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
+            return alt_m
+        if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return alt_m + self.ctx.lla(self.vehicle.commander.home_m)[2]
+        if frame in (M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+            return alt_m + self.ctx.lla((0.0, 0.0, self.vehicle.vehicle.ground_z_m))[2]
+        return None
 
     def _geofence_or(self, link: Link, sp: Setpoint) -> None:
         """Hand ``sp`` to the commander unless its position lies outside the geofence."""

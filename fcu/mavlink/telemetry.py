@@ -10,6 +10,8 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim.state import R
+
 from .. import frames
 from ..control.controller import CS
 from ..vehicle.commander import Landed
@@ -219,34 +221,40 @@ def vfr_hud(ctx: Context) -> mavlink.MAVLink_message:
     vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
     _, _, alt = ctx.lla(v.position_m)
     u1 = float(v.cs[CS.U1])  # the commanded thrust, N
-    w_max = v.vehicle.omega_max_rad_s
-    t_max = 4 * v.vehicle.thrust_coeff_n_s2 * w_max * w_max if math.isfinite(w_max) else 4 * u1 or 1.0
-    throttle = int(round(100 * max(0.0, min(1.0, u1 / t_max)))) if v.armed else 0
+    w_full = full_scale_rotor_speed_rad_s(v)
+    t_full = 4 * v.vehicle.thrust_coeff_n_s2 * w_full * w_full
+    throttle = int(round(100 * max(0.0, min(1.0, u1 / t_full)))) if v.armed else 0
     heading = int(round(frames.heading_ned_deg(v.attitude_rad[2]))) % 360
     return M.MAVLink_vfr_hud_message(math.hypot(vn, ve), math.hypot(vn, ve), heading, throttle, alt, -vd)
 
 
+def full_scale_rotor_speed_rad_s(v: SimVehicle) -> float:
+    """The rotor speed that reads as full throttle (VFR_HUD 100 %, PWM 2000 us): the rotor
+    limit, or twice the hover speed for the paper's unlimited rotors (hover then reads 25 %
+    thrust, a usual quadrotor's)."""
+    w_max = v.vehicle.omega_max_rad_s
+    return w_max if math.isfinite(w_max) else 2.0 * v.vehicle.hover_omega_rad_s
+
+
 def servo_output_raw(ctx: Context) -> mavlink.MAVLink_message:
-    """Rotor outputs as PWM (1000 us at rest, 2000 us at the rotor limit), motor order
+    """Rotor outputs as PWM (1000 us at rest, 2000 us at full scale), motor order
     1 front, 2 left, 3 rear, 4 right (the paper's)."""
     v = ctx.vehicle
-    w_max = v.vehicle.omega_max_rad_s
-    if not math.isfinite(w_max):
-        w_max = 2.0 * v.vehicle.hover_omega_rad_s
-    pwm = [1000 + int(round(1000 * max(0.0, min(1.0, w / w_max)))) for w in v.rotor_speeds_rad_s]
+    w_full = full_scale_rotor_speed_rad_s(v)
+    pwm = [1000 + int(round(1000 * max(0.0, min(1.0, w / w_full)))) for w in v.rotor_speeds_rad_s]
     return M.MAVLink_servo_output_raw_message(ctx.time_usec & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
 
 
 def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
-    ref = v.ref
-    n, e, d = ctx.ned((float(ref[0]), float(ref[1]), float(ref[2])))
-    vn, ve, vd = frames.ned_from_nwu(float(ref[3]), float(ref[4]), float(ref[5]))
-    an, ae, ad = frames.ned_from_nwu(float(ref[6]), float(ref[7]), float(ref[8]))
-    yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[9]))[2]
+    ref = v.ref  # laid out as sim.state.R, world NWU
+    n, e, d = ctx.ned((float(ref[R.X]), float(ref[R.Y]), float(ref[R.Z])))
+    vn, ve, vd = frames.ned_from_nwu(float(ref[R.VX]), float(ref[R.VY]), float(ref[R.VZ]))
+    an, ae, ad = frames.ned_from_nwu(float(ref[R.AX]), float(ref[R.AY]), float(ref[R.AZ]))
+    yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[R.PSI]))[2]
     return M.MAVLink_position_target_local_ned_message(
         ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw,
-        frames.yaw_flu_from_ned(float(ref[10])),  # the flip is its own inverse
+        frames.yaw_flu_from_ned(float(ref[R.DPSI])),  # the flip is its own inverse
     )
 
 
@@ -312,6 +320,11 @@ RATES_ONBOARD = {
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0,
 }
+
+#: the messages that can be streamed (SET_MESSAGE_INTERVAL); the rest of BUILDERS are sent
+#: on request only (AUTOPILOT_VERSION) or at a fixed rate (HEARTBEAT)
+STREAMS = frozenset(RATES_NORMAL)
+assert STREAMS == frozenset(RATES_ONBOARD) and STREAMS <= frozenset(BUILDERS)
 
 
 def interval_s(rate_hz: float) -> float | None:

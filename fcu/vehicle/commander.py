@@ -6,8 +6,10 @@ Frames: world north-west-up, SI units; altitudes are heights above home unless n
 ``_amsl``. Time is the simulated time handed to :meth:`Commander.update`.
 
 Each call returns an :class:`Outcome`; refusals carry the reason a pilot should read.
-Events (armed, mode change, failsafe, geofence breach, ...) queue up in
-:attr:`Commander.events` for the edge to announce.
+What the edge reads back is small and public: :attr:`Commander.mode`, ``armed``,
+``landed``, ``home_m``, ``target``, :meth:`Commander.take_events` (armed, mode change,
+failsafe, geofence breach, ... to announce, each once) and :attr:`Commander.home_revision`
+(counts every change of home, so the edge knows when to send HOME_POSITION).
 
 Geofence (``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, 0 = off, both off by default as in
 PX4): setpoints, reposition and takeoff targets outside it are refused; RTL climbs at most
@@ -23,7 +25,7 @@ import enum
 import math
 
 from ..control.params import ParamSet
-from .modes import Mode
+from .modes import Flavor, Mode
 
 #: how far (m) a point may lie beyond a geofence limit and still count as inside (rounding)
 FENCE_TOLERANCE_M = 1e-6
@@ -99,15 +101,26 @@ class Setpoint:
     max_descent_m_s: float | None = None
 
 
+@dataclasses.dataclass(frozen=True)
+class Event:
+    """Something to announce: its MAV_SEVERITY (0 emergency .. 7 debug) and the text."""
+
+    severity: int
+    text: str
+
+
 class Commander:
-    def __init__(self, params: ParamSet, home_m: tuple[float, float, float], home_yaw_rad: float = 0.0) -> None:
+    def __init__(self, params: ParamSet, home_m: tuple[float, float, float], home_yaw_rad: float = 0.0,
+                 flavor: Flavor = Flavor.PX4) -> None:
         self.params = params
         self.home_m = home_m
         self.home_yaw_rad = home_yaw_rad
         self.mode = Mode.HOLD
         self.armed = False
         self.landed = Landed.ON_GROUND
-        self.events: list[tuple[int, str]] = []  # (MAV_SEVERITY, text)
+        #: incremented whenever home is set (arming, DO_SET_HOME): the edge sends HOME_POSITION
+        self.home_revision = 0
+        self._events: list[Event] = []
         self.target = Setpoint(position_m=home_m, yaw_rad=home_yaw_rad)
         self._state: VehicleState | None = None
         self._hold_point: tuple[float, float, float] = home_m
@@ -124,15 +137,28 @@ class Commander:
         self._acc_velocity: list[float] | None = None  # an acceleration-only stream's integrated velocity
         self._acc_t: float | None = None
         self._controller_failsafe = False
-        self.home_changed = False
-        #: ArduPilot's semantics where they differ from PX4's: GUIDED (our offboard) is
-        #: entered at any time and flies the last target it was given (no loss failsafe); a
-        #: takeoff ends in GUIDED; LAND may be selected on the ground and stays after disarming.
-        self.ardupilot = False
+        self.flavor = flavor
+
+    # -- the interface the edge reads ------------------------------------------------
+    def set_flavor(self, flavor: Flavor) -> None:
+        """Whose semantics to follow where PX4's and ArduPilot's differ. ArduPilot's: GUIDED
+        (our offboard) is entered at any time and flies the last target it was given (no
+        loss failsafe); a takeoff ends in GUIDED; LAND may be selected on the ground and
+        stays after disarming."""
+        self.flavor = flavor
+
+    @property
+    def ardupilot(self) -> bool:
+        return self.flavor is Flavor.ARDUPILOT
+
+    def take_events(self) -> list[Event]:
+        """The events since the last call, oldest first (each is handed out once)."""
+        events, self._events = self._events, []
+        return events
 
     # -- helpers -------------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
-        self.events.append((severity, text))
+        self._events.append(Event(severity, text))
 
     def _now(self) -> float:
         return self._state.t_s if self._state else 0.0
@@ -237,7 +263,7 @@ class Commander:
         here = self._here()
         self.home_m = (here[0], here[1], here[2])
         self.home_yaw_rad = self._yaw()
-        self.home_changed = True
+        self.home_revision += 1
         self._enter_hold()
         if self._takeoff_pending:
             self._takeoff_pending = False

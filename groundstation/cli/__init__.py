@@ -46,6 +46,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from sim.errors import ConfigError
+
 from ..client import ConnectError, GroundStationError, LinkTimeout
 from . import fly, logs, monitor, params, scenarios, vehicle
 from .common import (
@@ -64,7 +66,6 @@ from .common import (
     shared_options,
 )
 from .fly import VehicleRateClock
-from .params import read_params_file
 
 __all__ = [
     "EXIT_CODES",
@@ -80,7 +81,6 @@ __all__ = [
     "WaitFailed",
     "build_parser",
     "main",
-    "read_params_file",
 ]
 
 #: The command families, in the order ``quadgcs --help`` lists their commands.
@@ -110,7 +110,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _err("interrupted")
         return EXIT_INTERRUPTED
-    except UsageError as exc:
+    except (UsageError, ConfigError) as exc:
         _err(str(exc))
         return EXIT_USAGE
     except (ConnectError, LinkLost) as exc:

@@ -1,5 +1,6 @@
 """``quadgcs params list|get|set|save|load``: the vehicle's parameters, and QGroundControl's
-.params files (:func:`read_params_file`)."""
+.params files (read and written by :mod:`fcu.paramfile`, the one reader, which
+``quadfcu serve --params`` uses too)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import math
 import sys
 import time
 from pathlib import Path
+
+from fcu.paramfile import INTEGER_TYPES, REAL32, format_value, params_file_text, read_params_file
 
 from ..client import GroundStationError
 from .common import (
@@ -23,21 +26,6 @@ from .common import (
     add_command,
 )
 
-#: MAV_PARAM_TYPE values of integer parameters (UINT8 .. INT64)
-_INTEGER_TYPES = frozenset(range(1, 9))
-_REAL32 = 9
-
-
-def _format_value(value: float, ptype: int | None) -> str:
-    """A parameter value as QGroundControl writes it: integers plainly, REAL32 with the
-    fewest digits that give the same float32 back."""
-    if ptype in _INTEGER_TYPES:
-        return str(int(round(value)))
-    import numpy as np
-
-    return np.format_float_positional(np.float32(value), trim="-") if abs(value) >= 1e-4 or value == 0 \
-        else np.format_float_scientific(np.float32(value), trim="-")
-
 
 def cmd_params_list(args: argparse.Namespace) -> int:
     with _connected(args) as client:
@@ -45,14 +33,14 @@ def cmd_params_list(args: argparse.Namespace) -> int:
         needle = (args.filter or "").lower()
         for name, value in values.items():
             if needle in name.lower():
-                _say(f"{name:16s} {_format_value(value, client.param_type(name))}")
+                _say(f"{name:16s} {format_value(value, client.param_type(name))}")
     return EXIT_OK
 
 
 def cmd_params_get(args: argparse.Namespace) -> int:
     with _connected(args) as client:
         value = client.get_param(args.name)
-        _say(_format_value(value, client.param_type(args.name)))
+        _say(format_value(value, client.param_type(args.name)))
     return EXIT_OK
 
 
@@ -60,10 +48,10 @@ def cmd_params_set(args: argparse.Namespace) -> int:
     with _connected(args) as client:
         old = client.get_param(args.name)
         ptype = client.param_type(args.name)
-        if ptype in _INTEGER_TYPES and args.value != round(args.value):
+        if ptype in INTEGER_TYPES and args.value != round(args.value):
             raise UsageError(f"parameter {args.name} is an integer; got {args.value:g}")
         new = client.set_param(args.name, args.value)
-        _say(f"{args.name}: {_format_value(old, ptype)} -> {_format_value(new, ptype)}")
+        _say(f"{args.name}: {format_value(old, ptype)} -> {format_value(new, ptype)}")
     return EXIT_OK
 
 
@@ -71,55 +59,15 @@ def cmd_params_save(args: argparse.Namespace) -> int:
     with _connected(args) as client:
         values = client.params()
         stack = {"px4": "PX4 Pro", "ardupilot": "ArduPilot"}.get(client.flavor, "Generic")
-        lines = [
-            f"# Onboard parameters for Vehicle {client.target_system}",
-            "#",
-            f"# Stack: {stack}",
-            "# Vehicle: Multi-Rotor",
-            f"# Saved by quadgcs from {client.url} at {time.strftime('%Y-%m-%d %H:%M:%S')}",
-            "#",
-            "# Vehicle-Id Component-Id Name Value Type",
-        ]
-        for name, value in values.items():
-            ptype = client.param_type(name) or _REAL32
-            lines.append(f"{client.target_system}\t{client.target_component}\t{name}\t"
-                         f"{_format_value(value, ptype)}\t{ptype}")
+        comments = (f"Onboard parameters for Vehicle {client.target_system}", "", f"Stack: {stack}",
+                    "Vehicle: Multi-Rotor",
+                    f"Saved by quadgcs from {client.url} at {time.strftime('%Y-%m-%d %H:%M:%S')}", "")
+        rows = [(name, value, client.param_type(name) or REAL32) for name, value in values.items()]
         path: Path = args.file
-        path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        path.write_text(params_file_text(rows, client.target_system, client.target_component, comments),
+                        encoding="utf-8")
         _say(f"saved {len(values)} parameters to {path}")
     return EXIT_OK
-
-
-def read_params_file(path: Path) -> list[tuple[int, str, float]]:
-    """(line number, name, value) from a QGroundControl .params file (``SYS COMP NAME VALUE
-    TYPE``, tab separated) or ``NAME VALUE`` lines; ``#`` starts a comment."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise UsageError(f"{path}: not a text file ({exc.reason})") from None
-    out = []
-    for number, raw in enumerate(text.splitlines(), 1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        fields = line.replace(",", " ").split()
-        if len(fields) == 5:
-            name, value = fields[2], fields[3]
-        elif len(fields) == 2:
-            name, value = fields
-        else:
-            raise UsageError(f"{path} line {number}: expected 'SYS COMP NAME VALUE TYPE' (QGroundControl) "
-                             f"or 'NAME VALUE', found {len(fields)} fields")
-        try:
-            number_value = float(value)
-        except ValueError:
-            raise UsageError(f"{path} line {number}, field value of {name}: not a number: {value!r}") from None
-        if not math.isfinite(number_value):
-            raise UsageError(f"{path} line {number}, field value of {name}: must be finite, got {value!r}")
-        out.append((number, name, number_value))
-    if not out:
-        raise UsageError(f"{path}: no parameters in the file")
-    return out
 
 
 def cmd_params_load(args: argparse.Namespace) -> int:
@@ -128,7 +76,8 @@ def cmd_params_load(args: argparse.Namespace) -> int:
     with _connected(args) as client:
         current = client.params()
         changed, unchanged, refused = 0, 0, []
-        for number, name, value in wanted:
+        for entry in wanted:
+            number, name, value = entry.line, entry.name, entry.value
             if name not in current:
                 refused.append(f"line {number}: {name}: not a parameter of this vehicle")
                 continue
