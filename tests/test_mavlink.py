@@ -196,13 +196,10 @@ def test_refusals_and_unsupported():
         gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 512,
                                                    0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
         assert gcs.wait_text("force")
-        # missions: an empty list, uploads refused
+        # missions: an empty list at first (the protocol: tests/test_mission_protocol.py)
         gcs.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
         count = gcs.recv("MISSION_COUNT", 5)
         assert count.count == 0 and count.mission_type == M.MAV_MISSION_TYPE_FENCE
-        gcs.mav.mission_count_send(1, 1, 3, M.MAV_MISSION_TYPE_MISSION)
-        ack = gcs.recv("MISSION_ACK", 5)
-        assert ack.type != M.MAV_MISSION_ACCEPTED
         # (a retried command: tests/test_mavlink_lockstep.py, on simulated time)
         # messages for another system are ignored
         ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target_system=7, timeout=1.0)

@@ -23,10 +23,12 @@ from .. import frames
 from ..control.params import SPEC_BY_NAME, SPECS
 from ..vehicle.commander import Outcome, Refusal, Setpoint
 from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
+from ..vehicle.plans import PlanItem
 from ..vehicle.simvehicle import DT_S, SimVehicle
 from . import telemetry
 from .flightlog import FlightLog
 from .links import Link
+from .mission import MissionService, home_plan_item
 
 M = mavlink
 FORCE_MAGIC = 21196
@@ -137,14 +139,17 @@ class MavlinkServer:
             "SET_MODE": self._set_mode_msg,
             "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
             "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
-            "MISSION_REQUEST_LIST": self._mission_request_list,
-            "MISSION_COUNT": self._mission_count,
-            "MISSION_CLEAR_ALL": self._mission_clear_all,
             "TIMESYNC": self._timesync,
             "PING": self._ping,
             "REQUEST_DATA_STREAM": self._request_data_stream,
             "FILE_TRANSFER_PROTOCOL": self._ftp,
         }
+        self._speed = 1.0  # of the simulated clock against the wall clock (1 in lock-step)
+        self.missions = MissionService(
+            vehicle.commander.plans, self._protocol_clock_s, flavor,
+            lambda severity, text, link: self.statustext(severity, text, link),
+            self._home_item, lambda: 0)
+        self._handlers.update(self.missions.handlers)
 
     # -- the loop ---------------------------------------------------------------------
     def poll(self) -> int:
@@ -154,6 +159,7 @@ class MavlinkServer:
             for msg in link.receive():
                 n += 1
                 self.handle(link, msg)
+        self.missions.poll()
         if n:
             self._announce()  # a change a message made (armed, mode) is told at once
         return n
@@ -200,6 +206,7 @@ class MavlinkServer:
         clock times ``speed``; messages are handled within a millisecond."""
         wall0 = time.monotonic()
         sim0 = self.vehicle.t_s
+        self._speed = speed
         fds = [link.fileno() for link in self.links]
         while not self._stopping:
             now = time.monotonic()
@@ -670,19 +677,15 @@ class MavlinkServer:
             return
         self.vehicle.commander.offboard_setpoint(sp)
 
-    # -- missions (not flown here, but answered so that connection sequences complete) ----
-    def _mission_request_list(self, link: Link, msg) -> None:
-        link.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                  getattr(msg, "mission_type", 0)))
+    # -- missions ------------------------------------------------------------------------------
+    def _protocol_clock_s(self) -> float:
+        """The mission protocol's clock: wall-clock seconds when running on the wall clock
+        (simulated time over the speed-up), simulated seconds in lock-step."""
+        return self.vehicle.t_s / self._speed
 
-    def _mission_count(self, link: Link, msg) -> None:
-        link.send(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                M.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0)))
-        self.statustext(M.MAV_SEVERITY_WARNING, "mission upload refused: missions are not supported", link)
-
-    def _mission_clear_all(self, link: Link, msg) -> None:
-        link.send(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
+    def _home_item(self) -> PlanItem:
+        lat, lon, alt = self.ctx.lla(self.vehicle.commander.home_m)
+        return home_plan_item(lat, lon, alt)
 
     def _ftp(self, link: Link, msg) -> None:
         """MAVLink FTP is not served: every request gets a NAK at once, so that ground tools

@@ -26,6 +26,7 @@ import math
 
 from ..control.params import ParamSet
 from .modes import Flavor, Mode
+from .plans import Plans
 
 #: how far (m) a point may lie beyond a geofence limit and still count as inside (rounding)
 FENCE_TOLERANCE_M = 1e-6
@@ -138,6 +139,8 @@ class Commander:
         self._acc_t: float | None = None
         self._controller_failsafe = False
         self.flavor = flavor
+        #: the mission, fence and rally plans in force (replaced whole by the mission protocol)
+        self.plans = Plans(flavor)
 
     # -- the interface the edge reads ------------------------------------------------
     def set_flavor(self, flavor: Flavor) -> None:
@@ -146,6 +149,7 @@ class Commander:
         loss failsafe); a takeoff ends in GUIDED; LAND may be selected on the ground and
         stays after disarming."""
         self.flavor = flavor
+        self.plans.flavor = flavor
 
     @property
     def ardupilot(self) -> bool:
