@@ -47,6 +47,7 @@ from sim.dynamics import wrap_pi  # the one definition (a compiled kernel, calla
 
 __all__ = [
     "EARTH_RADIUS_M",
+    "GeoFrame",
     "body_rates_frd",
     "euler_from_quaternion_frd",
     "euler_rates_from_body_frd",
@@ -264,3 +265,37 @@ def local_ned_from_global(
     c = math.atan2(math.hypot(north, east), sin_lat0 * sin_lat + cos_lat0 * cos_lat * cos_dlon)
     k = c / math.sin(c) if c != 0.0 else 1.0
     return k * north * EARTH_RADIUS_M, k * east * EARTH_RADIUS_M, home_alt_m - alt_m
+
+
+class GeoFrame:
+    """The local frame of one vehicle on the globe: the inside frame (world NWU, SI units)
+    with its MAVLink LOCAL_NED origin at ``origin_nwu`` and that origin at ``origin_lla``
+    (latitude deg, longitude deg, altitude m AMSL). Everything that turns a global
+    position into an inside one, or back, goes through one of these."""
+
+    def __init__(self, origin_lla: tuple[float, float, float], origin_nwu: tuple[float, float, float]) -> None:
+        self.origin_lla = origin_lla
+        self.origin_nwu = origin_nwu
+
+    def ned(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
+        """LOCAL_NED of an inside position."""
+        o = self.origin_nwu
+        return ned_from_nwu(nwu[0] - o[0], nwu[1] - o[1], nwu[2] - o[2])
+
+    def nwu(self, ned: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The inside position of a LOCAL_NED one."""
+        o = self.origin_nwu
+        x, y, z = nwu_from_ned(*ned)
+        return (x + o[0], y + o[1], z + o[2])
+
+    def lla(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Latitude (deg), longitude (deg) and altitude (m AMSL) of an inside position."""
+        return global_from_local_ned(*self.ned(nwu), *self.origin_lla)
+
+    def nwu_from_lla(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
+        """The inside position of a global one."""
+        return self.nwu(local_ned_from_global(lat_deg, lon_deg, alt_amsl_m, *self.origin_lla))
+
+    def altitude_amsl_m(self, z_nwu_m: float) -> float:
+        """The altitude AMSL of an inside height (flat earth, as the projection)."""
+        return self.origin_lla[2] + (z_nwu_m - self.origin_nwu[2])

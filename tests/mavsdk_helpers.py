@@ -102,11 +102,12 @@ class Drone:
     """What a test needs of one connected MAVSDK vehicle, the same for both APIs."""
 
     def __init__(self, api: str, telemetry: Any, action: Any, offboard: Any, position_ned_yaw: type,
-                 stream_prefix: str) -> None:
+                 stream_prefix: str, mission_raw: Any = None) -> None:
         self.api = api
         self.telemetry = telemetry
         self.action = action
         self.offboard = offboard
+        self.mission_raw = mission_raw
         self.PositionNedYaw = position_ned_yaw
         self._prefix = stream_prefix
 
@@ -155,7 +156,7 @@ async def grpc_drone(port: int, timeout: float = 20.0):
             raise AssertionError(f"mavsdk_server discovered no system within {timeout} s") from None
         await first(system.core.connection_state(), lambda s: s.is_connected, timeout, "gRPC connection_state")
         yield Drone("grpc", system.telemetry, system.action, system.offboard,
-                    mavsdk_grpc.offboard.PositionNedYaw, "")
+                    mavsdk_grpc.offboard.PositionNedYaw, "", system.mission_raw)
     finally:
         system._stop_mavsdk_server()  # what System.__del__ and its atexit hook do; no public API for it
 
@@ -165,6 +166,7 @@ async def native_drone(port: int, timeout: float = 20.0):
     """Native MAVSDK 4.x (``mavsdk.asyncio``, ctypes over libcmavsdk) listening on UDP ``port``."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
@@ -173,9 +175,9 @@ async def native_drone(port: int, timeout: float = 20.0):
         await mavsdk.add_any_connection(f"udpin://0.0.0.0:{port}")
         system = await mavsdk.first_autopilot(timeout_s=timeout)
         assert system is not None, f"native MAVSDK found no autopilot within {timeout} s"
-        plugins = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+        plugins = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system), MissionRawAsync(system)
         try:
-            yield Drone("native", *plugins, PositionNedYaw, "subscribe_")
+            yield Drone("native", *plugins[:3], PositionNedYaw, "subscribe_", plugins[3])
         finally:
             for plugin in plugins:
                 plugin.destroy()

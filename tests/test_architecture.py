@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 ALLOWED = {
     "sim": set(),
     "fcu.control": {"sim"},
-    "fcu.vehicle": {"sim", "fcu.control"},
+    "fcu.vehicle": {"sim", "fcu.control", "fcu.frames"},
     "fcu.lab": {"sim", "fcu.control"},
     "fcu.mavlink": {"sim", "fcu.control", "fcu.vehicle", "fcu.frames", "pymavlink"},
     "fcu.frames": {"sim"},

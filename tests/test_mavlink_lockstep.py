@@ -494,17 +494,23 @@ def test_reposition_yaw_is_in_radians_and_all_nan_pauses(rig):
     assert math.degrees(rig.gcs.last("ATTITUDE").yaw) == pytest.approx(90.0, abs=1.0)
     x0, y0, _ = rig.vehicle.position_m
     assert math.hypot(x0, y0) < 0.1  # turned on the spot
-    # fly 8 m north, then pause half way: every field NaN holds where the vehicle is
+    # fly 20 m north, then pause on the way: every field NaN brakes and holds where the vehicle stops
     here = rig.server.ctx.lla(rig.vehicle.position_m)
-    north = int((here[0] + 8.0 / 111_320.0) * 1e7)
+    north = int((here[0] + 20.0 / 111_320.0) * 1e7)
     assert rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan, x=north).result == 0
     assert rig.until(lambda: rig.vehicle.position_m[0] > 3.0, 10)
     ack = rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan)
     assert ack.result == M.MAV_RESULT_ACCEPTED
     assert rig.vehicle.commander.mode is Mode.HOLD
-    rig.step(5.0)
+    x_paused = rig.vehicle.position_m[0]
+    rig.step(8.0)
     x, _, z = rig.vehicle.position_m
-    assert 3.0 < x < 6.0 and abs(rig.vehicle.velocity_m_s[0]) < 0.05 and z == pytest.approx(2.5, abs=0.1)
+    # braked to a stop (from 4-5 m/s, still accelerating: about 9 m): neither flown back to where
+    # the pause came nor on to the 20 m target
+    assert x_paused + 3.0 < x < 15.0
+    assert abs(rig.vehicle.velocity_m_s[0]) < 0.05 and z == pytest.approx(2.5, abs=0.1)
+    rig.step(3.0)
+    assert rig.vehicle.position_m[0] == pytest.approx(x, abs=0.05)  # and holds there
 
 
 # --- bad packets are counted --------------------------------------------------------------------------------------

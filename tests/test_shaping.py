@@ -119,6 +119,27 @@ def test_diagonal_step_flies_the_straight_line():
     assert np.abs(rows[-1, :3] - goal).max() < 1e-12
 
 
+def test_a_target_turned_90_deg_at_cruise_speed_is_flown_at_full_speed_after_the_turn():
+    """A mission corner: cruising north, the target becomes 60 m west. The shares of the
+    limits fixed at the turn (cross-track braking took almost all) are planned again once
+    the turn is done, so the new leg is flown at the cruise speed, not at a crawl."""
+    state = shaping.new_state()
+    north = make_target(pos=(300.0, 0.0, 0.0), yaw=0.0)
+    rows, _ = _fly(north, 25_000, state=state)  # at cruise
+    assert rows[-1, R.VX] == pytest.approx(V_XY, abs=1e-6)
+    x0 = rows[-1, R.X]
+    west = make_target(pos=(x0, 60.0, 0.0), yaw=0.0)
+    rows, _ = _fly(west, 25_000, state=state)
+    speed = np.hypot(rows[:, R.VX], rows[:, R.VY])
+    assert speed.max() <= V_XY * 1.01
+    far = rows[:, R.Y] > 30.0
+    assert far.any() and speed[far].max() > V_XY - 0.01  # cruising west
+    t_done = _arrival(rows, [R.X, R.Y], np.array([x0, 60.0]))
+    assert t_done < 20.0  # (it took minutes when the along-track channel kept its small share)
+    accel = np.hypot(rows[:, R.AX], rows[:, R.AY])
+    assert accel.max() <= A_XY * 1.01 and np.abs(_jerk(rows, R.AY)).max() <= JERK * 1.05
+
+
 def test_climb_and_descent_respect_their_own_limits():
     v_up, v_dn = LIMITS[LIM.VEL_UP], LIMITS[LIM.VEL_DN]
     a_up, a_dn = LIMITS[LIM.ACC_UP], LIMITS[LIM.ACC_DN]

@@ -45,7 +45,10 @@ Channels
   a channel's speed is further held to what the other one leaves of V (sqrt(V^2 - v^2),
   with v the other's speed now or when its acceleration is ramped out). A move from rest
   has w_cr = 0: it is exactly straight and uses the full limits; |a| <= A and
-  |jerk| <= J always hold as vector norms.
+  |jerk| <= J always hold as vector norms. When the cross-track channel has come to
+  rest at its goal (a target that changed while the reference moved across it, as at a
+  mission's corner), the frame is planned again from there, so the along-track channel
+  gets the whole of the limits back rather than the share it had during the turn.
 * Horizontal velocity: the same in velocity space (u along the velocity change); the
   target is clipped to the cruise speed.
 * Vertical: one channel with its own, asymmetric limits (up and down).
@@ -201,6 +204,7 @@ G_M_S2 = 9.81  # gravity for the tilt limit
 _TINY = 1e-9  # floor of every limit
 _HUGE = 1e6  # ceiling of every limit
 _W_MIN = 1e-9  # a limit share below this is no share
+_SETTLED = 1e-6  # m, m/s, m/s^2: a channel this close to its goal and to rest is done
 _ILLINOIS_ITER = 60
 _ST_HELD = int(Status.HELD)
 _ST_PASS = int(Status.PASS_THROUGH)
@@ -479,6 +483,12 @@ def _room(v_max, v, a, jerk):
 
 
 @kernel
+def _settled(r, v, a):
+    """A channel at its goal (offset ``r``) and at rest: the dead-beat ends it exactly there."""
+    return abs(r) < _SETTLED and abs(v) < _SETTLED and abs(a) < _SETTLED
+
+
+@kernel
 def _plan_position(state, tx, ty, v_max, acc, jerk):
     """Frame for a horizontal position target: u towards the target."""
     ex = tx - state[SH.X]
@@ -663,7 +673,7 @@ def step(state, target, lim, dt, out):
         state[SH.F_MODE] = _MODE_NONE  # entering or leaving tracking: plan the frame afresh
         state[_TRACK] = track
     if track == 0.0:
-        return _step_core(state, target, lim, dt, out)
+        return _step_core(state, target, lim, dt, out, True)
     changed = False
     for i in range(N_TG):
         if state[_HELD + i] != target[i]:
@@ -680,7 +690,7 @@ def step(state, target, lim, dt, out):
     if track_z:
         target[_T_Z] = 0.0
         target[_T_VEL_Z] = 0.0
-    status = _step_core(state, target, lim, dt, out)
+    status = _step_core(state, target, lim, dt, out, False)
     target[_T_X], target[_T_Y], target[_T_Z], target[_T_VEL_XY], target[_T_VEL_Z] = saved
     for i in range(N_TG):
         state[_HELD + i] = target[i]
@@ -691,8 +701,11 @@ def step(state, target, lim, dt, out):
 
 
 @kernel
-def _step_core(state, target, lim, dt, out):
-    """:func:`step` for a target that is not tracked as a moving one."""
+def _step_core(state, target, lim, dt, out, replan_turns):
+    """:func:`step` for a target that is not tracked as a moving one (or for the offset from
+    one that is). ``replan_turns``: plan the horizontal frame again once the cross-track
+    channel has settled (for fixed targets; an offset from a moving target stays in its
+    frame, where a settled cross channel is the normal state of a straight approach)."""
     status = 0
     valid = True
     for i in range(N_TG):
@@ -748,6 +761,11 @@ def _step_core(state, target, lim, dt, out):
         ux, uy, v_al, v_cr, a_al, a_cr, w_al, w_cr = _in_frame(state, vx, vy, ax, ay)
         ex = tx - px
         ey = ty - py
+        if replan_turns and w_cr > 0.0 and _settled(-ex * uy + ey * ux, v_cr, a_cr):
+            # the cross-track channel is done (a turn at speed): the along-track one gets all
+            # the limits again, instead of the share it had while the other one braked
+            _plan_position(state, tx, ty, v_xy, a_xy, jerk)
+            ux, uy, v_al, v_cr, a_al, a_cr, w_al, w_cr = _in_frame(state, vx, vy, ax, ay)
         # each channel's speed within its share and within what the other one leaves
         cap = min(w_al * v_xy, _room(v_xy, v_cr, a_cr, w_cr * jerk))
         j_al = position_jerk(ex * ux + ey * uy, v_al, a_al,
@@ -768,6 +786,9 @@ def _step_core(state, target, lim, dt, out):
         if state[SH.F_MODE] != _MODE_VEL or state[SH.F_X] != gx or state[SH.F_Y] != gy:
             _plan_velocity(state, gx, gy, vtx, vty, v_xy, a_xy, jerk)
         ux, uy, v_al, v_cr, a_al, a_cr, w_al, w_cr = _in_frame(state, vx, vy, ax, ay)
+        if replan_turns and w_cr > 0.0 and _settled(-vtx * uy + vty * ux - v_cr, 0.0, a_cr):
+            _plan_velocity(state, gx, gy, vtx, vty, v_xy, a_xy, jerk)  # (as for a position target)
+            ux, uy, v_al, v_cr, a_al, a_cr, w_al, w_cr = _in_frame(state, vx, vy, ax, ay)
         # each channel's goal within what the other one leaves of the cruise speed
         cap = _room(v_xy, v_cr, a_cr, w_cr * jerk)
         j_al = velocity_jerk(_clamp(vtx * ux + vty * uy, -cap, cap), v_al, a_al,

@@ -114,6 +114,8 @@ class MavlinkServer:
         self.component_id = component_id
         self.ctx = telemetry.Context(vehicle, flavor, home_lla, unix_clock)
         vehicle.commander.set_flavor(flavor)
+        vehicle.commander.set_geo(self.ctx.geo)
+        self._mission_revision = vehicle.commander.navigator.revision
         self._home_revision = vehicle.commander.home_revision  # HOME_POSITION goes out when home changes
         self.streams = [LinkStreams(link, rates) for link, rates in links]
         self.links = [s.link for s in self.streams]
@@ -148,8 +150,9 @@ class MavlinkServer:
         self.missions = MissionService(
             vehicle.commander.plans, self._protocol_clock_s, flavor,
             lambda severity, text, link: self.statustext(severity, text, link),
-            self._home_item, lambda: 0)
+            self._home_item, lambda: vehicle.commander.navigator.current)
         self._handlers.update(self.missions.handlers)
+        self._handlers["MISSION_SET_CURRENT"] = self._mission_set_current
 
     # -- the loop ---------------------------------------------------------------------
     def poll(self) -> int:
@@ -283,6 +286,13 @@ class MavlinkServer:
         if cmd.home_revision != self._home_revision:
             self._home_revision = cmd.home_revision
             self._send_all(telemetry.home_position(self.ctx))
+        nav = cmd.navigator
+        for seq in nav.take_reached():
+            self._send_all(M.MAVLink_mission_item_reached_message(seq))
+        nav.check_plan_change()
+        if nav.revision != self._mission_revision:  # the item flown or the mission's state changed
+            self._mission_revision = nav.revision
+            self._send_all(telemetry.mission_current(self.ctx))
         state = (cmd.mode, cmd.armed)
         if state != self._last_mode:
             self._last_mode = state
@@ -458,6 +468,18 @@ class MavlinkServer:
             return self._message_interval(link, p[0], p[1])
         if command == M.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(link, p[0])
+        if command == M.MAV_CMD_MISSION_START:
+            first = int(p[0]) if math.isfinite(p[0]) and p[0] > 0 else None
+            return self._outcome(link, cmd.mission_start(first))
+        if command == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            if not (math.isfinite(p[0]) and p[0] == int(p[0])):
+                return self._outcome(link, Outcome.denied(f"set mission current refused: item {p[0]!r}"))
+            seq = int(p[0])
+            if seq == -1:  # MAVLink: -1 keeps the item (param2 may still reset the jumps)
+                seq = cmd.navigator.current
+            return self._outcome(link, cmd.set_mission_current(seq, reset_jumps=p[1] == 1))
+        if command == M.MAV_CMD_DO_PAUSE_CONTINUE:
+            return self._outcome(link, cmd.pause_continue(p[0] == 1))
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._after_ack.append(telemetry.autopilot_version(self.ctx))
             return M.MAV_RESULT_ACCEPTED
@@ -682,6 +704,15 @@ class MavlinkServer:
         """The mission protocol's clock: wall-clock seconds when running on the wall clock
         (simulated time over the speed-up), simulated seconds in lock-step."""
         return self.vehicle.t_s / self._speed
+
+    def _mission_set_current(self, link: Link, msg) -> None:
+        """MISSION_SET_CURRENT: answered with MISSION_CURRENT (the new item, or the old one
+        when refused, with a STATUSTEXT)."""
+        outcome = self.vehicle.commander.set_mission_current(int(msg.seq))
+        if not outcome.accepted:
+            self.statustext(M.MAV_SEVERITY_WARNING, outcome.reason, link)
+        link.send(telemetry.mission_current(self.ctx))
+        self._mission_revision = self.vehicle.commander.navigator.revision
 
     def _home_item(self) -> PlanItem:
         lat, lon, alt = self.ctx.lla(self.vehicle.commander.home_m)

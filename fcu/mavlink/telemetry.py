@@ -16,7 +16,10 @@ from .. import frames
 from ..control.controller import CS
 from ..vehicle.commander import Landed
 from ..vehicle.modes import Flavor, Mode, custom_mode
+from ..vehicle.navigator import MissionState
+from ..vehicle.plans import PlanType
 from ..vehicle.simvehicle import SimVehicle
+from .extensions import MissionCurrent
 
 M = mavlink
 # sensor bits PX4 reports (present, enabled, healthy)
@@ -57,6 +60,7 @@ class Context:
         self.flavor = flavor
         self.home_lla = home_lla  # latitude deg, longitude deg, altitude m AMSL of the spawn point
         self.origin_nwu = vehicle.position_m  # the local frame's origin (MAVLink LOCAL_NED 0,0,0)
+        self.geo = frames.GeoFrame(home_lla, self.origin_nwu)
 
     @property
     def time_boot_ms(self) -> int:
@@ -67,26 +71,23 @@ class Context:
         return int(self.vehicle.t_s * 1e6)
 
     def ned(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
-        o = self.origin_nwu
-        return frames.ned_from_nwu(nwu[0] - o[0], nwu[1] - o[1], nwu[2] - o[2])
+        return self.geo.ned(nwu)
 
     def nwu(self, ned: tuple[float, float, float]) -> tuple[float, float, float]:
-        o = self.origin_nwu
-        x, y, z = frames.nwu_from_ned(*ned)
-        return (x + o[0], y + o[1], z + o[2])
+        return self.geo.nwu(ned)
 
     def lla(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
-        return frames.global_from_local_ned(*self.ned(nwu), *self.home_lla)
+        return self.geo.lla(nwu)
 
     def nwu_from_lla(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
-        return self.nwu(frames.local_ned_from_global(lat, lon, alt, *self.home_lla))
+        return self.geo.nwu_from_lla(lat, lon, alt)
 
 
 def base_mode(ctx: Context) -> int:
     v = ctx.vehicle
     mode = v.commander.mode
     bits = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL):
+    if mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL, Mode.MISSION):
         bits |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
     elif mode is Mode.OFFBOARD:
         bits |= M.MAV_MODE_FLAG_GUIDED_ENABLED
@@ -258,6 +259,19 @@ def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
     )
 
 
+def mission_current(ctx: Context) -> mavlink.MAVLink_message:
+    """MISSION_CURRENT with its MAVLink 2 extensions: the item flown, the total (ArduPilot:
+    without home), the mission's state and mode, and the three plan ids (PX4 flavor)."""
+    cmd = ctx.vehicle.commander
+    nav = cmd.navigator
+    plans = cmd.plans
+    in_mission = cmd.mode is Mode.MISSION
+    mode = 0 if nav.state is MissionState.NO_MISSION else (1 if in_mission else 2)  # MAVLink's MISSION_MODE
+    seq = min(nav.current, max(0, len(nav.items) - 1))
+    return MissionCurrent(seq, nav.total, int(nav.state), mode, plans.opaque_id(PlanType.MISSION),
+                          plans.opaque_id(PlanType.FENCE), plans.opaque_id(PlanType.RALLY))
+
+
 def system_time(ctx: Context) -> mavlink.MAVLink_message:
     return M.MAVLink_system_time_message(int(ctx.unix_clock() * 1e6), ctx.time_boot_ms)
 
@@ -294,6 +308,7 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message]] = {
     "SERVO_OUTPUT_RAW": servo_output_raw,
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
     "SYSTEM_TIME": system_time,
+    "MISSION_CURRENT": mission_current,
     "AUTOPILOT_VERSION": autopilot_version,
 }
 
@@ -312,13 +327,13 @@ RATES_NORMAL = {
     "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 1.0, "GLOBAL_POSITION_INT": 5.0,
     "GPS_RAW_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
-    "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
     "GPS_RAW_INT": UNLIMITED, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
-    "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
 }
 
 #: the messages that can be streamed (SET_MESSAGE_INTERVAL); the rest of BUILDERS are sent

@@ -24,12 +24,16 @@ import dataclasses
 import enum
 import math
 
+from .. import frames
 from ..control.params import ParamSet
 from .modes import Flavor, Mode
+from .navigator import Handover, MissionState, Navigator
 from .plans import Plans
 
 #: how far (m) a point may lie beyond a geofence limit and still count as inside (rounding)
 FENCE_TOLERANCE_M = 1e-6
+#: entering hold faster than this (m/s), the vehicle brakes first and holds where it stops
+BRAKE_SPEED_M_S = 0.3
 
 
 class Landed(enum.IntEnum):
@@ -97,9 +101,10 @@ class Setpoint:
     acceleration_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_rad: float | None = None
     yaw_rate_rad_s: float | None = None
-    #: climb / descent speed limits for this target (None: the MPC_* limits)
+    #: speed limits for this target (None: the MPC_* limits)
     max_climb_m_s: float | None = None
     max_descent_m_s: float | None = None
+    max_speed_xy_m_s: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,6 +130,7 @@ class Commander:
         self.target = Setpoint(position_m=home_m, yaw_rad=home_yaw_rad)
         self._state: VehicleState | None = None
         self._hold_point: tuple[float, float, float] = home_m
+        self._braking = False  # entering hold at speed: stopping before the hold point is taken
         self._hold_yaw = home_yaw_rad
         self._takeoff_alt_m = params["MIS_TAKEOFF_ALT"]
         self._takeoff_pending = False
@@ -141,6 +147,7 @@ class Commander:
         self.flavor = flavor
         #: the mission, fence and rally plans in force (replaced whole by the mission protocol)
         self.plans = Plans(flavor)
+        self.navigator = Navigator(self.plans, self._say)
 
     # -- the interface the edge reads ------------------------------------------------
     def set_flavor(self, flavor: Flavor) -> None:
@@ -154,6 +161,10 @@ class Commander:
     @property
     def ardupilot(self) -> bool:
         return self.flavor is Flavor.ARDUPILOT
+
+    def set_geo(self, geo: frames.GeoFrame) -> None:
+        """Where the vehicle's local frame lies on the globe (missions give latitudes and longitudes)."""
+        self.navigator.geo = geo
 
     def take_events(self) -> list[Event]:
         """The events since the last call, oldest first (each is handed out once)."""
@@ -174,14 +185,25 @@ class Commander:
         return self._state.yaw_rad if self._state else self.home_yaw_rad
 
     def _enter_hold(self) -> None:
+        """Hold: in flight with shaping on, brake first (a velocity target of zero under the
+        shaper's limits) and hold where the vehicle comes to rest, as PX4 does, rather than
+        fly back to where it was when told to stop."""
         self._hold_point = self._here()
         self._hold_yaw = self._yaw()
+        st = self._state
+        self._braking = bool(st is not None and self.armed and not st.on_ground and self.params["SHP_ENABLE"]
+                             and math.hypot(*st.velocity_m_s) > BRAKE_SPEED_M_S)
 
     def _set_mode(self, mode: Mode) -> None:
         if mode is self.mode:
             return
+        if self.mode is Mode.MISSION:
+            self.navigator.pause()
         self.mode = mode
         self._acc_velocity = None
+        self._braking = False
+        if mode is Mode.MISSION:
+            self.navigator.start()
         if mode is Mode.HOLD or mode is Mode.POSITION:
             self._enter_hold()
         if mode is Mode.RTL:
@@ -238,6 +260,7 @@ class Commander:
             return
         self._set_mode(Mode.HOLD)
         self._hold_point = self._fence_point(st.position_m)
+        self._braking = False
         self._say(4, f"geofence breached: {where}; holding at the boundary")
 
     def controller_failsafe(self, active: bool) -> None:
@@ -293,6 +316,10 @@ class Commander:
             return self.takeoff(None)
         if mode is Mode.LAND and not self.armed and not self.ardupilot:
             return Outcome.denied("land refused: disarmed")
+        if mode is Mode.MISSION and self.mode is not Mode.MISSION:
+            why = self.navigator.feasibility(self._here(), self.params, self.fence_violation, self.home_m)
+            if why is not None:
+                return Outcome.denied(why)
         if mode is Mode.OFFBOARD:
             if self.ardupilot and (self._offboard is None or not self.offboard_streaming):
                 here = self._here()  # GUIDED without a target holds where it is
@@ -345,6 +372,7 @@ class Commander:
         if where is not None:
             return Outcome.denied(f"reposition refused: the target is {where}")
         self._hold_point = point  # type: ignore[assignment]
+        self._braking = False
         if yaw_rad is not None:
             self._hold_yaw = yaw_rad
         if self.mode is not Mode.HOLD:
@@ -359,6 +387,33 @@ class Commander:
         self._set_mode(Mode.HOLD)
         self._enter_hold()
         return Outcome.ok()
+
+    def mission_start(self, first: int | None = None) -> Outcome:
+        """MAV_CMD_MISSION_START: fly the mission (from item ``first`` when given)."""
+        if first is not None and first != self.navigator.current:
+            why = self.navigator.set_current(first)
+            if why is not None:
+                return Outcome.denied(why)
+        return self.set_mode(Mode.MISSION)
+
+    def set_mission_current(self, seq: int, reset_jumps: bool = False) -> Outcome:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: the item to fly next (in MISSION
+        mode at once; otherwise when the mission starts)."""
+        why = self.navigator.set_current(seq, reset_jumps)
+        return Outcome.denied(why) if why is not None else Outcome.ok()
+
+    def pause_continue(self, go_on: bool) -> Outcome:
+        """DO_PAUSE_CONTINUE: hold where the vehicle is (0), or go on with the mission (1)."""
+        if not go_on:
+            return self.pause()
+        if self.navigator.state is not MissionState.PAUSED:
+            return Outcome.denied("continue refused: no paused mission")
+        return self.set_mode(Mode.MISSION)
+
+    def _set_home(self, position_m: tuple[float, float, float]) -> None:
+        self.home_m = position_m
+        self.home_revision += 1
+        self._say(6, "home set by the mission")
 
     def offboard_setpoint(self, setpoint: Setpoint) -> None:
         if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):
@@ -384,9 +439,11 @@ class Commander:
             self.landed = Landed.ON_GROUND
         else:
             self._has_flown = True
-            if self.mode is Mode.TAKEOFF:
+            mission = self.mode is Mode.MISSION
+            if self.mode is Mode.TAKEOFF or (mission and self.navigator.taking_off):
                 self.landed = Landed.TAKEOFF
-            elif self.mode is Mode.LAND or (self.mode is Mode.RTL and self._rtl_phase == "land"):
+            elif (self.mode is Mode.LAND or (self.mode is Mode.RTL and self._rtl_phase == "land")
+                  or (mission and self.navigator.landing)):
                 self.landed = Landed.LANDING
             else:
                 self.landed = Landed.IN_AIR
@@ -434,6 +491,7 @@ class Commander:
                 else:
                     self._set_mode(Mode.HOLD)
                     self._hold_point = (hx, hy, alt)
+                    self._braking = False
                 return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
             return Setpoint(position_m=(hx, hy, alt), yaw_rad=self._hold_yaw, max_climb_m_s=p["MPC_TKO_SPEED"])
         if self.mode is Mode.LAND:
@@ -442,8 +500,23 @@ class Commander:
                             yaw_rad=self._hold_yaw)
         if self.mode is Mode.RTL:
             return self._rtl(st)
+        if self.mode is Mode.MISSION:
+            nav = self.navigator.update(st.t_s, st.position_m, st.yaw_rad, st.on_ground, home, p, self._set_home)
+            if nav is Handover.RETURN:
+                self._set_mode(Mode.RTL)
+                return self._rtl(st)
+            px, py, pz = nav.position_m
+            return Setpoint(position_m=(px, py, pz),
+                            velocity_m_s=(None, None, -nav.descend_m_s if nav.descend_m_s is not None else None),
+                            yaw_rad=nav.yaw_rad, max_speed_xy_m_s=nav.max_speed_xy_m_s,
+                            max_climb_m_s=nav.max_climb_m_s)
         if self.mode is Mode.OFFBOARD and self._offboard is not None:
             return self._offboard_target(st)
+        if self._braking:
+            if math.hypot(*st.velocity_m_s) > BRAKE_SPEED_M_S / 3:
+                return Setpoint(velocity_m_s=(0.0, 0.0, 0.0), yaw_rad=self._hold_yaw)
+            self._braking = False
+            self._hold_point = st.position_m
         return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
 
     def _offboard_target(self, st: VehicleState) -> Setpoint:

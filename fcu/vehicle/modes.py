@@ -22,6 +22,7 @@ class Mode(enum.Enum):
     RTL = "rtl"  # PX4 AUTO.RTL, ArduPilot RTL
     OFFBOARD = "offboard"  # PX4 OFFBOARD, ArduPilot GUIDED
     POSITION = "position"  # PX4 POSCTL, ArduPilot POSHOLD: holds position without sticks
+    MISSION = "mission"  # PX4 AUTO.MISSION, ArduPilot AUTO: flies the uploaded mission
 
 
 class Flavor(enum.Enum):
@@ -39,6 +40,7 @@ _PX4_OF_MODE = {
     Mode.RTL: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["RTL"]),
     Mode.OFFBOARD: (PX4_MAIN["OFFBOARD"], 0),
     Mode.POSITION: (PX4_MAIN["POSCTL"], 0),
+    Mode.MISSION: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["MISSION"]),
 }
 _MODE_OF_PX4 = {v: k for k, v in _PX4_OF_MODE.items()}
 
@@ -51,6 +53,7 @@ _AP_OF_MODE = {
     Mode.RTL: ARDUPILOT_NUMBERS["RTL"],
     Mode.OFFBOARD: ARDUPILOT_NUMBERS["GUIDED"],
     Mode.POSITION: ARDUPILOT_NUMBERS["POSHOLD"],
+    Mode.MISSION: ARDUPILOT_NUMBERS["AUTO"],
 }
 _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["LOITER"]: Mode.HOLD,
@@ -58,6 +61,7 @@ _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["RTL"]: Mode.RTL,
     ARDUPILOT_NUMBERS["GUIDED"]: Mode.OFFBOARD,
     ARDUPILOT_NUMBERS["POSHOLD"]: Mode.POSITION,
+    ARDUPILOT_NUMBERS["AUTO"]: Mode.MISSION,
 }
 
 

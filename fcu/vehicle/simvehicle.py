@@ -91,7 +91,10 @@ class SimVehicle:
             up = min(up, target.max_climb_m_s)
         if target is not None and target.max_descent_m_s is not None:
             down = min(down, target.max_descent_m_s)
-        lim[shaping.LIM.CRUISE_XY] = p["MPC_XY_CRUISE"]
+        cruise = p["MPC_XY_CRUISE"]
+        if target is not None and target.max_speed_xy_m_s is not None:
+            cruise = min(cruise, target.max_speed_xy_m_s)
+        lim[shaping.LIM.CRUISE_XY] = cruise
         lim[shaping.LIM.VEL_UP] = up
         lim[shaping.LIM.VEL_DN] = down
         lim[shaping.LIM.ACC_XY] = p["MPC_ACC_HOR"]
