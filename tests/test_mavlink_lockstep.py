@@ -570,9 +570,11 @@ def test_geofence_refuses_takeoff_and_reposition_targets_outside_it(rig):
 
 @pytest.mark.parametrize("axis", ["horizontal", "vertical"])
 def test_flying_out_of_the_geofence_holds_at_the_boundary(rig, axis):
-    """Velocity setpoints are not refused by the fence (they have no position); flying out of it
-    switches to hold at the boundary, as PX4's GF_ACTION hold."""
+    """Velocity setpoints are not refused by the fence (they have no position); without breach
+    prediction (GF_PREDICT 0) flying out of it switches to hold at the boundary, as PX4's
+    GF_ACTION hold. (With prediction the vehicle stops before it: tests/test_geofence.py.)"""
     rig.take_off()
+    rig.vehicle.set_param("GF_PREDICT", 0)
     gcs = rig.gcs
     vel_only = 0b1100_1100_0111
     if axis == "horizontal":
@@ -849,7 +851,8 @@ def test_autopilot_capabilities(flavor):
         assert ver is not None
         caps = ver.capabilities
         for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
-                    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT):
+                    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
+                    M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
             assert caps & bit, bit
         bytewise = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         c_cast = M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST

@@ -151,6 +151,9 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("RTL_RETURN_ALT", 60.0, "m", 0.0, 500.0, "return altitude above home of RTL"),
         _f("GF_MAX_HOR_DIST", 0.0, "m", 0.0, 10000.0, "geofence: horizontal distance from home (0: off)"),
         _f("GF_MAX_VER_DIST", 0.0, "m", 0.0, 10000.0, "geofence: height above home (0: off)"),
+        _i("GF_ACTION", 2, "-", 0, 5,
+           "geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate (motors off), 5 land"),
+        _i("GF_PREDICT", 1, "bool", 0, 1, "geofence: act on the predicted stop point (the braking distance ahead)"),
         # what QGroundControl reads on connect to call a PX4 vehicle ready (no effect here)
         _i("SYS_AUTOSTART", 10016, "-", 0, 9999999, "airframe id (10016: a SITL quadrotor); compatibility only"),
         _i("SYS_HITL", 0, "-", 0, 0, "hardware in the loop: off; compatibility only"),

@@ -11,11 +11,17 @@ What the edge reads back is small and public: :attr:`Commander.mode`, ``armed``,
 failsafe, geofence breach, ... to announce, each once) and :attr:`Commander.home_revision`
 (counts every change of home, so the edge knows when to send HOME_POSITION).
 
-Geofence (``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, 0 = off, both off by default as in
-PX4): setpoints, reposition and takeoff targets outside it are refused; RTL climbs at most
-to the vertical limit; a vehicle that flies out anyway (a velocity or acceleration setpoint,
-wind) is switched to hold at the nearest point of the boundary, as PX4 does with
-``GF_ACTION`` = hold. Landing and RTL are left to finish.
+Geofence (:mod:`fcu.vehicle.fence`: the parameter fence ``GF_MAX_HOR_DIST``,
+``GF_MAX_VER_DIST`` around home, both off by default as in PX4, and the uploaded fence
+plan's polygons and circles): setpoints, reposition and takeoff targets outside it are
+refused, a mission whose items or legs leave it does not start, RTL climbs at most to the
+vertical limit. A breach is taken when the vehicle is outside, or, with ``GF_PREDICT``,
+when the point where it would come to rest if it braked now is (the reference's
+jerk-limited braking distance plus half a metre): then ``GF_ACTION`` (none, warning, hold,
+return, terminate, land) is taken once, with a STATUSTEXT. A predicted breach's hold brakes
+and holds where the vehicle stops, so a vehicle flying at the fence stops before it; a
+vehicle found outside (wind, shaping off) holds at the nearest point just inside. Landing
+and RTL are left to finish.
 """
 
 from __future__ import annotations
@@ -26,12 +32,18 @@ import math
 
 from .. import frames
 from ..control.params import ParamSet
+from ..control.shaping import stop_distance
+from .fence import Geofence
 from .modes import Flavor, Mode
 from .navigator import Handover, MissionState, Navigator
-from .plans import Plans
+from .plans import Plans, PlanType
 
-#: how far (m) a point may lie beyond a geofence limit and still count as inside (rounding)
-FENCE_TOLERANCE_M = 1e-6
+#: GF_PREDICT: the predicted stop point is pushed this far (m) further along the motion, for
+#: the plant's lag behind the reference and the 10 ms between two looks
+PREDICT_MARGIN_M = 0.5
+GRAVITY_M_S2 = 9.81
+#: GF_ACTION values (PX4's)
+GF_NONE, GF_WARN, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
 #: entering hold faster than this (m/s), the vehicle brakes first and holds where it stops
 BRAKE_SPEED_M_S = 0.3
 
@@ -81,6 +93,10 @@ class VehicleState:
     yaw_rad: float
     armed: bool
     on_ground: bool  # the controller's land detector
+    #: the shaper's reference (position, velocity, acceleration) the controller flies now
+    reference_m: tuple[float, float, float] | None = None
+    reference_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    reference_acceleration_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclasses.dataclass
@@ -141,6 +157,7 @@ class Commander:
         self._offboard_times: list[float] = []
         self._stream_start = -math.inf
         self._rtl_phase = "climb"
+        self._rtl_dest: tuple[float, float] | None = None  # where the return goes (home or a rally point)
         self._acc_velocity: list[float] | None = None  # an acceleration-only stream's integrated velocity
         self._acc_t: float | None = None
         self._controller_failsafe = False
@@ -148,6 +165,9 @@ class Commander:
         #: the mission, fence and rally plans in force (replaced whole by the mission protocol)
         self.plans = Plans(flavor)
         self.navigator = Navigator(self.plans, self._say)
+        self.fence = Geofence()
+        self._fence_revision = -1
+        self._breached = False  # a breach whose GF_ACTION was taken, until back inside
 
     # -- the interface the edge reads ------------------------------------------------
     def set_flavor(self, flavor: Flavor) -> None:
@@ -208,6 +228,7 @@ class Commander:
             self._enter_hold()
         if mode is Mode.RTL:
             self._rtl_phase = "climb"
+            self._rtl_dest = None
         self._say(6, f"mode: {mode.value}")
 
     @property
@@ -223,45 +244,82 @@ class Commander:
 
     # -- geofence -----------------------------------------------------------------------
     def fence_violation(self, position_m: tuple[float | None, float | None, float | None]) -> str | None:
-        """Why ``position_m`` lies outside the geofence (None: inside, or the fence is off).
-        A None coordinate is not checked."""
-        p = self.params
-        hx, hy, hz = self.home_m
-        x, y, z = position_m
-        hor, ver = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
-        if hor > 0 and x is not None and y is not None and math.hypot(x - hx, y - hy) > hor + FENCE_TOLERANCE_M:
-            return f"outside the geofence ({hor:g} m from home)"
-        if ver > 0 and z is not None and z - hz > ver + FENCE_TOLERANCE_M:
-            return f"above the geofence ({ver:g} m above home)"
-        return None
+        """Why ``position_m`` lies outside the geofence (None: inside, or no fence). A None
+        coordinate is not checked."""
+        self._load_fence()
+        return self.fence.violation(position_m, self.home_m, self.params)
 
-    def _fence_point(self, position_m: tuple[float, float, float]) -> tuple[float, float, float]:
-        """The point of the geofence nearest ``position_m`` (itself when inside)."""
+    def _load_fence(self) -> None:
+        revision = self.plans.revision[PlanType.FENCE]
+        if revision != self._fence_revision:
+            self._fence_revision = revision
+            self.fence.load(self.plans.items(PlanType.FENCE), self.navigator.geo)
+
+    def _stop_point(self, st: VehicleState) -> tuple[float, float, float]:
+        """Where the reference comes to rest if the vehicle brakes now (jerk-limited, under
+        the shaper's limits), plus the prediction margin along the motion: GF_PREDICT's point."""
         p = self.params
-        hx, hy, hz = self.home_m
-        x, y, z = position_m
-        hor, ver = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
-        d = math.hypot(x - hx, y - hy)
-        if hor > 0 and d > hor:
-            x, y = hx + (x - hx) * hor / d, hy + (y - hy) * hor / d
-        if ver > 0 and z - hz > ver:
-            z = hz + ver
+        x, y, z = st.reference_m if st.reference_m is not None else st.position_m
+        vx, vy, vz = st.reference_velocity_m_s
+        ax, ay, az = st.reference_acceleration_m_s2
+        jerk = p["MPC_JERK_AUTO"]
+        speed = math.hypot(vx, vy)
+        if speed > 1e-6:
+            ux, uy = vx / speed, vy / speed
+            acc = min(p["MPC_ACC_HOR"], GRAVITY_M_S2 * math.tan(math.radians(p["MPC_TILTMAX_AIR"])))
+            d = stop_distance(speed, ax * ux + ay * uy, acc, acc, jerk) + PREDICT_MARGIN_M
+            x, y = x + ux * d, y + uy * d
+        if abs(vz) > 1e-6:
+            sign = 1.0 if vz > 0 else -1.0
+            acc = p["MPC_ACC_DOWN_MAX"] if vz > 0 else p["MPC_ACC_UP_MAX"]
+            z += sign * (stop_distance(abs(vz), sign * az, acc, acc, jerk) + PREDICT_MARGIN_M)
         return (x, y, z)
 
     def _geofence_breach(self, st: VehicleState) -> None:
-        """Flying out of the geofence: hold at the boundary and say so (PX4's GF_ACTION hold).
-        A landing or a return is left to finish; a hold inside the fence flies back by itself."""
-        if not self.armed or st.on_ground or self.mode in (Mode.LAND, Mode.RTL):
+        """The vehicle is out of the fence, or (GF_PREDICT) would be if it braked now: take
+        GF_ACTION once per breach and say so. A landing or a return is left to finish; a
+        hold inside the fence stays."""
+        p = self.params
+        self._load_fence()
+        if not self.fence.active(p) or not self.armed or st.on_ground or self.mode in (Mode.LAND, Mode.RTL):
+            self._breached = False
             return
         where = self.fence_violation(st.position_m)
+        predicted = False
+        if where is None and p["GF_PREDICT"] and p["SHP_ENABLE"]:
+            where = self.fence_violation(self._stop_point(st))
+            predicted = where is not None
         if where is None:
+            self._breached = False
             return
-        if self.mode is Mode.HOLD and self.fence_violation(self._hold_point) is None:
+        if self.mode is Mode.HOLD and (self._braking or self.fence_violation(self._hold_point) is None):
+            return  # already stopping, or holding inside
+        if self._breached:
             return
-        self._set_mode(Mode.HOLD)
-        self._hold_point = self._fence_point(st.position_m)
-        self._braking = False
-        self._say(4, f"geofence breached: {where}; holding at the boundary")
+        self._breached = True
+        action = int(p["GF_ACTION"])
+        what = f"geofence {'breach predicted' if predicted else 'breached'}: {where}"
+        if action == GF_NONE:
+            return
+        if action == GF_WARN:
+            self._say(2, what)
+            return
+        if action == GF_RETURN:
+            self._set_mode(Mode.RTL)
+            self._say(4, f"{what}; returning")
+        elif action == GF_LAND:
+            self._set_mode(Mode.LAND)
+            self._hold_point = self._here()
+            self._say(4, f"{what}; landing")
+        elif action == GF_TERMINATE:
+            self._say(0, f"{what}; flight termination: motors off")
+            self.disarm(force=True)
+        else:  # hold: brake and hold where it stops (predicted), or at the boundary (outside)
+            self._set_mode(Mode.HOLD)
+            if not predicted:
+                self._hold_point = self.fence.nearest_inside(st.position_m, self.home_m, p)
+                self._braking = False
+            self._say(4, f"{what}; holding {'where it stops' if predicted else 'at the boundary'}")
 
     def controller_failsafe(self, active: bool) -> None:
         """The controller's failsafe (invalid sensor samples) is ``active``: said once per entry."""
@@ -317,7 +375,9 @@ class Commander:
         if mode is Mode.LAND and not self.armed and not self.ardupilot:
             return Outcome.denied("land refused: disarmed")
         if mode is Mode.MISSION and self.mode is not Mode.MISSION:
-            why = self.navigator.feasibility(self._here(), self.params, self.fence_violation, self.home_m)
+            self._load_fence()
+            why = self.navigator.feasibility(self._here(), self.params, self.fence_violation, self.home_m,
+                                             lambda a, b: self.fence.leg_violation(a, b, self.home_m, self.params))
             if why is not None:
                 return Outcome.denied(why)
         if mode is Mode.OFFBOARD:
@@ -550,9 +610,28 @@ class Commander:
         return dataclasses.replace(sp, velocity_m_s=(v[0] if horizontal else vx, v[1] if horizontal else vy,
                                                      v[2] if vertical else vz))
 
+    def _rtl_destination(self, here: tuple[float, float, float]) -> tuple[float, float]:
+        """Where a return goes (PX4's RTL_TYPE 0, ArduPilot's rally points): the closest of
+        home and the rally points, horizontally; said once per return."""
+        hx, hy, _ = self.home_m
+        best = (math.hypot(here[0] - hx, here[1] - hy), hx, hy, "home")
+        geo = self.navigator.geo
+        if geo is not None:
+            for item in self.plans.items(PlanType.RALLY):
+                rx, ry, _ = geo.nwu_from_lla(item.lat_deg, item.lon_deg, geo.origin_lla[2])
+                d = math.hypot(here[0] - rx, here[1] - ry)
+                if d < best[0]:
+                    best = (d, rx, ry, f"rally point {item.seq}")
+        if best[3] != "home":
+            self._say(6, f"return: to {best[3]}, {best[0]:.0f} m away (closer than home)")
+        return best[1], best[2]
+
     def _rtl(self, st: VehicleState) -> Setpoint:
         p = self.params
-        hx, hy, hz = self.home_m
+        if self._rtl_dest is None:
+            self._rtl_dest = self._rtl_destination(st.position_m)
+        hx, hy = self._rtl_dest
+        hz = self.home_m[2]
         x, y, z = st.position_m
         cruise_alt = max(z, hz + p["RTL_RETURN_ALT"])
         if p["GF_MAX_VER_DIST"] > 0:  # PX4 returns below the vertical geofence
@@ -566,7 +645,8 @@ class Commander:
         if self._rtl_phase == "return":
             if math.hypot(x - hx, y - hy) < 0.3:
                 self._rtl_phase = "land"
-                self._say(6, "return: landing at home")
+                at_home = math.hypot(hx - self.home_m[0], hy - self.home_m[1]) < 0.01
+                self._say(6, "return: landing at home" if at_home else "return: landing at the rally point")
             else:
                 heading = math.atan2(hy - y, hx - x)
                 return Setpoint(position_m=(hx, hy, self._rtl_alt), yaw_rad=heading)

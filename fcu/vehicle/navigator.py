@@ -204,7 +204,9 @@ class Navigator:
 
     def feasibility(self, here_m: tuple[float, float, float], params: ParamSet,
                     fence_violation: Callable[[tuple[float, float, float]], str | None],
-                    home_m: tuple[float, float, float]) -> str | None:
+                    home_m: tuple[float, float, float],
+                    leg_violation: Callable[[tuple[float, float, float], tuple[float, float, float]], str | None]
+                    | None = None) -> str | None:
         """Why the mission may not start now (None: it may): PX4's feasibility checks."""
         self.check_plan_change()
         if len(self.items) <= self.first:
@@ -221,10 +223,18 @@ class Navigator:
             if d > limit:
                 return (f"mission refused: its first waypoint (item {it.seq}) is {d:.0f} m away, more than "
                         f"MIS_DIST_1WP {limit:g} m")
+        previous: tuple[float, float, float] | None = None
         for it, p in positions:
-            where = fence_violation((p[0], p[1], p[2] if p[2] is not None else home_m[2]))
+            point = (p[0], p[1], p[2] if p[2] is not None else home_m[2])
+            where = fence_violation(point)
             if where is not None:
                 return f"mission refused: item {it.seq} ({Cmd(it.command).name}) is {where}"
+            if previous is not None and leg_violation is not None:
+                where = leg_violation(previous, point)
+                if where is not None:
+                    return (f"mission refused: the leg to item {it.seq} ({Cmd(it.command).name}) crosses the "
+                            f"geofence: {where}")
+            previous = point
         return None
 
     def start(self) -> None:

@@ -155,6 +155,9 @@ class SimVehicle:
             yaw_rad=float(self.x[X.PSI]),
             armed=self.armed,
             on_ground=bool(self.cs[CS.ON_GROUND] != 0.0) if self.armed else bool(landed),
+            reference_m=(float(self.ref[R.X]), float(self.ref[R.Y]), float(self.ref[R.Z])),
+            reference_velocity_m_s=(float(self.ref[R.VX]), float(self.ref[R.VY]), float(self.ref[R.VZ])),
+            reference_acceleration_m_s2=(float(self.ref[R.AX]), float(self.ref[R.AY]), float(self.ref[R.AZ])),
         )
 
     # -- time --------------------------------------------------------------------------
