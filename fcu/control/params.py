@@ -143,6 +143,7 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("NAV_ACC_RAD", 2.0, "m", 0.05, 200.0,
            "mission: horizontal acceptance radius of a waypoint without its own (the next one is flown from here)"),
         _f("NAV_MC_ALT_RAD", 0.8, "m", 0.05, 200.0, "mission: vertical acceptance of a waypoint"),
+        _f("MC_ORBIT_RAD_MAX", 1000.0, "m", 1.0, 10000.0, "orbit: largest radius (a larger one is capped)"),
         _f("MIS_DIST_1WP", 900.0, "m", 0.0, 100000.0,
            "mission: refused to start if its first waypoint is farther from the vehicle (0: no check)"),
         _f("COM_OF_LOSS_T", 1.0, "s", 0.1, 60.0, "offboard setpoints older than this: hold position"),

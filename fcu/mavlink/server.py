@@ -272,10 +272,11 @@ class MavlinkServer:
             for name, interval in streams.interval_s.items():
                 due = streams.next_s.get(name, t)
                 if t + 1e-9 >= due:
-                    msg = cache.get(name)
-                    if msg is None:
-                        msg = cache[name] = telemetry.BUILDERS[name](self.ctx)
-                    streams.link.send(msg)
+                    if name not in cache:
+                        cache[name] = telemetry.BUILDERS[name](self.ctx)
+                    msg = cache[name]
+                    if msg is not None:
+                        streams.link.send(msg)
                     nxt = due + interval
                     streams.next_s[name] = nxt if nxt > t else t + interval
 
@@ -468,6 +469,8 @@ class MavlinkServer:
             return self._message_interval(link, p[0], p[1])
         if command == M.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(link, p[0])
+        if command == M.MAV_CMD_DO_ORBIT:
+            return self._outcome(link, self._orbit(p, frame))
         if command == M.MAV_CMD_MISSION_START:
             first = int(p[0]) if math.isfinite(p[0]) and p[0] > 0 else None
             return self._outcome(link, cmd.mission_start(first))
@@ -534,6 +537,26 @@ class MavlinkServer:
         x, y, z = self.ctx.nwu_from_lla(lat, lon, alt)
         yaw = frames.yaw_flu_from_ned(yaw_ned) if math.isfinite(yaw_ned) else None
         return cmd.reposition((x, y, z), yaw)
+
+    def _orbit(self, p, frame) -> Outcome:
+        """DO_ORBIT (PX4's): param1 radius (m, > 0 clockwise), param2 speed (m/s), param3 yaw
+        behaviour, param5-7 the centre (NaN or INT32_MAX: here; the altitude by frame)."""
+        if self.flavor is not Flavor.PX4:
+            return Outcome.denied("orbit refused: ArduCopter flies circles in CIRCLE mode, not by DO_ORBIT")
+        lat, lon, alt = p[4], p[5], p[6]
+        center = None
+        if math.isfinite(lat) and math.isfinite(lon):
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                return Outcome.denied("orbit refused: latitude or longitude out of range")
+            x, y, _ = self.ctx.nwu_from_lla(lat, lon, self.ctx.home_lla[2])
+            center = (x, y)
+        altitude = None
+        if math.isfinite(alt):
+            amsl = self._amsl_m(alt, M.MAV_FRAME_GLOBAL if frame is None else frame)
+            if amsl is None:
+                return Outcome.denied(f"orbit refused: frame {frame} is not a global frame")
+            altitude = self.ctx.nwu_from_lla(self.ctx.home_lla[0], self.ctx.home_lla[1], amsl)[2]
+        return self.vehicle.commander.orbit(center, altitude, p[0], p[1], p[2])
 
     def _message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
         name = telemetry.BUILDER_IDS.get(int(msg_id)) if math.isfinite(msg_id) and 0 <= msg_id < 2**24 else None

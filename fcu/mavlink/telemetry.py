@@ -272,6 +272,18 @@ def mission_current(ctx: Context) -> mavlink.MAVLink_message:
                           plans.opaque_id(PlanType.FENCE), plans.opaque_id(PlanType.RALLY))
 
 
+def orbit_execution_status(ctx: Context) -> mavlink.MAVLink_message | None:
+    """ORBIT_EXECUTION_STATUS while orbiting (None otherwise: nothing is sent): the signed
+    radius (m, > 0 clockwise) and the centre (1e-7 deg, altitude AMSL)."""
+    cmd = ctx.vehicle.commander
+    orbit = cmd.orbit_state
+    if cmd.mode is not Mode.ORBIT or orbit is None:
+        return None
+    lat, lon, alt = ctx.lla((orbit.center_m[0], orbit.center_m[1], orbit.altitude_m))
+    return M.MAVLink_orbit_execution_status_message(ctx.time_usec, orbit.radius_m, M.MAV_FRAME_GLOBAL,
+                                                    int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
+
+
 def system_time(ctx: Context) -> mavlink.MAVLink_message:
     return M.MAVLink_system_time_message(int(ctx.unix_clock() * 1e6), ctx.time_boot_ms)
 
@@ -294,7 +306,8 @@ def autopilot_version(ctx: Context) -> mavlink.MAVLink_message:
     )
 
 
-BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message]] = {
+#: a builder returns None when its message has nothing to say now (ORBIT_EXECUTION_STATUS outside an orbit)
+BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
     "HEARTBEAT": heartbeat,
     "ATTITUDE": attitude,
     "ATTITUDE_QUATERNION": attitude_quaternion,
@@ -311,6 +324,7 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message]] = {
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
     "SYSTEM_TIME": system_time,
     "MISSION_CURRENT": mission_current,
+    "ORBIT_EXECUTION_STATUS": orbit_execution_status,
     "AUTOPILOT_VERSION": autopilot_version,
 }
 
@@ -329,13 +343,13 @@ RATES_NORMAL = {
     "ATTITUDE": 15.0, "ATTITUDE_QUATERNION": 10.0, "LOCAL_POSITION_NED": 1.0, "GLOBAL_POSITION_INT": 5.0,
     "GPS_RAW_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
-    "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
     "GPS_RAW_INT": UNLIMITED, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
-    "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
 }
 
 #: the messages that can be streamed (SET_MESSAGE_INTERVAL); the rest of BUILDERS are sent

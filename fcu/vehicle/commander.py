@@ -36,6 +36,7 @@ from ..control.shaping import stop_distance
 from .fence import Geofence
 from .modes import Flavor, Mode
 from .navigator import Handover, MissionState, Navigator
+from .orbit import DEFAULT_RADIUS_M, DEFAULT_SPEED_M_S, Orbit, YawBehaviour, limited
 from .plans import Plans, PlanType
 
 #: GF_PREDICT: the predicted stop point is pushed this far (m) further along the motion, for
@@ -166,6 +167,8 @@ class Commander:
         self.plans = Plans(flavor)
         self.navigator = Navigator(self.plans, self._say)
         self.fence = Geofence()
+        #: the orbit flown in ORBIT mode (None outside it)
+        self.orbit_state: Orbit | None = None
         self._fence_revision = -1
         self._breached = False  # a breach whose GF_ACTION was taken, until back inside
 
@@ -372,6 +375,8 @@ class Commander:
             return Outcome.rejected("offboard refused: no setpoints streaming (at least 2 in the last second)")
         if mode is Mode.TAKEOFF:
             return self.takeoff(None)
+        if mode is Mode.ORBIT and self.mode is not Mode.ORBIT:
+            return self.orbit(None, None, math.nan, math.nan, math.nan)
         if mode is Mode.LAND and not self.armed and not self.ardupilot:
             return Outcome.denied("land refused: disarmed")
         if mode is Mode.MISSION and self.mode is not Mode.MISSION:
@@ -446,6 +451,53 @@ class Commander:
             return Outcome.rejected("pause refused: disarmed")
         self._set_mode(Mode.HOLD)
         self._enter_hold()
+        return Outcome.ok()
+
+    def orbit(self, center_m: tuple[float, float] | None, altitude_m: float | None, radius_m: float,
+              speed_m_s: float, yaw_behaviour: float) -> Outcome:
+        """MAV_CMD_DO_ORBIT: circle ``center_m`` (None: here) at ``altitude_m`` (None: the
+        current one); NaN radius, speed or yaw behaviour: the default, or the value in force
+        when already orbiting. Out-of-range values are capped and said, not refused."""
+        st = self._state
+        if not self.armed or st is None or st.on_ground:
+            return Outcome.rejected("orbit refused: not flying")
+        current = self.orbit_state if self.mode is Mode.ORBIT else None
+        here = st.position_m
+        if center_m is None:
+            center_m = current.center_m if current is not None else (here[0], here[1])
+        if altitude_m is None:
+            altitude_m = current.altitude_m if current is not None else here[2]
+        if not math.isfinite(radius_m):
+            radius_m = current.radius_m if current is not None else DEFAULT_RADIUS_M
+        if not math.isfinite(speed_m_s):
+            speed_m_s = current.speed_m_s if current is not None else DEFAULT_SPEED_M_S
+        if math.isfinite(yaw_behaviour) and int(yaw_behaviour) in {int(b) for b in YawBehaviour}:
+            yaw = YawBehaviour(int(yaw_behaviour))
+            if yaw is YawBehaviour.UNCHANGED:
+                yaw = current.yaw if current is not None else YawBehaviour.FRONT_TO_CENTER
+        elif math.isfinite(yaw_behaviour):
+            return Outcome.denied(f"orbit refused: yaw behaviour {yaw_behaviour:g} is not one of 0-5")
+        else:
+            yaw = current.yaw if current is not None else YawBehaviour.FRONT_TO_CENTER
+        if radius_m == 0:
+            return Outcome.denied("orbit refused: radius 0 (give a signed radius: > 0 clockwise)")
+        radius_m, speed_m_s, notes = limited(radius_m, speed_m_s, self.params)
+        cx, cy = center_m
+        r = abs(radius_m)
+        for k in range(36):  # the circle inside the geofence
+            a = k * math.pi / 18
+            where = self.fence_violation((cx + r * math.cos(a), cy + r * math.sin(a), altitude_m))
+            if where is not None:
+                return Outcome.denied(f"orbit refused: the circle is {where}")
+        angle = math.atan2(here[1] - cy, here[0] - cx) if math.hypot(here[0] - cx, here[1] - cy) > 0.1 else (
+            current.angle_rad if current is not None else 0.0)
+        if current is not None and current.center_m == (cx, cy):
+            angle = current.angle_rad  # a change of radius or speed keeps the point's bearing
+        self.orbit_state = Orbit((cx, cy), altitude_m, radius_m, speed_m_s, yaw,
+                                 current.initial_yaw_rad if current is not None else self._yaw(), angle, st.t_s)
+        for note in notes:
+            self._say(6, f"orbit: {note}")
+        self._set_mode(Mode.ORBIT)
         return Outcome.ok()
 
     def mission_start(self, first: int | None = None) -> Outcome:
@@ -560,6 +612,9 @@ class Commander:
                             yaw_rad=self._hold_yaw)
         if self.mode is Mode.RTL:
             return self._rtl(st)
+        if self.mode is Mode.ORBIT and self.orbit_state is not None:
+            point, velocity, acceleration, yaw = self.orbit_state.target(st.t_s, st.position_m, st.yaw_rad)
+            return Setpoint(position_m=point, velocity_m_s=velocity, acceleration_m_s2=acceleration, yaw_rad=yaw)
         if self.mode is Mode.MISSION:
             nav = self.navigator.update(st.t_s, st.position_m, st.yaw_rad, st.on_ground, home, p, self._set_home)
             if nav is Handover.RETURN:

@@ -23,6 +23,7 @@ class Mode(enum.Enum):
     OFFBOARD = "offboard"  # PX4 OFFBOARD, ArduPilot GUIDED
     POSITION = "position"  # PX4 POSCTL, ArduPilot POSHOLD: holds position without sticks
     MISSION = "mission"  # PX4 AUTO.MISSION, ArduPilot AUTO: flies the uploaded mission
+    ORBIT = "orbit"  # PX4 POSCTL.ORBIT (MAV_CMD_DO_ORBIT), ArduPilot CIRCLE
 
 
 class Flavor(enum.Enum):
@@ -32,6 +33,7 @@ class Flavor(enum.Enum):
 
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
 PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+PX4_POSCTL_SUB = {"POSCTL": 0, "ORBIT": 1}
 
 _PX4_OF_MODE = {
     Mode.HOLD: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["LOITER"]),
@@ -41,11 +43,12 @@ _PX4_OF_MODE = {
     Mode.OFFBOARD: (PX4_MAIN["OFFBOARD"], 0),
     Mode.POSITION: (PX4_MAIN["POSCTL"], 0),
     Mode.MISSION: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["MISSION"]),
+    Mode.ORBIT: (PX4_MAIN["POSCTL"], PX4_POSCTL_SUB["ORBIT"]),
 }
 _MODE_OF_PX4 = {v: k for k, v in _PX4_OF_MODE.items()}
 
-ARDUPILOT_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
-                     "POSHOLD": 16}
+ARDUPILOT_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
+                     "LAND": 9, "POSHOLD": 16}
 _AP_OF_MODE = {
     Mode.HOLD: ARDUPILOT_NUMBERS["LOITER"],
     Mode.TAKEOFF: ARDUPILOT_NUMBERS["GUIDED"],
@@ -54,6 +57,7 @@ _AP_OF_MODE = {
     Mode.OFFBOARD: ARDUPILOT_NUMBERS["GUIDED"],
     Mode.POSITION: ARDUPILOT_NUMBERS["POSHOLD"],
     Mode.MISSION: ARDUPILOT_NUMBERS["AUTO"],
+    Mode.ORBIT: ARDUPILOT_NUMBERS["CIRCLE"],
 }
 _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["LOITER"]: Mode.HOLD,
@@ -77,7 +81,7 @@ def px4_mode(main: int, sub: int) -> Mode | None:
     """The mode of a PX4 main/sub pair, None when this emulator does not fly it."""
     if main == PX4_MAIN["AUTO"] and sub == 0:
         sub = PX4_AUTO_SUB["LOITER"]
-    if main != PX4_MAIN["AUTO"]:
+    if main != PX4_MAIN["AUTO"] and not (main == PX4_MAIN["POSCTL"] and sub == PX4_POSCTL_SUB["ORBIT"]):
         sub = 0
     return _MODE_OF_PX4.get((main, sub))
 
