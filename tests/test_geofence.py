@@ -212,3 +212,21 @@ def test_rtl_near_home_lands_at_home_despite_rally_points(rig):
     assert rig.until(lambda: not rig.vehicle.armed, 120)
     assert math.hypot(*rig.vehicle.position_m[:2]) < 0.3
     assert "landing at home" in said(rig)
+
+
+def test_rally_limit_and_home_exclusion():
+    rig = Rig()
+    try:
+        rig.take_off(488.0 + 5.0)
+        rally = [wp(0, 60.0, 0.0, alt=10.0, command=Cmd.NAV_RALLY_POINT, params=(0, 0, 0, 0), kind=PlanType.RALLY)]
+        assert upload(rig, rally, PlanType.RALLY).type == M.MAV_MISSION_ACCEPTED
+        cmd = rig.vehicle.commander
+        # home excluded: the rally point, though home is nearer
+        rig.vehicle.set_param("RALLY_INCL_HOME", 0)
+        assert cmd._rtl_destination((5.0, 0.0, 5.0)) == pytest.approx((60.0, 0.0), abs=0.01)
+        # beyond RALLY_LIMIT_KM a rally point is not returned to
+        rig.vehicle.set_param("RALLY_INCL_HOME", 1)
+        rig.vehicle.set_param("RALLY_LIMIT_KM", 0.004)  # 4 m: the rally point, 5 m away, is too far
+        assert cmd._rtl_destination((55.0, 0.0, 5.0)) == pytest.approx((0.0, 0.0), abs=1e-6)
+    finally:
+        rig.close()

@@ -1018,3 +1018,45 @@ def test_the_state_csv_has_a_row_every_10_ms_of_simulated_time(tmp_path, speed):
     assert len(times) == pytest.approx((t1 - t0) / 0.01, abs=2)
     steps = np.diff(times)
     assert steps.min() > 0.0099 and steps.max() < 0.0101
+
+
+def test_ardupilot_flavor_shows_copters_names_in_its_units():
+    rig = Rig(Flavor.ARDUPILOT)
+    try:
+        rig.gcs.mav.param_request_list_send(1, 1)
+        rig.step(0.5)
+        values = {m.param_id: m for m in rig.gcs.take("PARAM_VALUE")}
+        count = values["WPNAV_SPEED"].param_count
+        assert all(m.param_count == count for m in values.values()) and len(values) == count
+        assert values["WPNAV_SPEED"].param_value == pytest.approx(500.0)  # MPC_XY_CRUISE 5 m/s, in cm/s
+        assert values["WPNAV_RADIUS"].param_value == pytest.approx(200.0)  # NAV_ACC_RAD 2 m, in cm
+        assert values["RTL_ALT"].param_value == pytest.approx(6000.0)
+        assert values["FENCE_ACTION"].param_value == 4.0  # GF_ACTION 2 (hold) is Copter's brake
+        assert values["FENCE_ENABLE"].param_type == M.MAV_PARAM_TYPE_INT32
+        # setting Copter's name sets the declared parameter, and both are told
+        rig.gcs.mav.param_set_send(1, 1, b"WPNAV_SPEED", 350.0, M.MAV_PARAM_TYPE_REAL32)
+        rig.step(0.05)
+        assert rig.vehicle.params["MPC_XY_CRUISE"] == pytest.approx(3.5)
+        echoed = [m for m in rig.gcs.take("PARAM_VALUE") if m.param_id == "WPNAV_SPEED"]
+        assert echoed and echoed[-1].param_value == pytest.approx(350.0)
+        rig.gcs.mav.param_set_send(1, 1, b"FENCE_ACTION", 1.0, M.MAV_PARAM_TYPE_INT8)
+        rig.step(0.05)
+        assert rig.vehicle.params["GF_ACTION"] == 3  # Copter's RTL is GF_ACTION return
+        rig.gcs.mav.param_set_send(1, 1, b"FENCE_ACTION", 3.0, M.MAV_PARAM_TYPE_INT8)  # SmartRTL: not flown
+        rig.gcs.mav.param_set_send(1, 1, b"WPNAV_SPEED", 99_999.0, M.MAV_PARAM_TYPE_REAL32)  # out of range
+        rig.step(0.05)
+        text = "".join(rig.gcs.texts())
+        assert "FENCE_ACTION 3 is not one of [0, 1, 2, 4]" in text and "MPC_XY_CRUISE" in text
+        assert rig.vehicle.params["GF_ACTION"] == 3 and rig.vehicle.params["MPC_XY_CRUISE"] == pytest.approx(3.5)
+        rig.gcs.mav.param_set_send(1, 1, b"FENCE_ENABLE", 0.0, M.MAV_PARAM_TYPE_INT8)
+        rig.step(0.05)
+        assert rig.vehicle.params["GF_ENABLE"] == 0
+    finally:
+        rig.close()
+    px4 = Rig()
+    try:
+        px4.gcs.mav.param_request_read_send(1, 1, b"WPNAV_SPEED", -1)
+        px4.step(0.05)
+        assert px4.gcs.take("PARAM_VALUE") == []  # PX4 has no such name
+    finally:
+        px4.close()

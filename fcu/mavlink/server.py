@@ -20,7 +20,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.errors import ConfigError
 
 from .. import frames
-from ..control.params import SPEC_BY_NAME, SPECS
+from ..control.params import SPEC_BY_NAME, SPECS, ParamSpec
+from ..vehicle.ardupilot import ALIASES, Alias
 from ..vehicle.commander import Outcome, Refusal, Setpoint
 from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
 from ..vehicle.plans import PlanItem
@@ -147,6 +148,10 @@ class MavlinkServer:
             "FILE_TRANSFER_PROTOCOL": self._ftp,
         }
         self._speed = 1.0  # of the simulated clock against the wall clock (1 in lock-step)
+        # the parameter table of the flavor: the declared set, and in the ArduPilot flavor
+        # Copter's names for some of them (fcu.vehicle.ardupilot)
+        self._params: list[ParamSpec | Alias] = [*SPECS, *(ALIASES if flavor is Flavor.ARDUPILOT else ())]
+        self._param_indices = {entry.name: i for i, entry in enumerate(self._params)}
         self.missions = MissionService(
             vehicle.commander.plans, self._protocol_clock_s, flavor,
             lambda severity, text, link: self.statustext(severity, text, link),
@@ -337,13 +342,15 @@ class MavlinkServer:
 
     # -- parameters ----------------------------------------------------------------------
     def _encode(self, name: str, value: float) -> tuple[float, int]:
-        spec = SPEC_BY_NAME[name]
-        if spec.integer:
-            iv = int(round(value))
-            if self.flavor is Flavor.PX4:
-                return struct.unpack("<f", struct.pack("<i", iv))[0], M.MAV_PARAM_TYPE_INT32
-            return float(iv), M.MAV_PARAM_TYPE_INT32
+        if SPEC_BY_NAME[name].integer:
+            return self._encode_int(int(round(value)))
         return float(value), M.MAV_PARAM_TYPE_REAL32
+
+    def _encode_int(self, iv: int) -> tuple[float, int]:
+        """An INT32 parameter value in the flavor's encoding (PX4 bytewise, ArduPilot C cast)."""
+        if self.flavor is Flavor.PX4:
+            return struct.unpack("<f", struct.pack("<i", iv))[0], M.MAV_PARAM_TYPE_INT32
+        return float(iv), M.MAV_PARAM_TYPE_INT32
 
     def _decode(self, name: str, value: float, param_type: int) -> float:
         spec = SPEC_BY_NAME[name]
@@ -356,25 +363,30 @@ class MavlinkServer:
         return float(value)
 
     def _param_value(self, link: Link, index: int) -> None:
-        spec = SPECS[index]
-        value, ptype = self._encode(spec.name, self.vehicle.params[spec.name])
-        link.send(M.MAVLink_param_value_message(spec.name.encode(), value, ptype, len(SPECS), index))
+        entry = self._params[index]
+        base_value = self.vehicle.params[entry.base if isinstance(entry, Alias) else entry.name]
+        if isinstance(entry, Alias):
+            shown = entry.shown(base_value)
+            if entry.integer:
+                value, ptype = self._encode_int(int(round(shown)))
+            else:
+                value, ptype = float(shown), M.MAV_PARAM_TYPE_REAL32
+        else:
+            value, ptype = self._encode(entry.name, base_value)
+        link.send(M.MAVLink_param_value_message(entry.name.encode(), value, ptype, len(self._params), index))
 
     def _param_request_list(self, link: Link, msg) -> None:
-        for i in range(len(SPECS)):
+        for i in range(len(self._params)):
             self._param_value(link, i)
 
     def _param_index(self, name: str) -> int:
-        for i, spec in enumerate(SPECS):
-            if spec.name == name:
-                return i
-        return -1
+        return self._param_indices.get(name, -1)
 
     def _param_request_read(self, link: Link, msg) -> None:
         index = int(msg.param_index)
         if index < 0:
             index = self._param_index(_param_id(msg.param_id))
-        if 0 <= index < len(SPECS):
+        if 0 <= index < len(self._params):
             self._param_value(link, index)
         else:
             self.statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {_param_id(msg.param_id)!r}", link)
@@ -385,10 +397,13 @@ class MavlinkServer:
         if index < 0:
             self.statustext(M.MAV_SEVERITY_WARNING, f"param set refused: unknown parameter {name!r}", link)
             return
+        entry = self._params[index]
         try:
-            value = self._decode(name, float(msg.param_value), int(msg.param_type))
-            self.vehicle.set_param(name, value)
-        except ConfigError as exc:
+            if isinstance(entry, Alias):  # (the ArduPilot flavor only: integers travel C-cast)
+                self.vehicle.set_param(entry.base, entry.declared(float(msg.param_value)))
+            else:
+                self.vehicle.set_param(name, self._decode(name, float(msg.param_value), int(msg.param_type)))
+        except (ConfigError, ValueError) as exc:
             self.statustext(M.MAV_SEVERITY_WARNING, f"param set refused: {exc}", link)
         for target in self.links:  # PX4 broadcasts the new (or kept) value
             self._param_value(target, index)

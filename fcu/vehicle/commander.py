@@ -669,14 +669,19 @@ class Commander:
         """Where a return goes (PX4's RTL_TYPE 0, ArduPilot's rally points): the closest of
         home and the rally points, horizontally; said once per return."""
         hx, hy, _ = self.home_m
-        best = (math.hypot(here[0] - hx, here[1] - hy), hx, hy, "home")
+        p = self.params
+        home = (math.hypot(here[0] - hx, here[1] - hy), hx, hy, "home")
+        rally = []
         geo = self.navigator.geo
         if geo is not None:
+            limit_m = p["RALLY_LIMIT_KM"] * 1000.0
             for item in self.plans.items(PlanType.RALLY):
                 rx, ry, _ = geo.nwu_from_lla(item.lat_deg, item.lon_deg, geo.origin_lla[2])
                 d = math.hypot(here[0] - rx, here[1] - ry)
-                if d < best[0]:
-                    best = (d, rx, ry, f"rally point {item.seq}")
+                if limit_m <= 0 or d <= limit_m:
+                    rally.append((d, rx, ry, f"rally point {item.seq}"))
+        places = [*rally, home] if p["RALLY_INCL_HOME"] or not rally else rally
+        best = min(places)
         if best[3] != "home":
             self._say(6, f"return: to {best[3]}, {best[0]:.0f} m away (closer than home)")
         return best[1], best[2]

@@ -124,11 +124,15 @@ class Geofence:
         self.shapes = shapes_from_plan(items, geo) if geo is not None else ()
 
     def active(self, params: ParamSet) -> bool:
+        if not params["GF_ENABLE"]:
+            return False
         return bool(self.shapes) or params["GF_MAX_HOR_DIST"] > 0 or params["GF_MAX_VER_DIST"] > 0
 
     def violation(self, point: tuple[float | None, float | None, float | None], home_m: tuple[float, float, float],
                   params: ParamSet) -> str | None:
         """Why ``point`` lies outside (None: inside, or no fence). A None coordinate is not checked."""
+        if not params["GF_ENABLE"]:
+            return None
         hx, hy, hz = home_m
         x, y, z = point
         hor, ver = params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"]
