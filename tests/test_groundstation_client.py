@@ -8,6 +8,7 @@ import socket
 import pytest
 
 from fcu.control.params import SPECS
+from fcu.vehicle.ardupilot import ALIASES
 from groundstation.client import Client, CommandRefused, ConnectError, LinkTimeout, ParamError, Setpoint
 from groundstation.record import Recorder
 from groundstation.sitl import Sitl, fleet
@@ -57,7 +58,8 @@ def test_parameters_get_set_list_and_refusal(flavor):
         with pytest.raises(ParamError, match="range"):
             c.set_param("MPC_XY_CRUISE", -5.0)
         everything = c.params()
-        assert sorted(everything) == sorted(spec.name for spec in SPECS)
+        copter = [alias.name for alias in ALIASES] if flavor == "ardupilot" else []  # Copter's names
+        assert sorted(everything) == sorted([spec.name for spec in SPECS] + copter)
         assert everything["MPC_XY_CRUISE"] == pytest.approx(3.0)
         assert everything["COM_RC_IN_MODE"] == 4
         with pytest.raises(ParamError):

@@ -35,12 +35,13 @@ from pathlib import Path
 import pytest
 
 from fcu.control.params import SPECS
+from fcu.vehicle.ardupilot import ALIASES
 
 from .mavclient import Client, M, free_udp_port, px4_mode
 
 pytest.importorskip("MAVProxy", reason="MAVProxy is not installed (pip install --no-deps MAVProxy)")
 
-N_PARAMS = len(SPECS)
+N_PARAMS = {"px4": len(SPECS), "ardupilot": len(SPECS) + len(ALIASES)}  # ArduPilot: with Copter's names
 MODULES = "param,arm,mode,cmdlong,misc"  # no console, map, ftp, terrain, adsb ...
 PX4_AUTO_FLAGS = 29  # pymavlink's px4_map base mode for AUTO modes: CUSTOM | AUTO | GUIDED | STABILIZE
 AUTO, LOITER, TAKEOFF, LAND, RTL = 4, 3, 2, 6, 5
@@ -164,7 +165,7 @@ def mavproxy_session(tmp_path: Path, flavor: str = "px4", speed: float = 2.0, mo
         assert observer.heartbeat(timeout=30) is not None, "no heartbeat from quadfcu serve"
         mavproxy = MavProxy(mp_port, tmp_path / "mavproxy", modules)
         mavproxy.expect(r"online system 1", timeout=20)
-        mavproxy.expect(rf"Received {N_PARAMS} parameters", timeout=30)
+        mavproxy.expect(rf"Received {N_PARAMS[flavor]} parameters", timeout=30)
         yield mavproxy, observer
     except BaseException:
         log.flush()
@@ -294,7 +295,7 @@ def test_px4_parameters(tmp_path):
     with mavproxy_session(tmp_path) as (mp, obs):
         at = mp.send("param fetch")
         mp.expect(r"Requested parameter list", at)
-        mp.expect(rf"Received {N_PARAMS} parameters", at, timeout=20)
+        mp.expect(rf"Received {N_PARAMS['px4']} parameters", at, timeout=20)
         at = mp.send("param show MPC_XY_CRUISE")
         mp.expect(r"MPC_XY_CRUISE\s+5\.0\b", at)
         # an INT32 in PX4's bytewise encoding, which MAVProxy decodes for MAV_AUTOPILOT_PX4
