@@ -16,7 +16,7 @@ from .control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
 from .mavlink import flightlog, signing
 from .mavlink.links import Link, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
-from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
+from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD, flavor_rates
 from .paramfile import read_params_file
 from .vehicle.modes import Flavor
 from .vehicle.simvehicle import SimVehicle
@@ -99,10 +99,11 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     extra = [parse_link(spec, system_id, 1) for spec in args.link]
     taken = {lk.remote for lk in extra if isinstance(lk, UdpOutLink) and lk.remote is not None}
     if not args.no_default_links:
-        for port, rates in ((GCS_PORT, RATES_NORMAL), (API_PORT + args.instance, RATES_ONBOARD)):
+        for port, rates in ((GCS_PORT, flavor_rates(RATES_NORMAL, flavor)),
+                            (API_PORT + args.instance, flavor_rates(RATES_ONBOARD, flavor))):
             if ("127.0.0.1", port) not in taken:
                 links.append((UdpOutLink("127.0.0.1", port, system_id, 1), rates))
-    links += [(lk, RATES_NORMAL) for lk in extra]
+    links += [(lk, flavor_rates(RATES_NORMAL, flavor)) for lk in extra]
     if not links:
         raise ConfigError("no links: give --link or drop --no-default-links")
     if args.signing_key:

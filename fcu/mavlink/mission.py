@@ -4,8 +4,9 @@ plan types (mission, fence, rally), as https://mavlink.io/en/services/mission.ht
 Upload (the ground station writes a plan)::
 
     GCS  MISSION_COUNT(n, type)        -> vehicle
-         <- MISSION_REQUEST_INT(0)        (MISSION_REQUEST once the partner has sent a legacy
-    GCS  MISSION_ITEM_INT(0)  -> ...       MISSION_ITEM: older MAVProxy and DroneKit)
+         <- MISSION_REQUEST_INT(0)        (PX4 flavor; MISSION_REQUEST once the partner has sent
+    GCS  MISSION_ITEM_INT(0)  -> ...       a legacy MISSION_ITEM. ArduPilot flavor: always
+                                           MISSION_REQUEST, as ArduPilot; either item is taken)
          <- MISSION_ACK(result, type, opaque_id)   after item n-1, or at the first error
 
 The items are collected apart from the plan in force; only when the last has arrived and
@@ -94,7 +95,7 @@ class Upload:
     kind: PlanType
     count: int
     items: list[PlanItem]
-    legacy: bool  # the partner answers MISSION_REQUEST with MISSION_ITEM (float coordinates)
+    legacy: bool  # ask with MISSION_REQUEST: ArduPilot's way, or the partner answered with MISSION_ITEM
     last_heard_s: float
     last_request_s: float
 
@@ -199,7 +200,8 @@ class MissionService:
             self._ack(link, partner, kind, M.MAV_MISSION_ACCEPTED)
             return
         now = self.clock()
-        self.upload = Upload(link, partner, kind, count, [], False, now, now)
+        # ArduPilot asks with MISSION_REQUEST (and takes either item message back), PX4 with _INT
+        self.upload = Upload(link, partner, kind, count, [], self.flavor is Flavor.ARDUPILOT, now, now)
         self._request(self.upload)
 
     def _item_int(self, link: Link, msg) -> None:

@@ -484,6 +484,17 @@ class MavlinkServer:
             return self._message_interval(link, p[0], p[1])
         if command == M.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(link, p[0])
+        if command == M.MAV_CMD_DO_SET_HOME:
+            if p[0] == 1:
+                return self._outcome(link, cmd.set_home(None))
+            lat, lon, alt = p[4], p[5], p[6]
+            if not all(math.isfinite(v) for v in (lat, lon, alt)) or not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                return self._outcome(link, Outcome.denied("set home refused: latitude, longitude or altitude "
+                                                          "not usable"))
+            amsl = self._amsl_m(alt, M.MAV_FRAME_GLOBAL if frame is None else frame)
+            if amsl is None:
+                return self._outcome(link, Outcome.denied(f"set home refused: frame {frame} is not a global frame"))
+            return self._outcome(link, cmd.set_home(self.ctx.nwu_from_lla(lat, lon, amsl)))
         if command == M.MAV_CMD_DO_ORBIT:
             return self._outcome(link, self._orbit(p, frame))
         if command == M.MAV_CMD_MISSION_START:
@@ -607,7 +618,7 @@ class MavlinkServer:
         if self.flavor is not Flavor.ARDUPILOT:
             return
         groups = {
-            M.MAV_DATA_STREAM_ALL: list(telemetry.RATES_NORMAL),
+            M.MAV_DATA_STREAM_ALL: list(telemetry.flavor_rates(telemetry.RATES_NORMAL, self.flavor)),
             M.MAV_DATA_STREAM_EXTENDED_STATUS: ["SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE", "BATTERY_STATUS"],
             M.MAV_DATA_STREAM_POSITION: ["GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"],
             M.MAV_DATA_STREAM_EXTRA1: ["ATTITUDE"],

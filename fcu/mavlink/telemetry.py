@@ -352,6 +352,15 @@ RATES_ONBOARD = {
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
 }
 
+def flavor_rates(rates_hz: dict[str, float], flavor: Flavor) -> dict[str, float]:
+    """A default stream table as the flavor's autopilot has it: ArduPilot does not stream
+    HOME_POSITION (it sends it when home changes and on request; DroneKit's tests count on
+    knowing no home before they ask)."""
+    if flavor is Flavor.ARDUPILOT:
+        return {name: hz for name, hz in rates_hz.items() if name != "HOME_POSITION"}
+    return dict(rates_hz)
+
+
 #: the messages that can be streamed (SET_MESSAGE_INTERVAL); the rest of BUILDERS are sent
 #: on request only (AUTOPILOT_VERSION) or at a fixed rate (HEARTBEAT)
 STREAMS = frozenset(RATES_NORMAL)

@@ -522,10 +522,15 @@ class Commander:
             return Outcome.denied("continue refused: no paused mission")
         return self.set_mode(Mode.MISSION)
 
-    def _set_home(self, position_m: tuple[float, float, float]) -> None:
-        self.home_m = position_m
+    def set_home(self, position_m: tuple[float, float, float] | None, by: str = "command") -> Outcome:
+        """MAV_CMD_DO_SET_HOME (and the mission item): home at ``position_m`` (None: here)."""
+        self.home_m = self._here() if position_m is None else position_m
         self.home_revision += 1
-        self._say(6, "home set by the mission")
+        self._say(6, f"home set by the {by}")
+        return Outcome.ok()
+
+    def _set_home(self, position_m: tuple[float, float, float]) -> None:
+        self.set_home(position_m, "mission")
 
     def offboard_setpoint(self, setpoint: Setpoint) -> None:
         if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):

@@ -106,7 +106,7 @@ class Navigator:
         self.plans = plans
         self.say = say
         self.geo: frames.GeoFrame | None = None
-        self.current = self.first
+        self.current = 0  # (ArduPilot flavor: home, until the mission starts, as ArduPilot reports it)
         self.state = MissionState.NO_MISSION
         self._revision = plans.revision[PlanType.MISSION]
         self._jumps: dict[int, int] = {}  # DO_JUMP seq -> jumps done
@@ -176,8 +176,9 @@ class Navigator:
             return False
         self._revision = revision
         active = self.state in (MissionState.ACTIVE, MissionState.PAUSED)
-        marked = [it.seq for it in self.items if it.current and it.seq >= self.first]
-        self.current = marked[0] if marked else self.first
+        # PX4 starts a new plan at the item uploaded as current; ArduPilot ignores the flag
+        marked = [it.seq for it in self.items if it.current] if self.plans.flavor is Flavor.PX4 else []
+        self.current = marked[0] if marked else 0
         self._jumps.clear()
         self._phase = "idle"
         self.state = MissionState.NOT_STARTED if len(self.items) > self.first else MissionState.NO_MISSION
@@ -190,7 +191,7 @@ class Navigator:
     def set_current(self, seq: int, reset_jumps: bool = False) -> str | None:
         """Fly item ``seq`` next (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT); the reason when refused."""
         self.check_plan_change()
-        if not self.first <= seq < len(self.items):
+        if not 0 <= seq < len(self.items) or len(self.items) <= self.first:
             return (f"mission: no item {seq} to fly (items {self.first}-{len(self.items) - 1})"
                     if len(self.items) > self.first else "mission: no mission uploaded")
         self.current = seq
@@ -244,6 +245,8 @@ class Navigator:
         if self.state is MissionState.COMPLETE:
             self.current = self.first
             self._jumps.clear()
+        if self.current < self.first:  # ArduPilot's item 0 (home) is not flown
+            self.current = self.first
         if self.state is not MissionState.ACTIVE:
             self.state = MissionState.ACTIVE
             self._changed()
@@ -343,6 +346,9 @@ class Navigator:
             return self._complete(position_m, yaw_rad, params)
         if self.state is not MissionState.ACTIVE:
             self.start()
+        if self.current < self.first:
+            self.current = self.first
+            self._changed()
         for _ in range(MAX_INSTANT_ITEMS):
             if self.current >= len(self.items):
                 return self._complete(position_m, yaw_rad, params)
