@@ -430,6 +430,11 @@ class Client:
             for rec in self._recorders:
                 rec.message(msg, self, outgoing=True)
 
+    def send(self, msg: Any) -> None:
+        """Send one message built with ``self.mav`` (its ``*_encode`` methods), as the client sends its
+        own: under the send lock, and to the attached recorders."""
+        self._send(msg)
+
     def pump(self) -> int:
         """Read and handle everything that has arrived; returns how many messages."""
         n = 0
@@ -568,7 +573,10 @@ class Client:
             except Exception as exc:  # keep the link alive; say what went wrong once per kind
                 self.telemetry.status_texts.append((self.clock.now(), M.MAV_SEVERITY_ERROR, f"client: {exc!r}"))
             wait = max(0.0, min(0.005, self._due() - self.clock.now()))
-            time.sleep(wait)
+            try:  # woken by the next message: an answer is read at once, not after the whole wait
+                self.conn.select(wait)
+            except (OSError, ValueError):  # closed meanwhile
+                time.sleep(wait)
 
     def advance(self, seconds: float) -> None:
         """Let ``seconds`` pass: in lock-step, fly them (periodic messages sent when due);

@@ -365,3 +365,15 @@ def test_plan_numbers_are_mavlinks():
 
     for problem, result in RESULT.items():
         assert result == getattr(M, f"MAV_MISSION_{problem.name}")
+
+
+def test_the_last_item_sent_again_gets_the_final_ack_again(rig):
+    """Its MISSION_ACK was lost: the ground station repeats the last item (PX4 answers it again)."""
+    assert upload(rig, MISSION).type == M.MAV_MISSION_ACCEPTED
+    send_item(rig, MISSION[-1])
+    rig.step(0.01)
+    ack = rig.gcs.last("MISSION_ACK")
+    assert ack is not None and ack.type == M.MAV_MISSION_ACCEPTED and opaque_id(ack) != 0
+    send_item(rig, MISSION[2])  # any other item of the ended upload: nothing
+    rig.step(0.01)
+    assert rig.gcs.take("MISSION_ACK") == []

@@ -134,6 +134,9 @@ class MissionService:
         self.home_item = home_item
         self.current_seq = current_seq
         self.upload: Upload | None = None
+        #: the last upload that ended, (partner, type, last seq, result), so that a repeated last
+        #: item (its MISSION_ACK was lost) is answered with the same ACK again, as PX4 does
+        self._ended: tuple[tuple[int, int], int, int, int] | None = None
         self.handlers = {
             "MISSION_COUNT": self._count,
             "MISSION_ITEM_INT": self._item_int,
@@ -181,6 +184,7 @@ class MissionService:
     # -- upload ----------------------------------------------------------------------------------
     def _count(self, link: Link, msg) -> None:
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        self._ended = None
         kind = self._kind(link, msg, partner)
         if kind is None:
             return
@@ -214,7 +218,10 @@ class MissionService:
         upload = self.upload
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
         if upload is None or upload.partner != partner:
-            return  # no upload from this partner: a late retry of one that ended
+            ended = self._ended
+            if ended is not None and ended[:3] == (partner, int(getattr(msg, "mission_type", 0)), item.seq):
+                self._ack(link, partner, ended[1], ended[3])  # its ACK was lost: the same answer again
+            return  # else no upload from this partner: a late retry of one that ended
         upload.last_heard_s = self.clock()
         if legacy:
             upload.legacy = True
@@ -252,6 +259,7 @@ class MissionService:
                                                                          "; the previous plan stays"))
             return
         self._ack(link, partner, upload.kind, M.MAV_MISSION_ACCEPTED)
+        self._ended = (partner, int(upload.kind), upload.count - 1, M.MAV_MISSION_ACCEPTED)
         self.say(M.MAV_SEVERITY_INFO, f"{upload.kind.name.lower()} of {upload.count} items uploaded", link)
 
     def _ack_in(self, link: Link, msg) -> None:

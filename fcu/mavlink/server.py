@@ -498,8 +498,9 @@ class MavlinkServer:
         if command == M.MAV_CMD_DO_ORBIT:
             return self._outcome(link, self._orbit(p, frame))
         if command == M.MAV_CMD_MISSION_START:
-            first = int(p[0]) if math.isfinite(p[0]) and p[0] > 0 else None
-            return self._outcome(link, cmd.mission_start(first))
+            if not (math.isfinite(p[0]) and p[0] == int(p[0]) and p[0] >= -1):
+                return self._outcome(link, Outcome.denied(f"mission start refused: first item {p[0]!r}"))
+            return self._outcome(link, cmd.mission_start(None if p[0] == -1 else int(p[0])))
         if command == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             if not (math.isfinite(p[0]) and p[0] == int(p[0])):
                 return self._outcome(link, Outcome.denied(f"set mission current refused: item {p[0]!r}"))

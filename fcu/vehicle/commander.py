@@ -501,12 +501,23 @@ class Commander:
         return Outcome.ok()
 
     def mission_start(self, first: int | None = None) -> Outcome:
-        """MAV_CMD_MISSION_START: fly the mission (from item ``first`` when given)."""
+        """MAV_CMD_MISSION_START: fly the mission from item ``first`` (None: the current one),
+        checked as the mode is, even when already in mission mode; the PX4 flavor also arms,
+        as PX4 does."""
+        why = self.navigator.feasibility(self._here(), self.params, self.fence_violation, self.home_m,
+                                         lambda a, b: self.fence.leg_violation(a, b, self.home_m, self.params))
+        if why is not None:
+            return Outcome.denied(why)
         if first is not None and first != self.navigator.current:
             why = self.navigator.set_current(first)
             if why is not None:
                 return Outcome.denied(why)
-        return self.set_mode(Mode.MISSION)
+        outcome = self.set_mode(Mode.MISSION)
+        if outcome.accepted and not self.armed and not self.ardupilot:
+            armed = self.arm()
+            if not armed.accepted:
+                return armed
+        return outcome
 
     def set_mission_current(self, seq: int, reset_jumps: bool = False) -> Outcome:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: the item to fly next (in MISSION

@@ -11,6 +11,13 @@ to, and ``--timeout S`` for its first heartbeat)::
     quadgcs mode NAME                                        a mode by the flavor's name
     quadgcs fly SCENARIO|FILE|SHAPE [--rate HZ] [--out DIR] [--json PATH] [--finish hold|land|none]
                 [--relative|--absolute] [--plot] [--no-shaping|--shaping]
+    quadgcs mission upload|download FILE [--mission-only]   FILE: a QGC .plan (with its fence and
+                                                           rally points) or a .waypoints file
+    quadgcs mission clear [--all] | start [--first SEQ] [--mode] [--arm] [--follow]
+    quadgcs mission pause|resume [--mode] | current SEQ [--command] [--reset-jumps]
+    quadgcs mission status [--follow] [--wait-timeout S]   item, total, state, reached items
+    quadgcs fence upload|download FILE | clear             FILE: a .plan (its geofence)
+    quadgcs rally upload|download FILE | clear             FILE: a .plan (its rally points)
     quadgcs params list [--filter S] | get NAME | set NAME VALUE | save FILE | load FILE
     quadgcs record DIR [--duration S] [--name NAME]
 
@@ -49,7 +56,7 @@ from collections.abc import Sequence
 from sim.errors import ConfigError
 
 from ..client import ConnectError, GroundStationError, LinkTimeout
-from . import fly, logs, monitor, params, scenarios, vehicle
+from . import fly, logs, mission, monitor, params, scenarios, vehicle
 from .common import (
     EXIT_CODES,
     EXIT_INTERRUPTED,
@@ -84,7 +91,7 @@ __all__ = [
 ]
 
 #: The command families, in the order ``quadgcs --help`` lists their commands.
-FAMILIES = (monitor, vehicle, fly, params, logs, scenarios)
+FAMILIES = (monitor, vehicle, fly, mission, params, logs, scenarios)
 
 
 def build_parser(with_demo: bool = True) -> argparse.ArgumentParser:
@@ -93,7 +100,8 @@ def build_parser(with_demo: bool = True) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="quadgcs", formatter_class=FORMATTER, epilog=EXIT_CODES,
         description="quadgcs: a MAVLink ground station (PX4 or ArduPilot dialect) for quadfcu's emulator or any "
-                    "autopilot: monitor, command, fly trajectories, parameters, record, score and plot logs.")
+                    "autopilot: monitor, command, fly trajectories and missions, parameters, record, score and plot "
+                    "logs.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     shared = shared_options(with_demo)
