@@ -50,7 +50,7 @@ def test_the_fleet_fixture_gives_separate_vehicles(sitl_fleet):
 def test_the_docs_example_passes_as_a_user_runs_it(pytester):
     pytester.makepyfile(test_square_mission=_example())
     result = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider")
-    result.assert_outcomes(passed=3)
+    result.assert_outcomes(passed=4)
 
 
 def test_a_failing_test_still_tears_the_vehicle_down(pytester, tmp_path):
