@@ -1,4 +1,5 @@
-"""Full MAVLink SITL speed: flight test 2 flown end to end over UDP in lock-step.
+"""Full MAVLink SITL speed: flight test 2 flown end to end over UDP in lock-step (or, with
+``--case mission``, a waypoint mission flown in AUTO.MISSION).
 
 The emulator (vehicle, flight controller, MAVLink server) and the ground-station client
 run in this process and talk over real UDP sockets on loopback through pymavlink's codecs:
@@ -8,13 +9,19 @@ Timed: from arming to the end of the 60 s stream (the emulator's start-up and th
 first load are reported apart). Prints one line per run, then the figures; with --json the
 last line is a JSON object with ``realtime_factor`` (the median over the runs).
 
-    python benchmarks/sitl.py [--runs 5] [--record] [--rates normal|onboard] [--json]
+The mission case uploads a 9-item mission (takeoff to 10 m, a 40 m square at the 5 m/s
+cruise speed with a 1 s hold at each corner, a land) over the mission protocol and flies
+it until the landing disarms; its factor is the simulated time flown over the wall time,
+from the start command to the disarm, with the same telemetry rates.
+
+    python benchmarks/sitl.py [--runs 5] [--record] [--rates normal|onboard] [--case offboard|mission] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 import tempfile
@@ -55,20 +62,68 @@ def one_run(record: bool, rates: str = "normal") -> dict[str, float]:
             "messages_received": received, "setpoints_sent": sent}
 
 
+def one_mission_run(record: bool, rates: str = "normal") -> dict[str, float]:
+    from pymavlink import mavutil
+
+    from groundstation.missions import Missions
+    from groundstation.plans import MissionItem, numbered
+
+    nav = mavutil.mavlink
+    t0 = time.perf_counter()
+    with Sitl(rates=rates) as sitl, tempfile.TemporaryDirectory() as tmp:
+        client = sitl.client
+        recorder = Recorder(tmp) if record else None
+        if recorder is not None:
+            client.attach(recorder)
+        client.wait_ready()
+        home = client.telemetry.home
+        metre_lat = 1.0 / 111_195.0
+        metre_lon = metre_lat / math.cos(math.radians(home.latitude_deg))
+
+        def at(north: float, east: float, command: int = nav.MAV_CMD_NAV_WAYPOINT, alt: float = 10.0,
+               hold: float = 1.0) -> MissionItem:
+            return MissionItem.from_deg(command, home.latitude_deg + north * metre_lat,
+                                        home.longitude_deg + east * metre_lon, alt, params=(hold, 0.0, 0.0, 0.0))
+
+        items = numbered([at(0, 0, nav.MAV_CMD_NAV_TAKEOFF, hold=0.0), at(40, 0), at(40, 40), at(0, 40), at(0, 0),
+                          at(40, 0), at(40, 40), at(0, 40), at(0, 0, nav.MAV_CMD_NAV_LAND, 0.0, 0.0)])
+        with Missions(client) as missions:
+            missions.upload(items)
+            t_ready = time.perf_counter()
+            sim0 = client.vehicle_time_s
+            missions.start()
+            while client.telemetry.armed or client.vehicle_time_s - sim0 < 5.0:
+                client.advance(0.5)
+                if client.vehicle_time_s - sim0 > 600.0:
+                    raise RuntimeError("the mission did not end within 600 s")
+            flown = client.vehicle_time_s - sim0
+        t_end = time.perf_counter()
+        received = sum(client.counts.values())
+        if recorder is not None:
+            recorder.close()
+    flight = t_end - t_ready
+    return {"startup_s": t_ready - t0, "flight_s": flight, "realtime_factor": flown / flight,
+            "messages_received": received, "setpoints_sent": 0, "flown_s": flown}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--record", action="store_true", help="also record a tlog and CSV, as quadgcs fly does")
     parser.add_argument("--rates", choices=["normal", "onboard"], default="normal",
                         help="telemetry rates: PX4's ground-station link (default) or its API link")
+    parser.add_argument("--case", choices=["offboard", "mission"], default="offboard",
+                        help="flight test 2 streamed in offboard (default) or a waypoint mission in AUTO.MISSION")
     parser.add_argument("--json", action="store_true", help="end with a JSON line of the figures")
     args = parser.parse_args()
-    one_run(False)  # warm-up: kernels loaded (or compiled) and cached
+    run = one_run if args.case == "offboard" else one_mission_run
+    run(False)  # warm-up: kernels loaded (or compiled) and cached
     runs = []
     for i in range(args.runs):
-        r = one_run(args.record, args.rates)
+        r = run(args.record, args.rates)
         runs.append(r)
-        print(f"run {i + 1}: 60 s of flight in {r['flight_s']:.3f} s = {r['realtime_factor']:.1f}x real time "
+        flown = r.get("flown_s", 60.0)
+        print(f"run {i + 1}: {flown:.0f} s of flight in {r['flight_s']:.3f} s = {r['realtime_factor']:.1f}x real time "
               f"({r['messages_received']} messages received, {r['setpoints_sent']} setpoints sent; "
               f"start-up {r['startup_s'] * 1000:.0f} ms)")
     factors = [r["realtime_factor"] for r in runs]
@@ -81,6 +136,7 @@ def main() -> int:
         "setpoints_sent": runs[-1]["setpoints_sent"],
         "recording": args.record,
         "rates": args.rates,
+        "case": args.case,
         "runs": args.runs,
     }
     print(f"median {summary['realtime_factor']:.1f}x real time (range {min(factors):.1f}-{max(factors):.1f}x)")
