@@ -833,6 +833,24 @@ class Client:
                 self._time_boot_ms(), self.target_system, self.target_component, M.MAV_FRAME_GLOBAL_INT, mask,
                 lat, lon, altitude_amsl_m, 0, 0, 0, 0, 0, 0, 0.0 if yaw_deg is None else yaw, 0))
 
+    def orbit(self, radius_m: float, speed_m_s: float = math.nan, yaw_behaviour: int | None = None,
+              center_deg: tuple[float, float] | None = None, altitude_amsl_m: float = math.nan) -> None:
+        """MAV_CMD_DO_ORBIT as PX4 (and MAVSDK's ``do_orbit``) takes it: ``radius_m`` > 0
+        clockwise seen from above, < 0 counter-clockwise; NaN or None: the vehicle's default
+        (or, while orbiting, the value in force); the centre ``(lat, lon)`` deg, None: where
+        the vehicle is."""
+        self._need_vehicle()
+        if center_deg is None:
+            x = y = 0x7FFFFFFF  # INT32_MAX: the current position
+        else:
+            lat, lon = center_deg
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                raise GroundStationError(f"orbit: centre {lat!r}, {lon!r} out of range")
+            x, y = int(round(lat * 1e7)), int(round(lon * 1e7))
+        yaw = math.nan if yaw_behaviour is None else float(yaw_behaviour)
+        self.command_int(M.MAV_CMD_DO_ORBIT, M.MAV_FRAME_GLOBAL, (radius_m, speed_m_s, yaw, math.nan), x, y,
+                         altitude_amsl_m)
+
     def goto(self, north_m: float, east_m: float, down_m: float, yaw_deg: float | None = None) -> None:
         """Fly to a point of the local NED frame, converted to a geodetic one about the
         vehicle's present global and local positions."""

@@ -136,3 +136,39 @@ def test_orbit_needs_a_flying_px4_vehicle():
         assert "CIRCLE mode" in said(ap)
     finally:
         ap.close()
+
+
+# --- the same from the ground station ----------------------------------------------------------------------
+
+def test_the_ground_station_library_orbits():
+    from groundstation.sitl import Sitl
+
+    with Sitl(rates="onboard") as sitl:
+        uav = sitl.client
+        uav.takeoff(4.0)
+        uav.arm()
+        uav.advance_until(lambda: sitl.vehicle.position_m[2] > 3.9, 20, "the climb")
+        here = sitl.vehicle.position_m
+        uav.orbit(-5.0, 1.5, 0)
+        assert sitl.vehicle.commander.mode is Mode.ORBIT
+        state = sitl.vehicle.commander.orbit_state
+        assert (state.radius_m, state.speed_m_s) == (-5.0, 1.5)
+        assert state.center_m == pytest.approx(here[:2], abs=1e-6)
+        uav.advance(30.0)
+        x, y, _ = sitl.vehicle.position_m
+        assert math.hypot(x - here[0], y - here[1]) == pytest.approx(5.0, abs=0.1)
+
+
+def test_quadgcs_orbit(tmp_path):
+    from .test_quadgcs import gcs, vehicle
+
+    with vehicle() as (url, _):
+        r = gcs("orbit", "5", "--connect", url)
+        assert r.rc == 1 and "orbit refused: not flying" in r.stderr, r.stderr  # on the ground
+        assert gcs("takeoff", "--altitude", "3", "--connect", url).rc == 0  # PX4: climbs at arming
+        assert gcs("arm", "--connect", url).rc == 0
+        assert gcs("goto", "0", "0", "-3", "--wait", "--connect", url).rc == 0  # (up there)
+        r = gcs("orbit", "5", "--speed", "1", "--connect", url)
+        assert r.rc == 0 and "orbiting about here: radius 5 m (clockwise), 1 m/s" in r.stdout, r.stderr
+        r = gcs("orbit", "5", "--center", "north,south", "--connect", url)
+        assert r.rc == 2 and "--center 'north,south': expected LAT,LON" in r.stderr

@@ -1,4 +1,4 @@
-"""``quadgcs arm|disarm|takeoff|land|rtl|goto|mode``: one command to the vehicle each,
+"""``quadgcs arm|disarm|takeoff|land|rtl|goto|orbit|mode``: one command to the vehicle each,
 optionally waiting (``--wait``) until it has got there."""
 
 from __future__ import annotations
@@ -109,6 +109,23 @@ def cmd_goto(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_orbit(args: argparse.Namespace) -> int:
+    center = None
+    if args.center is not None:
+        try:
+            lat, lon = (float(v) for v in args.center.split(","))
+        except ValueError:
+            raise UsageError(f"--center {args.center!r}: expected LAT,LON (degrees)") from None
+        center = (lat, lon)
+    with _connected(args) as client:
+        client.orbit(args.radius, math.nan if args.speed is None else args.speed, args.yaw_behaviour, center,
+                     math.nan if args.alt is None else args.alt)
+        where = "about here" if center is None else f"about {center[0]:.7f}, {center[1]:.7f}"
+        _say(f"orbiting {where}: radius {args.radius:g} m ({'clockwise' if args.radius > 0 else 'counter-clockwise'})"
+             + (f", {args.speed:g} m/s" if args.speed is not None else ""))
+    return EXIT_OK
+
+
 def cmd_mode(args: argparse.Namespace) -> int:
     with _connected(args) as client:
         names = client.mode_names()
@@ -144,6 +161,17 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
     p.add_argument("--yaw", type=_finite, default=None, metavar="DEG",
                    help="heading, degrees clockwise from north (default: keep)")
     p.add_argument("--wait", action="store_true", help="until within 0.2 m of the point")
+    p = add_command(sub, "orbit", cmd_orbit, "circle a point (MAV_CMD_DO_ORBIT, PX4's orbit mode)", link,
+                    description="Circle a centre (default: where the vehicle is) at RADIUS m: > 0 clockwise seen "
+                                "from above, < 0 counter-clockwise. Values past the vehicle's limits are capped by "
+                                "it. Example: quadgcs orbit 10 --speed 2")
+    p.add_argument("radius", type=_finite, help="m, signed (> 0 clockwise)")
+    p.add_argument("--speed", type=_finite, default=None, metavar="M_S",
+                   help="tangential speed (default: the vehicle's)")
+    p.add_argument("--yaw-behaviour", type=int, default=None, choices=range(6), metavar="N",
+                   help="0 nose to the centre (default), 1 initial heading, 2 free, 3 along the circle, 5 unchanged")
+    p.add_argument("--center", default=None, metavar="LAT,LON", help="the centre, degrees (default: here)")
+    p.add_argument("--alt", type=_finite, default=None, metavar="M", help="altitude AMSL (default: the current one)")
     p = add_command(sub, "mode", cmd_mode, "set a flight mode by the flavor's name (LOITER, OFFBOARD, GUIDED ...)",
                     link)
     p.add_argument("name", help="PX4: LOITER, POSCTL, OFFBOARD, LAND, RTL ...; ArduPilot: GUIDED, LOITER, LAND ...")
