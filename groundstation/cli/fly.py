@@ -163,7 +163,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     from ..flying import fly_trajectory, setpoint_source
     from ..trajectory import SHAPES, TrajectoryError, resolve
+    from .flyplan import fly_plan, is_plan_file
 
+    if is_plan_file(args.trajectory):  # a plan is flown as a mission, not in offboard
+        return fly_plan(args)
     try:
         trajectory = resolve(args.trajectory, args.interpolation)  # a bad file: exit 2, before connecting
     except TrajectoryError as exc:
@@ -286,7 +289,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], shared: Shared) -> None:
-    p = add_command(sub, "fly", cmd_fly, "fly a scenario, a waypoint file or a shape in offboard; print the ISE",
+    p = add_command(sub, "fly", cmd_fly, "fly a scenario, a waypoint file or a shape in offboard; print the ISE; "
+                    "or fly a .plan / .waypoints file as a mission and score its legs",
                     shared.link,
                     description="Fly a trajectory in the offboard mode: a scenario (quadgcs scenarios), a timed "
                                 "waypoint file (.csv with columns t_s,north_m,east_m,down_m[,yaw_deg], or .json) or a "
@@ -294,8 +298,15 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
                                 "needed, streams position setpoints with velocity and acceleration feed-forward, then "
                                 "holds (or lands), and prints the ISE table (beside the paper's for its scenarios). If "
                                 "the link is lost it stops streaming and the vehicle's offboard-loss failsafe holds it "
-                                "(exit 3); on Ctrl-C the vehicle is asked to hold and the log is complete (exit 130).")
-    p.add_argument("trajectory", metavar="SCENARIO|FILE|SHAPE")
+                                "(exit 3); on Ctrl-C the vehicle is asked to hold and the log is complete (exit 130)."
+                                "\n\nA QGroundControl .plan or a QGC WPL 110 .waypoints file is flown as a "
+                                "mission instead (PX4 MISSION, ArduPilot AUTO): uploaded (with the .plan's "
+                                "geofence and rally points unless --mission-only), armed and started, followed to its "
+                                "end (a mission ending in LAND or RTL: to the disarm), recorded, and scored per leg "
+                                "between its position items (time, max and RMS cross-track); the flown path over the "
+                                "plan goes to a PNG. --rate, --interpolation, --finish, --relative, --plot and "
+                                "--shaping do not apply to it.")
+    p.add_argument("trajectory", metavar="SCENARIO|FILE|SHAPE|PLAN")
     p.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="setpoints per second (default 50)")
     p.add_argument("--interpolation", choices=["cubic", "quintic", "linear"], default="cubic",
                    help="between a file's waypoints: a clamped cubic spline (default), a quintic one (also at rest "
@@ -317,3 +328,7 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
                          help="set SHP_ENABLE 0 for the flight if the vehicle has it (default for scenarios)")
     shaping.add_argument("--shaping", dest="shaping", action="store_true",
                          help="leave the vehicle's setpoint shaping as it is (default for files and shapes)")
+    p.add_argument("--mission-only", action="store_true",
+                   help="a .plan: upload its mission alone, without its geofence and rally points")
+    p.add_argument("--wait-timeout", type=_positive, default=600.0, metavar="S",
+                   help="a plan: give up if the mission is not finished after S seconds (exit 1; default 600)")

@@ -9,7 +9,7 @@ import argparse
 import contextlib
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -238,12 +238,34 @@ class _Snapshot:
                      title=Text(f"quadgcs mission: {self.vehicle}"), subtitle=Text("Ctrl-C to quit"))
 
 
+def show_progress(client: Client, missions: Missions, check: Callable[[], MissionProgress]) -> None:
+    """Show the mission's progress until ``check()`` (called every 0.1 s of the client's clock; it
+    raises to stop) says it is finished: a live view on a terminal, a line per change otherwise."""
+    console = _console()
+    if console.is_terminal:
+        from rich.live import Live
+
+        with Live(get_renderable=lambda: _Snapshot(client, missions.progress).renderable(), console=console,
+                  refresh_per_second=4, screen=False):
+            while not check().finished:
+                client.advance(0.1)
+        return
+    shown: tuple[Any, ...] | None = None
+    while True:
+        progress = check()
+        snapshot = _Snapshot(client, progress)
+        if snapshot.key() != shown:
+            shown = snapshot.key()
+            _say(snapshot.line())
+        if progress.finished:
+            return
+        client.advance(0.1)
+
+
 def _follow(client: Client, missions: Missions, args: argparse.Namespace) -> int:
     """Show the progress until the mission is finished (exit 0), the link goes (exit 3) or
     --wait-timeout passes (exit 1); Ctrl-C ends the view (exit 0), not the mission."""
     t_end = math.inf if args.wait_timeout is None else time.monotonic() + args.wait_timeout
-    console = _console()
-    shown: tuple[Any, ...] | None = None
 
     def check() -> MissionProgress:
         progress = missions.progress
@@ -256,23 +278,7 @@ def _follow(client: Client, missions: Missions, args: argparse.Namespace) -> int
         return progress
 
     try:
-        if console.is_terminal:
-            from rich.live import Live
-
-            with Live(get_renderable=lambda: _Snapshot(client, missions.progress).renderable(), console=console,
-                      refresh_per_second=4, screen=False):
-                while not check().finished:
-                    client.advance(0.1)
-        else:
-            while True:
-                progress = check()
-                snapshot = _Snapshot(client, progress)
-                if snapshot.key() != shown:
-                    shown = snapshot.key()
-                    _say(snapshot.line())
-                if progress.finished:
-                    break
-                client.advance(0.1)
+        show_progress(client, missions, check)
     except KeyboardInterrupt:
         return EXIT_OK
     p = missions.progress
