@@ -187,7 +187,7 @@ BAD = {
     "polygon of two vertices": (PlanType.FENCE, [(*it[:5], 2.0, *it[6:]) for it in FENCE[:2]],
                                 M.MAV_MISSION_INVALID_PARAM1, "at least 3 vertices"),
     "polygon short of its vertices": (PlanType.FENCE, FENCE[:3], M.MAV_MISSION_INVALID, "declares 4 vertices"),
-    "circle without a radius": (PlanType.FENCE, [(0, *FENCE[4][1:5], 0.0, *FENCE[4][6:])],
+    "circle of negative radius": (PlanType.FENCE, [(0, *FENCE[4][1:5], -1.0, *FENCE[4][6:])],
                                 M.MAV_MISSION_INVALID_PARAM1, "radius"),
     "jump to nowhere": (PlanType.MISSION, [wp(0), do(1, Cmd.DO_JUMP, 7, 1)], M.MAV_MISSION_INVALID_PARAM1,
                         "jump target 7"),

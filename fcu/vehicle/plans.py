@@ -299,8 +299,9 @@ def check_item(kind: PlanType, item: PlanItem, flavor: Flavor, count: int) -> Pl
             return _item_error(kind, item, Problem.INVALID_PARAM2,
                                f"speed {p2:g} m/s (give 0-100, or -1: no change, -2: the default)")
     elif command in (Cmd.NAV_FENCE_CIRCLE_INCLUSION, Cmd.NAV_FENCE_CIRCLE_EXCLUSION):
-        if not (math.isfinite(p1) and p1 > 0):
-            return _item_error(kind, item, Problem.INVALID_PARAM1, f"circle radius {p1:g} m must be > 0")
+        # (a radius of 0 is taken, as PX4 takes it: MAVSDK-Python's geofence example sends one)
+        if not (math.isfinite(p1) and p1 >= 0):
+            return _item_error(kind, item, Problem.INVALID_PARAM1, f"circle radius {p1:g} m must be >= 0")
     elif command in FENCE_VERTEX_COMMANDS:
         if not (math.isfinite(p1) and p1 == int(p1) and p1 >= 3):
             return _item_error(kind, item, Problem.INVALID_PARAM1,
