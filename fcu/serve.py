@@ -19,7 +19,7 @@ from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD, flavor_rates
 from .paramfile import read_params_file
 from .vehicle.modes import Flavor
-from .vehicle.simvehicle import SimVehicle
+from .vehicle.simvehicle import SimVehicle, warm_up
 
 GCS_PORT = 14550
 API_PORT = 14540
@@ -94,6 +94,7 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     # the paper's scenarios fly unshaped: SHP_ENABLE 0 with --scenario, unless --params sets it
     base = DEFAULTS.replace(SHP_ENABLE=0) if scenario else DEFAULTS
     params = load_params_file(args.params, base) if args.params else base
+    warm_up(params)  # the kernels compiled or loaded before any link is open
     vehicle = SimVehicle(scenario, params=params) if scenario else SimVehicle(params=params)
     links: list[tuple[Link, dict[str, float]]] = []
     extra = [parse_link(spec, system_id, 1) for spec in args.link]

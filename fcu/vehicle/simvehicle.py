@@ -249,3 +249,13 @@ class SimVehicle:
     def controller_status(self) -> Status:
         return Status(int(self.status[0]))
 
+
+def warm_up(params: ParamSet = DEFAULTS) -> None:
+    """Compile (or load from the cache) every kernel a vehicle runs, on a scratch vehicle, so
+    that a vehicle served afterwards answers from its first heartbeat on (a cold cache takes
+    about 15 s on a 2-core machine; a ground tool that sees heartbeats would time out)."""
+    scratch = SimVehicle(params=params)
+    scratch.advance(10 * DT_S)
+    shaping.stop_distance(1.0, 0.0, 1.0, 1.0, 1.0)  # the geofence's prediction
+    dynamics.wrap_pi(0.0)  # the frames' yaw wrap
+
