@@ -480,3 +480,36 @@ def test_a_lost_final_ack_is_sent_again_for_the_repeated_last_item():
 
     with relayed(first_ack) as (client, _):
         Missions(client, item_timeout_s=0.1).upload(ITEMS)  # the client sends item 3 again; no answer comes
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_qgroundcontrols_sample_plan_uploads_and_flies(flavor):
+    """The plan written from QGroundControl's documented schema (tests/data/sample.plan: takeoff,
+    waypoints with hold, radius and yaw, a speed change, a photo, a survey with camera triggers,
+    a DO_JUMP, RTL; an inclusion polygon and an exclusion circle; two rally points) is uploaded
+    whole and flown to the end: every item done once or as its jump says, home again."""
+    plan = read_plan(Path(__file__).parent / "data" / "sample.plan")
+    with Sitl(flavor=flavor, rates="onboard") as sitl:
+        uav = sitl.client
+        missions = Missions(uav)
+        missions.upload_plan(plan)
+        reached: list[int] = []
+        uav.subscribe("MISSION_ITEM_REACHED", lambda m: reached.append(m.seq))
+        missions.start()
+        if flavor == "ardupilot":
+            uav.arm()
+        uav.advance_until(lambda: not sitl.vehicle.armed and len(reached) > 3, 900, "the mission, the return, landing")
+        first = 1 if flavor == "ardupilot" else 0
+        mission = [seq - first for seq in reached]
+        jump = next(it for it in plan.mission if it.command == mavutil.mavlink.MAV_CMD_DO_JUMP)
+        target, repeats = int(jump.param1), int(jump.param2)
+        rtl = len(plan.mission) - 1
+        once = list(range(0, jump.seq + 1))
+        again = list(range(target, jump.seq + 1)) * repeats
+        assert mission == once + again + list(range(jump.seq + 1, rtl)), reached  # no reach for the final RTL
+        # the return went to the closest of home and the rally points, and landed there
+        places = [(0.0, 0.0)] + [sitl.server.ctx.nwu_from_lla(r.lat_deg, r.lon_deg, 488.0)[:2] for r in plan.rally]
+        x, y, _ = sitl.vehicle.position_m
+        assert min(math.hypot(x - px, y - py) for px, py in places) < 1.0, (x, y, places)
+        text = " ".join(uav.recent_texts(0.0))
+        assert "passed to the payload" in text and "geofence" not in text
