@@ -32,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -527,3 +528,39 @@ def test_native_example_mission(tmp_path):
                                          alias_grpc=False, timeout=150)
     assert summary["exit"] == 0 and "Disarmed, exiting." in summary["output"], show(summary)
     assert "Mission status update: 6 / 6" in summary["output"], show(summary)
+
+
+# --- orbit ----------------------------------------------------------------------------------------------------
+
+def test_action_do_orbit(api):
+    """MAVSDK's action.do_orbit (COMMAND_INT DO_ORBIT, GLOBAL_INT, altitude AMSL): the vehicle circles the
+    centre at the radius and speed, and says so in ORBIT_EXECUTION_STATUS."""
+    async def scenario():
+        with quadfcu_observed(speed=SPEED) as (port, obs):
+            async with DRONES[api](port) as drone:
+                await ready(drone)
+                await drone.action.set_takeoff_altitude(5.0)
+                await drone.action.arm()
+                await drone.action.takeoff()
+                await drone.next("position", lambda p: p.relative_altitude_m > 4.8, 30, "the climb")
+                lat, lon = offset(8.0, 0.0)
+                module = __import__("mavsdk_grpc.action" if drone.api == "grpc" else "mavsdk.plugins.action",
+                                    fromlist=["OrbitYawBehavior"])
+                since = obs.mark()
+                await drone.action.do_orbit(6.0, 1.5, module.OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, lat, lon,
+                                            488.0 + 5.0)
+                found = obs.wait("ORBIT_EXECUTION_STATUS", timeout=10, since=since)
+                assert found is not None, "no ORBIT_EXECUTION_STATUS"
+                _, status = found
+                assert status.radius == pytest.approx(6.0) and status.x == round(lat * 1e7)
+                distances = []
+                end = time.monotonic() + 12.0  # about 36 s of flight at --speed 3: on the circle in the second half
+                while time.monotonic() < end:
+                    p = await drone.next("position")
+                    north = (p.latitude_deg - lat) * 111_195.0
+                    east = (p.longitude_deg - lon) * 111_195.0 * math.cos(math.radians(lat))
+                    distances.append(math.hypot(north, east))
+                late = distances[len(distances) // 2:]
+                assert late and max(abs(d - 6.0) for d in late) < 0.3, late
+
+    run(scenario(), 90)
