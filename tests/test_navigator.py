@@ -251,3 +251,26 @@ def test_ardupilot_flavor_flies_auto_from_item_1():
         assert all(m.total == 2 for m in flight.current)  # ... and not counted
     finally:
         rig.close()
+
+
+def test_ardupilot_loiter_turns_circles_then_goes_on():
+    """NAV_LOITER_TURNS (ArduCopter): two turns of 5 m about the item at CIRCLE_RATE's 20 deg/s."""
+    rig = Rig(flavor=Flavor.ARDUPILOT)
+    try:
+        home = wp(0, alt=0.0, frame=M.MAV_FRAME_GLOBAL, params=(0, 0, 0, 0))
+        plan = [home, wp(1, alt=5.0, command=Cmd.NAV_TAKEOFF), wp(2, 10.0, 0.0, alt=5.0,
+                command=Cmd.NAV_LOITER_TURNS, params=(2.0, 0.0, 5.0, 0.0)), wp(3, 0.0, 0.0, alt=5.0)]
+        assert upload(rig, plan).type == M.MAV_MISSION_ACCEPTED
+        arm(rig)
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3).result == 0
+        flight = Flight(rig)
+        assert flight.fly(120.0, lambda: 3 in flight.seqs)
+        times = dict((s, t) for t, s in flight.reached)
+        path = np.array(flight.path)
+        circling = path[(path[:, 0] > times[2] + 10.0) & (path[:, 0] < times[3] - 10.0)]  # (out to the circle first)
+        r = np.hypot(circling[:, 1] - 10.0, circling[:, 2])
+        assert len(circling) > 20 and np.abs(r - 5.0).max() < 0.3, (r.min(), r.max())
+        # two turns at 5 m x 20 deg/s = 1.75 m/s: 2 x 2 pi 5 / 1.75 = 36 s, and the way out and back
+        assert 36.0 < times[3] - times[2] < 60.0
+    finally:
+        rig.close()

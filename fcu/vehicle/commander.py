@@ -637,6 +637,9 @@ class Commander:
                 self._set_mode(Mode.RTL)
                 return self._rtl(st)
             px, py, pz = nav.position_m
+            if nav.velocity_m_s is not None:  # a moving target (a loiter's circle)
+                return Setpoint(position_m=(px, py, pz), velocity_m_s=nav.velocity_m_s,
+                                acceleration_m_s2=nav.acceleration_m_s2, yaw_rad=nav.yaw_rad)
             return Setpoint(position_m=(px, py, pz),
                             velocity_m_s=(None, None, -nav.descend_m_s if nav.descend_m_s is not None else None),
                             yaw_rad=nav.yaw_rad, max_speed_xy_m_s=nav.max_speed_xy_m_s,

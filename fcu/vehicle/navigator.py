@@ -50,6 +50,7 @@ from collections.abc import Callable
 from .. import frames
 from ..control.params import ParamSet
 from .modes import Flavor
+from .orbit import Orbit, YawBehaviour, limited
 from .plans import (
     PAYLOAD_COMMANDS,
     POSITION_COMMANDS,
@@ -67,6 +68,9 @@ FLOWN_COMMANDS = frozenset({Cmd.NAV_WAYPOINT, Cmd.NAV_TAKEOFF, Cmd.NAV_LAND, Cmd
                             Cmd.NAV_LOITER_TURNS, Cmd.NAV_LOITER_TO_ALT, Cmd.NAV_SPLINE_WAYPOINT,
                             Cmd.NAV_PAYLOAD_PLACE})
 assert FLOWN_COMMANDS <= POSITION_COMMANDS
+
+#: ArduCopter's CIRCLE_RATE default (deg/s): how fast NAV_LOITER_TURNS goes round
+CIRCLE_RATE_DEG_S = 20.0
 
 #: at most this many items without a position are done in one update (a DO_JUMP loop
 #: among them with no position item would otherwise never end)
@@ -99,6 +103,9 @@ class NavTarget:
     max_speed_xy_m_s: float | None
     max_climb_m_s: float | None = None
     descend_m_s: float | None = None  # landing: descend at this speed, the position's z is None
+    #: a moving target's velocity and acceleration (NAV_LOITER_TURNS' circle), the shaper tracks it
+    velocity_m_s: tuple[float, float, float] | None = None
+    acceleration_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class Navigator:
@@ -118,6 +125,8 @@ class Navigator:
         self._yaw: float | None = None
         self._reached: list[int] = []
         self._landed = False  # the last item flown was a landing
+        self._circle: Orbit | None = None  # NAV_LOITER_TURNS' circle, while it is flown
+        self._circle_swept = 0.0
         self._last_point: tuple[float, float, float] | None = None  # the last position item's point
         #: counts every change of (current, state), so the edge sends MISSION_CURRENT at once
         self.revision = 0
@@ -196,6 +205,7 @@ class Navigator:
                     if len(self.items) > self.first else "mission: no mission uploaded")
         self.current = seq
         self._phase = "idle"
+        self._circle = None
         if reset_jumps:
             self._jumps.clear()
         if self.state is MissionState.COMPLETE:
@@ -287,6 +297,7 @@ class Navigator:
         self._phase = "idle"
         self._hold_until = None
         self._hold_point = None
+        self._circle = None
         self._changed()
 
     def _instant(self, item: PlanItem, st_position: tuple[float, float, float], now: float,
@@ -428,11 +439,33 @@ class Navigator:
             self._changed()
             self._phase = "hold"
             self._hold_until = now + self._hold_time(item)
+        if item.command == Cmd.NAV_LOITER_TURNS:
+            return self._turns(item, now, here, yaw_rad, params, target)
         if item.command == Cmd.NAV_LOITER_UNLIM or not item.autocontinue:
             return NavTarget(target, yaw, self._speed_xy)  # stays until told otherwise
         if self._hold_until is not None and now + 1e-9 >= self._hold_until:
             self._advance(report=False)  # (reported on arrival)
         return NavTarget(target, yaw, self._speed_xy)
+
+    def _turns(self, item: PlanItem, now: float, here: tuple[float, float, float], yaw_rad: float,
+               params: ParamSet, center: tuple[float, float, float]) -> NavTarget:
+        """NAV_LOITER_TURNS (ArduCopter): param1 turns of a circle of radius param3 (m; < 0
+        counter-clockwise; 0: ``NAV_ACC_RAD``) about the item, at ArduCopter's CIRCLE_RATE of 20
+        deg/s (capped like an orbit), the nose to the centre; then the next item."""
+        if self._circle is None:
+            radius = item.param3 if math.isfinite(item.param3) and item.param3 != 0 else params["NAV_ACC_RAD"]
+            radius, speed, _ = limited(radius, abs(radius) * math.radians(CIRCLE_RATE_DEG_S), params)
+            self._circle = Orbit((center[0], center[1]), center[2], radius, speed, YawBehaviour.FRONT_TO_CENTER,
+                                 yaw_rad, math.atan2(here[1] - center[1], here[0] - center[0]), now)
+            self._circle_swept = 0.0
+        circle = self._circle
+        before = circle.angle_rad
+        point, velocity, acceleration, yaw = circle.target(now, here, yaw_rad)
+        self._circle_swept += abs(circle.angle_rad - before)
+        if self._circle_swept >= 2.0 * math.pi * max(0.0, item.param1):
+            self._circle = None
+            self._advance(report=False)  # (reported on arrival at the centre)
+        return NavTarget(point, yaw, None, velocity_m_s=velocity, acceleration_m_s2=acceleration)
 
     def _acceptance(self, item: PlanItem, params: ParamSet) -> float:
         if item.command == Cmd.NAV_WAYPOINT and math.isfinite(item.param2) and item.param2 > 0:
