@@ -17,12 +17,13 @@ from .lockstep import M, Rig
 from .missionlink import said, upload, wp
 
 VEL_ONLY = 0b1100_1100_0111  # use vx, vy, vz
+RATES = {"HOME_POSITION": 0.5}  # a light link: the checks read the vehicle itself
 OFFBOARD = 6
 
 
 @pytest.fixture
 def rig():
-    r = Rig()
+    r = Rig(rates=RATES)
     r.take_off(5.0 + 488.0)
     yield r
     r.close()
@@ -215,7 +216,7 @@ def test_rtl_near_home_lands_at_home_despite_rally_points(rig):
 
 
 def test_rally_limit_and_home_exclusion():
-    rig = Rig()
+    rig = Rig(rates=RATES)
     try:
         rig.take_off(488.0 + 5.0)
         rally = [wp(0, 60.0, 0.0, alt=10.0, command=Cmd.NAV_RALLY_POINT, params=(0, 0, 0, 0), kind=PlanType.RALLY)]

@@ -30,14 +30,14 @@ from .missionlink import (
 
 @pytest.fixture(params=[Flavor.PX4, Flavor.ARDUPILOT], ids=["px4", "ardupilot"])
 def any_rig(request):
-    r = Rig(flavor=request.param)
+    r = Rig(flavor=request.param, rates={})  # no streams: the protocol's messages alone
     yield r
     r.close()
 
 
 @pytest.fixture
 def rig():
-    r = Rig()
+    r = Rig(rates={})
     yield r
     r.close()
 

@@ -18,11 +18,13 @@ from .lockstep import M, Rig
 from .missionlink import NAN, do, said, upload, wp
 
 AUTO, MISSION_SUB, LOITER_SUB = 4, 4, 3
+#: what these tests read of the telemetry (the path comes from the vehicle itself): a light link
+RATES = {"MISSION_CURRENT": 1.0}
 
 
 @pytest.fixture
 def rig():
-    r = Rig()
+    r = Rig(rates=RATES)
     yield r
     r.close()
 
@@ -236,7 +238,7 @@ CORNER_BOUND_M = 3.0
 
 
 def test_ardupilot_flavor_flies_auto_from_item_1():
-    rig = Rig(flavor=Flavor.ARDUPILOT)
+    rig = Rig(flavor=Flavor.ARDUPILOT, rates=RATES)
     try:
         home = wp(0, alt=0.0, frame=M.MAV_FRAME_GLOBAL, params=(0, 0, 0, 0))
         plan = [home, wp(1, alt=4.0, command=Cmd.NAV_TAKEOFF), wp(2, 6.0, 0.0, alt=4.0)]
@@ -255,7 +257,7 @@ def test_ardupilot_flavor_flies_auto_from_item_1():
 
 def test_ardupilot_loiter_turns_circles_then_goes_on():
     """NAV_LOITER_TURNS (ArduCopter): two turns of 5 m about the item at CIRCLE_RATE's 20 deg/s."""
-    rig = Rig(flavor=Flavor.ARDUPILOT)
+    rig = Rig(flavor=Flavor.ARDUPILOT, rates=RATES)
     try:
         home = wp(0, alt=0.0, frame=M.MAV_FRAME_GLOBAL, params=(0, 0, 0, 0))
         plan = [home, wp(1, alt=5.0, command=Cmd.NAV_TAKEOFF), wp(2, 10.0, 0.0, alt=5.0,

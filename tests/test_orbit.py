@@ -14,12 +14,13 @@ from fcu.vehicle.modes import Flavor, Mode
 from .lockstep import M, Rig
 
 INT32_MAX = 0x7FFFFFFF
+RATES = {"ORBIT_EXECUTION_STATUS": 5.0}  # a light link: the path is read from the vehicle itself
 NAN = math.nan
 
 
 @pytest.fixture
 def rig():
-    r = Rig()
+    r = Rig(rates=RATES)
     r.take_off(488.0 + 5.0)
     yield r
     r.close()
@@ -125,12 +126,12 @@ def test_orbit_refusals(rig):
 
 
 def test_orbit_needs_a_flying_px4_vehicle():
-    ground = Rig()
+    ground = Rig(rates=RATES)
     try:
         assert orbit(ground, 5.0).result == M.MAV_RESULT_TEMPORARILY_REJECTED
     finally:
         ground.close()
-    ap = Rig(flavor=Flavor.ARDUPILOT)
+    ap = Rig(flavor=Flavor.ARDUPILOT, rates=RATES)
     try:
         assert orbit(ap, 5.0).result == M.MAV_RESULT_DENIED
         assert "CIRCLE mode" in said(ap)
