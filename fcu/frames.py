@@ -273,9 +273,12 @@ class GeoFrame:
     (latitude deg, longitude deg, altitude m AMSL). Everything that turns a global
     position into an inside one, or back, goes through one of these."""
 
-    def __init__(self, origin_lla: tuple[float, float, float], origin_nwu: tuple[float, float, float]) -> None:
+    def __init__(self, origin_lla: tuple[float, float, float], origin_nwu: tuple[float, float, float],
+                 ground_z_m: float | None = None) -> None:
         self.origin_lla = origin_lla
         self.origin_nwu = origin_nwu
+        #: the height (inside frame) of the ground, flat everywhere: what terrain altitudes count from
+        self.ground_z_m = origin_nwu[2] if ground_z_m is None else ground_z_m
 
     def ned(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
         """LOCAL_NED of an inside position."""
@@ -296,6 +299,9 @@ class GeoFrame:
         """The inside position of a global one."""
         return self.nwu(local_ned_from_global(lat_deg, lon_deg, alt_amsl_m, *self.origin_lla))
 
-    def altitude_amsl_m(self, z_nwu_m: float) -> float:
-        """The altitude AMSL of an inside height (flat earth, as the projection)."""
-        return self.origin_lla[2] + (z_nwu_m - self.origin_nwu[2])
+    def z_from_amsl(self, alt_amsl_m: float) -> float:
+        """The inside height of an altitude AMSL (flat earth, as the projection)."""
+        return self.origin_nwu[2] + (alt_amsl_m - self.origin_lla[2])
+
+    def amsl_from_z(self, z_m: float) -> float:
+        return self.origin_lla[2] + (z_m - self.origin_nwu[2])

@@ -106,10 +106,18 @@ def item_from_int(msg) -> PlanItem:
                     int(msg.x), int(msg.y), float(msg.z))
 
 
+def wire_per_unit(frame: int) -> float:
+    """MISSION_ITEM_INT's x, y per MISSION_ITEM's: 1e7 (degrees) in global frames, 1e4 (m) in
+    local ones, 1 in MAV_FRAME_MISSION (params 5 and 6 as they are)."""
+    if frame in GLOBAL_FRAMES:
+        return 1e7
+    return 1.0 if frame == Frame.MISSION else 1e4
+
+
 def item_from_legacy(msg) -> PlanItem:
     """A MISSION_ITEM (latitude and longitude as float degrees in global frames)."""
     frame = int(msg.frame)
-    scale = 1e7 if frame in GLOBAL_FRAMES else 1e4
+    scale = wire_per_unit(frame)
     x, y = float(msg.x), float(msg.y)
     if not (math.isfinite(x) and math.isfinite(y)) or max(abs(x), abs(y)) * scale >= 2**31:
         xi = yi = 2**31 - 1  # out of range: refused by the item check
@@ -320,10 +328,10 @@ class MissionService:
         found = self._requested(link, msg)
         if found is not None:
             kind, it = found
-            scale = 1e-7 if it.frame in GLOBAL_FRAMES else 1e-4
+            scale = wire_per_unit(it.frame)
             link.send(M.MAVLink_mission_item_message(
                 msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame, it.command, it.current,
-                it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x * scale, it.y * scale, it.z, kind))
+                it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x / scale, it.y / scale, it.z, kind))
 
     def _clear_all(self, link: Link, msg) -> None:
         partner = (msg.get_srcSystem(), msg.get_srcComponent())

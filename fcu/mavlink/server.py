@@ -24,7 +24,7 @@ from ..control.params import SPEC_BY_NAME, SPECS, ParamSpec
 from ..vehicle.ardupilot import ALIASES, Alias
 from ..vehicle.commander import Outcome, Refusal, Setpoint
 from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
-from ..vehicle.plans import PlanItem
+from ..vehicle.plans import PlanItem, height_m
 from ..vehicle.simvehicle import DT_S, SimVehicle
 from . import telemetry
 from .flightlog import FlightLog
@@ -582,7 +582,7 @@ class MavlinkServer:
             amsl = self._amsl_m(alt, M.MAV_FRAME_GLOBAL if frame is None else frame)
             if amsl is None:
                 return Outcome.denied(f"orbit refused: frame {frame} is not a global frame")
-            altitude = self.ctx.nwu_from_lla(self.ctx.home_lla[0], self.ctx.home_lla[1], amsl)[2]
+            altitude = self.ctx.geo.z_from_amsl(amsl)
         return self.vehicle.commander.orbit(center, altitude, p[0], p[1], p[2])
 
     def _message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
@@ -731,15 +731,9 @@ class MavlinkServer:
 
     def _amsl_m(self, alt_m: float, frame: int) -> float | None:
         """The altitude above mean sea level (m) of ``alt_m`` given in the global ``frame``
-        (None: not a global frame). Relative altitudes count from home; terrain altitudes
-        from the ground below, which is flat at the plant's ground level."""
-        if frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT):
-            return alt_m
-        if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            return alt_m + self.ctx.lla(self.vehicle.commander.home_m)[2]
-        if frame in (M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
-            return alt_m + self.ctx.lla((0.0, 0.0, self.vehicle.vehicle.ground_z_m))[2]
-        return None
+        (None: not a global frame), by the vehicle's one conversion (:func:`plans.height_m`)."""
+        z = height_m(alt_m, frame, self.vehicle.commander.home_m[2], self.ctx.geo)
+        return None if z is None else self.ctx.geo.amsl_from_z(z)
 
     def _geofence_or(self, link: Link, sp: Setpoint) -> None:
         """Hand ``sp`` to the commander unless its position lies outside the geofence."""

@@ -60,7 +60,7 @@ class Context:
         self.flavor = flavor
         self.home_lla = home_lla  # latitude deg, longitude deg, altitude m AMSL of the spawn point
         self.origin_nwu = vehicle.position_m  # the local frame's origin (MAVLink LOCAL_NED 0,0,0)
-        self.geo = frames.GeoFrame(home_lla, self.origin_nwu)
+        self.geo = frames.GeoFrame(home_lla, self.origin_nwu, vehicle.vehicle.ground_z_m)
 
     @property
     def time_boot_ms(self) -> int:

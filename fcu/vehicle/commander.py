@@ -380,9 +380,7 @@ class Commander:
         if mode is Mode.LAND and not self.armed and not self.ardupilot:
             return Outcome.denied("land refused: disarmed")
         if mode is Mode.MISSION and self.mode is not Mode.MISSION:
-            self._load_fence()
-            why = self.navigator.feasibility(self._here(), self.params, self.fence_violation, self.home_m,
-                                             lambda a, b: self.fence.leg_violation(a, b, self.home_m, self.params))
+            why = self._mission_infeasible()
             if why is not None:
                 return Outcome.denied(why)
         if mode is Mode.OFFBOARD:
@@ -500,12 +498,17 @@ class Commander:
         self._set_mode(Mode.ORBIT)
         return Outcome.ok()
 
+    def _mission_infeasible(self) -> str | None:
+        """Why the mission may not start now (PX4's feasibility checks), None if it may."""
+        self._load_fence()
+        return self.navigator.feasibility(self._here(), self.params, self.fence_violation, self.home_m,
+                                          lambda a, b: self.fence.leg_violation(a, b, self.home_m, self.params))
+
     def mission_start(self, first: int | None = None) -> Outcome:
         """MAV_CMD_MISSION_START: fly the mission from item ``first`` (None: the current one),
         checked as the mode is, even when already in mission mode; the PX4 flavor also arms,
         as PX4 does."""
-        why = self.navigator.feasibility(self._here(), self.params, self.fence_violation, self.home_m,
-                                         lambda a, b: self.fence.leg_violation(a, b, self.home_m, self.params))
+        why = self._mission_infeasible()
         if why is not None:
             return Outcome.denied(why)
         if first is not None and first != self.navigator.current:

@@ -54,13 +54,11 @@ from .orbit import Orbit, YawBehaviour, limited
 from .plans import (
     PAYLOAD_COMMANDS,
     POSITION_COMMANDS,
-    RELATIVE_FRAMES,
-    TERRAIN_FRAMES,
     Cmd,
-    Frame,
     PlanItem,
     Plans,
     PlanType,
+    height_m,
 )
 
 #: the items flown to a position (the rest of POSITION_COMMANDS name a place but are done on the spot)
@@ -271,11 +269,9 @@ class Navigator:
     # -- flying ----------------------------------------------------------------------------------
     def _height(self, item: PlanItem, home_m: tuple[float, float, float]) -> float:
         assert self.geo is not None
-        if item.frame in RELATIVE_FRAMES:
-            return home_m[2] + item.z
-        if item.frame in TERRAIN_FRAMES:
-            return self.geo.origin_nwu[2] + item.z  # the ground is flat at the spawn point's level
-        return self.geo.nwu_from_lla(self.geo.origin_lla[0], self.geo.origin_lla[1], item.z)[2]
+        z = height_m(item.z, item.frame, home_m[2], self.geo)
+        assert z is not None  # (position items are in global frames: checked at upload)
+        return z
 
     def _point(self, item: PlanItem, here_m: tuple[float, float, float],
                home_m: tuple[float, float, float]) -> tuple[float, float, float | None]:
@@ -495,4 +491,4 @@ class Navigator:
         return yaw
 
 
-__all__ = ["FLOWN_COMMANDS", "Frame", "Handover", "MissionState", "NavTarget", "Navigator"]
+__all__ = ["FLOWN_COMMANDS", "Handover", "MissionState", "NavTarget", "Navigator"]

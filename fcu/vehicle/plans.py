@@ -28,6 +28,7 @@ import struct
 import zlib
 from collections.abc import Sequence
 
+from .. import frames
 from .modes import Flavor
 
 
@@ -59,6 +60,18 @@ GLOBAL_FRAMES = frozenset({Frame.GLOBAL, Frame.GLOBAL_INT, Frame.GLOBAL_RELATIVE
                            Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT})
 RELATIVE_FRAMES = frozenset({Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT})
 TERRAIN_FRAMES = frozenset({Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT})
+
+
+def height_m(alt_m: float, frame: int, home_z_m: float, geo: frames.GeoFrame) -> float | None:
+    """The inside height (world NWU z, m) of an altitude given in the global MAVLink ``frame``
+    (None: not a global frame): AMSL, above home, or above the ground below, which is flat."""
+    if frame in RELATIVE_FRAMES:
+        return home_z_m + alt_m
+    if frame in TERRAIN_FRAMES:
+        return geo.ground_z_m + alt_m
+    if frame in GLOBAL_FRAMES:
+        return geo.z_from_amsl(alt_m)
+    return None
 
 
 class Cmd(enum.IntEnum):
