@@ -40,18 +40,20 @@ t_s,north_m,east_m,down_m
 """
 
 
-def _default_sigint() -> None:
-    # as from an interactive shell: Ctrl-C (SIGINT) reaches the child even when this test
-    # runs in a background job, where it would be ignored
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+# As from an interactive shell: Ctrl-C (SIGINT) reaches the child even when this test runs in
+# a background job, where it would be ignored. The child sets this itself rather than through
+# a preexec_fn: that makes subprocess fork() instead of vfork(), and a fork after the MAVSDK
+# tests have started gRPC's threads runs gRPC's fork handlers, whose poller can abort the
+# child before it reaches exec.
+LAUNCH = ("import runpy, signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+          "runpy.run_module('groundstation.cli', run_name='__main__', alter_sys=True)")
 
 
 class Proc:
     """A subprocess whose output lines are collected as they come."""
 
     def __init__(self, args: list[str]) -> None:
-        self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                      preexec_fn=_default_sigint)
+        self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.out: list[str] = []
         self.err: list[str] = []
         self._lines: queue.Queue[str] = queue.Queue()
@@ -109,7 +111,7 @@ class Proc:
 
 
 def gcs_start(*args: object) -> Proc:
-    return Proc([sys.executable, "-m", "groundstation.cli", *map(str, args)])
+    return Proc([sys.executable, "-c", LAUNCH, *map(str, args)])
 
 
 def gcs(*args: object, timeout: float = 60.0) -> Proc:
