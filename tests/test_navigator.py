@@ -276,3 +276,67 @@ def test_ardupilot_loiter_turns_circles_then_goes_on():
         assert 36.0 < times[3] - times[2] < 60.0
     finally:
         rig.close()
+
+
+def _hermite(p0, p1, t0, t1, u):
+    """The cubic Hermite curve written out here (the vehicle's is fcu.vehicle.spline's)."""
+    u = u[:, None]
+    return ((2 * u**3 - 3 * u**2 + 1) * p0 + (u**3 - 2 * u**2 + u) * t0 + (-2 * u**3 + 3 * u**2) * p1
+            + (u**3 - u**2) * t1)
+
+
+def _unit(v, length):
+    return v * length / np.linalg.norm(v)
+
+
+def test_ardupilot_spline_waypoints_are_flown_as_a_smooth_curve_through_them():
+    """NAV_SPLINE_WAYPOINT (ArduCopter): a curve through the spline waypoints, neither a
+    straight leg nor a stop at each; tangents from the neighbours (fcu.vehicle.spline)."""
+    rig = Rig(flavor=Flavor.ARDUPILOT, rates=RATES)
+    try:
+        home = wp(0, alt=0.0, frame=M.MAV_FRAME_GLOBAL, params=(0, 0, 0, 0))
+        spline = dict(command=Cmd.NAV_SPLINE_WAYPOINT, params=(0.0, 0.0, 0.0, 0.0))
+        plan = [home, wp(1, alt=5.0, command=Cmd.NAV_TAKEOFF), wp(2, 0.0, 0.0, alt=5.0),
+                wp(3, 20.0, 20.0, alt=5.0, **spline), wp(4, 0.0, 40.0, alt=5.0, **spline),
+                wp(5, 20.0, 60.0, alt=5.0, **spline)]
+        assert upload(rig, plan).type == M.MAV_MISSION_ACCEPTED
+        arm(rig)
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3).result == 0
+        flight = Flight(rig)
+        assert flight.fly(120.0, lambda: 5 in flight.seqs)
+        flight.fly(8.0)
+        assert flight.seqs == [1, 2, 3, 4, 5]
+        times = dict((s, t) for t, s in flight.reached)
+        path = np.array(flight.path)
+        xy = path[:, 1:3]
+        # the planned curves (world NWU: y is west); each tangent scaled to its chord
+        p = {k: np.array(v) for k, v in {2: (0.0, 0.0), 3: (20.0, -20.0), 4: (0.0, -40.0), 5: (20.0, -60.0)}.items()}
+        u = np.linspace(0.0, 1.0, 400)
+        chord = {k: np.linalg.norm(p[k] - p[k - 1]) for k in (3, 4, 5)}
+        t3_end = _unit(p[4] - p[2], chord[3])  # the next is a spline: towards it from the origin
+        curves = [_hermite(p[2], p[3], p[3] - p[2], t3_end, u),
+                  _hermite(p[3], p[4], _unit(t3_end, chord[4]), _unit(p[5] - p[3], chord[4]), u),
+                  _hermite(p[4], p[5], _unit(p[5] - p[3], chord[5]), p[5] - p[4], u)]  # the last: stops
+        planned = np.vstack(curves)
+        on_curves = xy[(path[:, 0] > times[2]) & (path[:, 0] < times[5])]
+        off = np.min(np.linalg.norm(on_curves[:, None, :] - planned[None, :, :], axis=2), axis=1)
+        assert off.max() < 1.0, off.max()
+        # ... which are not the straight legs: the path bulges out of them by metres
+        def from_legs(q):
+            best = np.inf
+            for a, b in ((p[2], p[3]), (p[3], p[4]), (p[4], p[5])):
+                k = np.clip(np.dot(q - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+                best = min(best, np.linalg.norm(q - (a + k * (b - a))))
+            return best
+        assert max(from_legs(q) for q in on_curves) > 2.5
+        # through the spline waypoints without stopping, under the horizontal acceleration limit
+        through = path[(path[:, 0] > times[3] - 3.0) & (path[:, 0] < times[4] + 3.0)]
+        speed = np.hypot(*np.gradient(through[:, 1:3], through[:, 0], axis=0).T)
+        assert speed.min() > 2.0, speed.min()
+        # (where two splines meet, the tangent is shared but the curvature jumps, and the
+        # reference takes that up with a moment above the cruise speed: 0.55 m/s measured)
+        assert speed.max() < rig.vehicle.params["MPC_XY_CRUISE"] + 0.75
+        # ... and at the last one (nothing follows) it stops there
+        assert np.linalg.norm(np.array(rig.vehicle.position_m[:2]) - p[5]) < 0.3
+    finally:
+        rig.close()

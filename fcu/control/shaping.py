@@ -761,7 +761,14 @@ def _step_core(state, target, lim, dt, out, replan_turns):
         ux, uy, v_al, v_cr, a_al, a_cr, w_al, w_cr = _in_frame(state, vx, vy, ax, ay)
         ex = tx - px
         ey = ty - py
-        if replan_turns and w_cr > 0.0 and _settled(-ex * uy + ey * ux, v_cr, a_cr):
+        if not replan_turns:
+            # the offset from a moving target: each channel gets the whole of the limits. Its
+            # path need not be straight, and a target whose acceleration turns (a curve)
+            # moves the offset across any frame fixed earlier, where a share planned from
+            # the offset's own demands would be too small to bring it back.
+            w_al = 1.0
+            w_cr = 1.0
+        elif w_cr > 0.0 and _settled(-ex * uy + ey * ux, v_cr, a_cr):
             # the cross-track channel is done (a turn at speed): the along-track one gets all
             # the limits again, instead of the share it had while the other one braked
             _plan_position(state, tx, ty, v_xy, a_xy, jerk)

@@ -635,7 +635,8 @@ class Commander:
             point, velocity, acceleration, yaw = self.orbit_state.target(st.t_s, st.position_m, st.yaw_rad)
             return Setpoint(position_m=point, velocity_m_s=velocity, acceleration_m_s2=acceleration, yaw_rad=yaw)
         if self.mode is Mode.MISSION:
-            nav = self.navigator.update(st.t_s, st.position_m, st.yaw_rad, st.on_ground, home, p, self._set_home)
+            nav = self.navigator.update(st.t_s, st.position_m, st.yaw_rad, st.on_ground, home, p, self._set_home,
+                                        st.velocity_m_s)
             if nav is Handover.RETURN:
                 self._set_mode(Mode.RTL)
                 return self._rtl(st)

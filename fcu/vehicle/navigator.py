@@ -60,6 +60,7 @@ from .plans import (
     PlanType,
     height_m,
 )
+from .spline import Spline, end_tangents
 
 #: the items flown to a position (the rest of POSITION_COMMANDS name a place but are done on the spot)
 FLOWN_COMMANDS = frozenset({Cmd.NAV_WAYPOINT, Cmd.NAV_TAKEOFF, Cmd.NAV_LAND, Cmd.NAV_LOITER_UNLIM, Cmd.NAV_LOITER_TIME,
@@ -125,6 +126,9 @@ class Navigator:
         self._landed = False  # the last item flown was a landing
         self._circle: Orbit | None = None  # NAV_LOITER_TURNS' circle, while it is flown
         self._circle_swept = 0.0
+        self._spline: Spline | None = None  # NAV_SPLINE_WAYPOINT's curve, while it is flown
+        self._spline_tangent: tuple[float, float, float] | None = None  # the last spline's, flown through
+        self._spline_handover: tuple[float, float] | None = None  # ... and its target's speed, acceleration
         self._last_point: tuple[float, float, float] | None = None  # the last position item's point
         #: counts every change of (current, state), so the edge sends MISSION_CURRENT at once
         self.revision = 0
@@ -294,6 +298,10 @@ class Navigator:
         self._hold_until = None
         self._hold_point = None
         self._circle = None
+        spline, self._spline = self._spline, None
+        through = spline is not None and not spline.stop_at_end
+        self._spline_tangent = spline.end_direction() if through else None
+        self._spline_handover = (spline.speed_m_s, spline.accel_along_m_s2) if through else None
         self._changed()
 
     def _instant(self, item: PlanItem, st_position: tuple[float, float, float], now: float,
@@ -346,7 +354,8 @@ class Navigator:
 
     def update(self, now: float, position_m: tuple[float, float, float], yaw_rad: float, on_ground: bool,
                home_m: tuple[float, float, float], params: ParamSet,
-               set_home: Callable[[tuple[float, float, float]], None]) -> NavTarget | Handover:
+               set_home: Callable[[tuple[float, float, float]], None],
+               velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> NavTarget | Handover:
         """The target of the current item at ``now`` (the vehicle is armed, in MISSION mode)."""
         self.check_plan_change()
         if self.state is MissionState.COMPLETE:
@@ -365,7 +374,7 @@ class Navigator:
                 self._finish()
                 return Handover.RETURN
             if item.command in FLOWN_COMMANDS:
-                return self._fly(item, now, position_m, yaw_rad, on_ground, home_m, params)
+                return self._fly(item, now, position_m, velocity_m_s, yaw_rad, on_ground, home_m, params)
             if not self._instant(item, position_m, now, set_home, home_m):
                 return NavTarget(self._hold_point or position_m, self._steady_yaw(yaw_rad), self._speed_xy)
         self.say(4, f"mission: more than {MAX_INSTANT_ITEMS} items without a position in a row (a DO_JUMP loop?); "
@@ -395,8 +404,8 @@ class Navigator:
             self._yaw = yaw_rad
         return self._yaw
 
-    def _fly(self, item: PlanItem, now: float, here: tuple[float, float, float], yaw_rad: float, on_ground: bool,
-             home_m: tuple[float, float, float], params: ParamSet) -> NavTarget:
+    def _fly(self, item: PlanItem, now: float, here: tuple[float, float, float], velocity: tuple[float, float, float],
+             yaw_rad: float, on_ground: bool, home_m: tuple[float, float, float], params: ParamSet) -> NavTarget:
         x, y, z = self._point(item, here, home_m)
         if self._phase == "idle":
             self._phase = "climb" if on_ground and item.command != Cmd.NAV_TAKEOFF else "goto"
@@ -426,6 +435,15 @@ class Navigator:
             return NavTarget((x, y, None), yaw, None, descend_m_s=params["MPC_LAND_SPEED"])
         assert z is not None
         target = (x, y, z)
+        if item.command == Cmd.NAV_SPLINE_WAYPOINT and self._phase == "goto":
+            curve = self._curve(item, now, here, velocity, home_m, params, target)
+            if not curve.done:
+                point, feed_velocity, feed_acceleration = curve.target(now)
+                yaw = self._along(here, feed_velocity, yaw_rad)
+                if curve.done and not curve.stop_at_end:  # flown through: the next item takes over
+                    self._last_point = target
+                    self._advance()
+                return NavTarget(point, yaw, None, velocity_m_s=feed_velocity, acceleration_m_s2=feed_acceleration)
         self._last_point = target
         if self._phase == "goto":
             close_xy = math.hypot(x - here[0], y - here[1]) <= self._acceptance(item, params)
@@ -463,6 +481,68 @@ class Navigator:
             self._advance(report=False)  # (reported on arrival at the centre)
         return NavTarget(point, yaw, None, velocity_m_s=velocity, acceleration_m_s2=acceleration)
 
+    def _curve(self, item: PlanItem, now: float, here: tuple[float, float, float],
+               velocity: tuple[float, float, float], home_m: tuple[float, float, float], params: ParamSet,
+               destination: tuple[float, float, float]) -> Spline:
+        """NAV_SPLINE_WAYPOINT's curve (:mod:`fcu.vehicle.spline`), made when the item begins:
+        from the last waypoint (or here), towards the next one; a spline flown through hands
+        its target's speed on."""
+        if self._spline is None:
+            origin = self._last_point if self._last_point is not None else here
+            self._spline = self._segment(item, origin, destination, self._spline_tangent, here, home_m, params)
+            if self._spline_tangent is not None and self._spline_handover is not None:
+                self._spline.continue_from(now, *self._spline_handover)
+            else:
+                self._spline.join(now, here, velocity)
+        return self._spline
+
+    def _segment(self, item: PlanItem, origin: tuple[float, float, float], destination: tuple[float, float, float],
+                 previous_tangent: tuple[float, float, float] | None, here: tuple[float, float, float],
+                 home_m: tuple[float, float, float], params: ParamSet, lookahead: bool = True) -> Spline:
+        following = self._following(item, here, home_m)
+        next_point, next_is_spline = following if following is not None else (None, False)
+        start, end = end_tangents(origin, destination, previous_tangent, next_point, next_is_spline)
+        cruise = min(self._speed_xy or params["MPC_XY_CRUISE"], params["MPC_XY_CRUISE"])
+        end_speed = cruise if next_point is not None else 0.0
+        curve = Spline(origin, destination, start, end, cruise, params["MPC_ACC_HOR"], params["MPC_JERK_AUTO"],
+                       end_speed)
+        if next_is_spline and lookahead and next_point is not None:  # pass the destination at the next one's speed
+            after = self.items[self._following_seq(item)]
+            curve.end_speed_m_s = self._segment(after, destination, next_point, curve.end_direction(), here, home_m,
+                                                params, lookahead=False).top_speed_m_s
+        return curve
+
+    def _following_seq(self, item: PlanItem) -> int | None:
+        """The waypoint flown through after ``item``; None where the vehicle stops at
+        ``item`` (a hold time, no autocontinue, no waypoint next)."""
+        if not item.autocontinue or self._hold_time(item) > 0:
+            return None
+        for later in self.items[item.seq + 1:]:
+            if later.command in (Cmd.NAV_WAYPOINT, Cmd.NAV_SPLINE_WAYPOINT):
+                return later.seq
+            if later.command in FLOWN_COMMANDS or later.command in (Cmd.NAV_RETURN_TO_LAUNCH, Cmd.DO_JUMP):
+                return None
+        return None
+
+    def _following(self, item: PlanItem, here: tuple[float, float, float],
+                   home_m: tuple[float, float, float]) -> tuple[tuple[float, float, float], bool] | None:
+        """The point of :meth:`_following_seq` and whether it is a spline."""
+        seq = self._following_seq(item)
+        if seq is None:
+            return None
+        later = self.items[seq]
+        x, y, z = self._point(later, here, home_m)
+        assert z is not None
+        return (x, y, z), later.command == Cmd.NAV_SPLINE_WAYPOINT
+
+    def _along(self, here: tuple[float, float, float], velocity: tuple[float, float, float], yaw_rad: float) -> float:
+        """On a spline: the nose towards the region of interest, else along the curve."""
+        if self._roi is not None and math.hypot(self._roi[0] - here[0], self._roi[1] - here[1]) > 0.5:
+            self._yaw = math.atan2(self._roi[1] - here[1], self._roi[0] - here[0])
+        elif math.hypot(velocity[0], velocity[1]) > 0.5:
+            self._yaw = math.atan2(velocity[1], velocity[0])
+        return self._steady_yaw(yaw_rad)
+
     def _acceptance(self, item: PlanItem, params: ParamSet) -> float:
         if item.command == Cmd.NAV_WAYPOINT and math.isfinite(item.param2) and item.param2 > 0:
             return item.param2
@@ -470,7 +550,8 @@ class Navigator:
 
     @staticmethod
     def _hold_time(item: PlanItem) -> float:
-        if item.command in (Cmd.NAV_WAYPOINT, Cmd.NAV_LOITER_TIME) and math.isfinite(item.param1):
+        if item.command in (Cmd.NAV_WAYPOINT, Cmd.NAV_LOITER_TIME, Cmd.NAV_SPLINE_WAYPOINT) and \
+                math.isfinite(item.param1):
             return max(0.0, item.param1)
         return 0.0
 
