@@ -134,6 +134,29 @@ def test_targets_in_an_exclusion_zone_or_outside_the_inclusion_are_refused(rig):
     assert "setpoint refused: inside an exclusion polygon" in said(rig)
 
 
+def test_gf_type_chooses_the_fences_that_count(rig):
+    """GF_TYPE (ArduPilot's FENCE_TYPE): 1 the ceiling, 2 the distance from home, 4 the plan."""
+    assert upload(rig, square(30.0), PlanType.FENCE).type == M.MAV_MISSION_ACCEPTED
+    rig.vehicle.set_param("GF_MAX_HOR_DIST", 20.0)
+    rig.vehicle.set_param("GF_MAX_VER_DIST", 10.0)
+    said(rig)
+
+    def reposition(north, up=5.0):
+        lat, lon, alt = rig.server.ctx.lla((north, 0.0, up))
+        return rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan,
+                               x=int(lat * 1e7), y=int(lon * 1e7), z=alt).result
+
+    expected = {  # GF_TYPE: (25 m north, 40 m north, 15 m up) accepted?
+        7: (False, False, False), 5: (True, False, False), 1: (True, True, False), 6: (False, False, True),
+        0: (True, True, True)}
+    for kinds, (at_25, at_40, up_15) in expected.items():
+        rig.vehicle.set_param("GF_TYPE", kinds)
+        got = (reposition(25.0), reposition(40.0), reposition(0.0, 15.0))
+        accepted = M.MAV_RESULT_ACCEPTED
+        assert got == tuple(accepted if ok else M.MAV_RESULT_DENIED for ok in (at_25, at_40, up_15)), (kinds, got)
+    assert rig.vehicle.commander.fence.active(rig.vehicle.params) is False  # GF_TYPE 0: no fence at all
+
+
 def test_a_mission_across_an_exclusion_zone_uploads_but_does_not_start(rig):
     fence = [*square(60.0), circle(4, 20.0, 0.0, 5.0)]
     assert upload(rig, fence, PlanType.FENCE).type == M.MAV_MISSION_ACCEPTED

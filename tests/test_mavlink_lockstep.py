@@ -1051,6 +1051,14 @@ def test_ardupilot_flavor_shows_copters_names_in_its_units():
         rig.gcs.mav.param_set_send(1, 1, b"FENCE_ENABLE", 0.0, M.MAV_PARAM_TYPE_INT8)
         rig.step(0.05)
         assert rig.vehicle.params["GF_ENABLE"] == 0
+        # FENCE_TYPE is GF_TYPE's bitmask; the floor (8) is not built and refused
+        rig.gcs.mav.param_set_send(1, 1, b"FENCE_TYPE", 3.0, M.MAV_PARAM_TYPE_INT8)
+        rig.step(0.05)
+        assert rig.vehicle.params["GF_TYPE"] == 3
+        rig.gcs.texts()
+        rig.gcs.mav.param_set_send(1, 1, b"FENCE_TYPE", 15.0, M.MAV_PARAM_TYPE_INT8)
+        rig.step(0.05)
+        assert "GF_TYPE" in "".join(rig.gcs.texts()) and rig.vehicle.params["GF_TYPE"] == 3
     finally:
         rig.close()
     px4 = Rig()

@@ -156,6 +156,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("GF_MAX_HOR_DIST", 0.0, "m", 0.0, 10000.0, "geofence: horizontal distance from home (0: off)"),
         _f("GF_MAX_VER_DIST", 0.0, "m", 0.0, 10000.0, "geofence: height above home (0: off)"),
         _i("GF_ENABLE", 1, "bool", 0, 1, "geofence: 0 turns every fence off (ArduPilot's FENCE_ENABLE)"),
+        _i("GF_TYPE", 7, "bitmask", 0, 7, "geofence: the fences that count (ArduPilot's FENCE_TYPE): "
+           "1 the ceiling GF_MAX_VER_DIST, 2 the distance GF_MAX_HOR_DIST, 4 the uploaded fence plan"),
         _i("GF_ACTION", 2, "-", 0, 5,
            "geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate (motors off), 5 land"),
         _i("GF_PREDICT", 1, "bool", 0, 1, "geofence: act on the predicted stop point (the braking distance ahead)"),

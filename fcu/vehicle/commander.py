@@ -717,8 +717,9 @@ class Commander:
         hz = self.home_m[2]
         x, y, z = st.position_m
         cruise_alt = max(z, hz + p["RTL_RETURN_ALT"])
-        if p["GF_MAX_VER_DIST"] > 0:  # PX4 returns below the vertical geofence
-            cruise_alt = min(cruise_alt, hz + p["GF_MAX_VER_DIST"])
+        ceiling = self.fence.ceiling_m(p)
+        if ceiling > 0:  # PX4 returns below the vertical geofence
+            cruise_alt = min(cruise_alt, hz + ceiling)
         if self._rtl_phase == "climb":
             if z >= cruise_alt - 0.3 or math.hypot(x - hx, y - hy) < 1.0:
                 self._rtl_phase = "return"

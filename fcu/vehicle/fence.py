@@ -3,6 +3,9 @@
 circles, in latitude and longitude, turned into the local frame here). Plain geometry in
 the world north-west-up frame, metres.
 
+Which of the three count is ``GF_TYPE`` (ArduPilot's ``FENCE_TYPE``): 1 the ceiling, 2 the
+distance from home, 4 the fence plan; all of them by default.
+
 A point is inside when it is within the parameter limits, inside at least one inclusion
 shape (if the plan has any) and outside every exclusion shape, as PX4 decides it. Polygon
 and circle fences are two-dimensional, as in PX4; the altitude limit is
@@ -124,24 +127,28 @@ class Geofence:
         self.shapes = shapes_from_plan(items, geo) if geo is not None else ()
 
     def active(self, params: ParamSet) -> bool:
-        if not params["GF_ENABLE"]:
-            return False
-        return bool(self.shapes) or params["GF_MAX_HOR_DIST"] > 0 or params["GF_MAX_VER_DIST"] > 0
+        hor, ver, shapes = _kinds(params)
+        return (shapes and bool(self.shapes)) or hor > 0 or ver > 0
+
+    @staticmethod
+    def ceiling_m(params: ParamSet) -> float:
+        """The ceiling above home (m; 0: none counts)."""
+        return _kinds(params)[1]
 
     def violation(self, point: tuple[float | None, float | None, float | None], home_m: tuple[float, float, float],
                   params: ParamSet) -> str | None:
         """Why ``point`` lies outside (None: inside, or no fence). A None coordinate is not checked."""
-        if not params["GF_ENABLE"]:
-            return None
+        hor, ver, use_shapes = _kinds(params)
         hx, hy, hz = home_m
         x, y, z = point
-        hor, ver = params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"]
         if ver > 0 and z is not None and z - hz > ver + FENCE_TOLERANCE_M:
             return f"above the geofence ({ver:g} m above home)"
         if x is None or y is None:
             return None
         if hor > 0 and math.hypot(x - hx, y - hy) > hor + FENCE_TOLERANCE_M:
             return f"outside the geofence ({hor:g} m from home)"
+        if not use_shapes:
+            return None
         inclusions = [s for s in self.shapes if s.inclusion]
         if inclusions and not any(s.contains(x, y) for s in inclusions):
             return "outside the geofence (its inclusion zones)"
@@ -168,7 +175,7 @@ class Geofence:
         """A point of the fence near ``point``, just inside (itself when inside)."""
         x, y, z = point
         hx, hy, hz = home_m
-        hor, ver = params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"]
+        hor, ver, _ = _kinds(params)
         if ver > 0 and z - hz > ver:
             z = hz + ver
         d = math.hypot(x - hx, y - hy)
@@ -186,6 +193,20 @@ class Geofence:
                 ex, ey = shape.nearest_edge_point(x, y)
             x, y = _nudge(shape, ex, ey)
         return (x, y, z)
+
+
+#: GF_TYPE's bits (ArduPilot's FENCE_TYPE)
+TYPE_CEILING, TYPE_CIRCLE, TYPE_PLAN = 1, 2, 4
+
+
+def _kinds(params: ParamSet) -> tuple[float, float, bool]:
+    """The fences that count: the distance from home and the ceiling (m, 0 off), and
+    whether the fence plan's shapes do (``GF_ENABLE``, ``GF_TYPE``)."""
+    if not params["GF_ENABLE"]:
+        return 0.0, 0.0, False
+    kinds = int(params["GF_TYPE"])
+    return (params["GF_MAX_HOR_DIST"] if kinds & TYPE_CIRCLE else 0.0,
+            params["GF_MAX_VER_DIST"] if kinds & TYPE_CEILING else 0.0, bool(kinds & TYPE_PLAN))
 
 
 def _nudge(shape: Shape, x: float, y: float) -> tuple[float, float]:
