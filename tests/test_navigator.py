@@ -340,3 +340,35 @@ def test_ardupilot_spline_waypoints_are_flown_as_a_smooth_curve_through_them():
         assert np.linalg.norm(np.array(rig.vehicle.position_m[:2]) - p[5]) < 0.3
     finally:
         rig.close()
+
+
+@pytest.mark.parametrize("max_descent", [0.0, 2.0])
+def test_ardupilot_payload_place_descends_releases_and_climbs_back(max_descent):
+    """NAV_PAYLOAD_PLACE (ArduCopter): down to the touchdown (or param1 m at most), the
+    release announced, back up to the item's altitude, then the next item."""
+    rig = Rig(flavor=Flavor.ARDUPILOT, rates=RATES)
+    try:
+        home = wp(0, alt=0.0, frame=M.MAV_FRAME_GLOBAL, params=(0, 0, 0, 0))
+        plan = [home, wp(1, alt=5.0, command=Cmd.NAV_TAKEOFF),
+                wp(2, 10.0, 0.0, alt=5.0, command=Cmd.NAV_PAYLOAD_PLACE, params=(max_descent, 0.0, 0.0, 0.0)),
+                wp(3, 0.0, 0.0, alt=5.0)]
+        assert upload(rig, plan).type == M.MAV_MISSION_ACCEPTED
+        arm(rig)
+        assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3).result == 0
+        flight = Flight(rig)
+        assert flight.fly(120.0, lambda: 3 in flight.seqs)
+        assert flight.seqs == [1, 2, 3] and rig.vehicle.armed
+        times = dict((s, t) for t, s in flight.reached)
+        path = np.array(flight.path)
+        placing = path[(path[:, 0] > times[2]) & (path[:, 0] < times[3])]
+        lowest = placing[np.argmin(placing[:, 3])]
+        assert math.hypot(lowest[1] - 10.0, lowest[2]) < 0.3  # over the place
+        text = said(rig)
+        if max_descent == 0.0:
+            assert lowest[3] < 0.1 and "item 2 payload placed and released" in text  # down to the ground
+        else:
+            assert lowest[3] == pytest.approx(5.0 - max_descent, abs=0.3) and "not released" in text
+        back_up = placing[placing[:, 0] > lowest[0]]
+        assert back_up[:, 3].max() > 5.0 - 0.8  # climbed back before going on
+    finally:
+        rig.close()

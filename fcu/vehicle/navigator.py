@@ -455,6 +455,8 @@ class Navigator:
             self._hold_until = now + self._hold_time(item)
         if item.command == Cmd.NAV_LOITER_TURNS:
             return self._turns(item, now, here, yaw_rad, params, target)
+        if item.command == Cmd.NAV_PAYLOAD_PLACE:
+            return self._place(item, here, on_ground, params, target, yaw)
         if item.command == Cmd.NAV_LOITER_UNLIM or not item.autocontinue:
             return NavTarget(target, yaw, self._speed_xy)  # stays until told otherwise
         if self._hold_until is not None and now + 1e-9 >= self._hold_until:
@@ -542,6 +544,30 @@ class Navigator:
         elif math.hypot(velocity[0], velocity[1]) > 0.5:
             self._yaw = math.atan2(velocity[1], velocity[0])
         return self._steady_yaw(yaw_rad)
+
+    def _place(self, item: PlanItem, here: tuple[float, float, float], on_ground: bool, params: ParamSet,
+               point: tuple[float, float, float], yaw: float) -> NavTarget:
+        """NAV_PAYLOAD_PLACE (ArduCopter), once at the item's point: descend at
+        ``MPC_LAND_SPEED`` until the payload touches down, or at most param1 m (0: no limit),
+        release it (announced), climb back to the item's altitude, go on. The plant carries
+        no hanging payload, so the touchdown is the vehicle's own."""
+        if self._phase == "hold":
+            self._phase = "place"
+        if self._phase == "place":
+            limit = item.param1 if math.isfinite(item.param1) else 0.0
+            if on_ground:
+                self.say(6, f"mission: item {item.seq} payload placed and released")
+                self._phase = "place-climb"
+            elif limit > 0 and point[2] - here[2] >= limit:
+                self.say(4, f"mission: item {item.seq} payload place: {limit:g} m descended without a "
+                         "touchdown; not released")
+                self._phase = "place-climb"
+            else:
+                return NavTarget((point[0], point[1], None), yaw, None, descend_m_s=params["MPC_LAND_SPEED"])
+        if here[2] < point[2] - params["NAV_MC_ALT_RAD"]:
+            return NavTarget(point, yaw, None, params["MPC_TKO_SPEED"])
+        self._advance(report=False)  # (reported on arrival above the place)
+        return NavTarget(point, yaw, None)
 
     def _acceptance(self, item: PlanItem, params: ParamSet) -> float:
         if item.command == Cmd.NAV_WAYPOINT and math.isfinite(item.param2) and item.param2 > 0:
