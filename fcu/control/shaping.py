@@ -657,7 +657,8 @@ def step(state, target, lim, dt, out):
     drives the *offset* of the reference from the moving target to zero within the limits
     (so a jump is still flown smoothly) and the reference is the moving target plus that
     offset, so once caught up it follows the target with its feed-forward exactly. The
-    limits bound the offset's motion; the target's own velocity is the caller's command.
+    limits bound the offset's motion, each horizontal channel of it with the whole of
+    them (its path need not be straight); the target's own velocity is the caller's command.
     """
     valid = True
     for i in range(N_TG):
