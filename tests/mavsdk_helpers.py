@@ -142,7 +142,8 @@ class Drone:
         self.geofence = geofence
         self.types = types
         """The API's value types by one set of names: MissionItem, MissionPlan (mission plugin), RawItem
-        (mission_raw's MissionItem), Point, Polygon, Circle, GeofenceData, FenceType (geofence plugin)."""
+        (mission_raw's MissionItem), Point, Polygon, Circle, GeofenceData, FenceType (geofence plugin),
+        Attitude, AttitudeRate (offboard plugin)."""
         self.PositionNedYaw = position_ned_yaw
         self._prefix = stream_prefix
 
@@ -194,11 +195,12 @@ async def grpc_drone(port: int, timeout: float = 20.0):
         except TimeoutError:
             raise AssertionError(f"mavsdk_server discovered no system within {timeout} s") from None
         await first(system.core.connection_state(), lambda s: s.is_connected, timeout, "gRPC connection_state")
-        from mavsdk_grpc import geofence, mission, mission_raw
+        from mavsdk_grpc import geofence, mission, mission_raw, offboard
         types = SimpleNamespace(
             MissionItem=mission.MissionItem, MissionPlan=mission.MissionPlan, RawItem=mission_raw.MissionItem,
             Point=geofence.Point, Polygon=geofence.Polygon, Circle=geofence.Circle,
-            GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType)
+            GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType, Attitude=offboard.Attitude,
+            AttitudeRate=offboard.AttitudeRate)
         yield Drone("grpc", system.telemetry, system.action, system.offboard,
                     mavsdk_grpc.offboard.PositionNedYaw, "", system.mission_raw, system.mission, system.geofence,
                     types)
@@ -216,7 +218,7 @@ async def native_drone(port: int, timeout: float = 20.0):
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-    from mavsdk.plugins import geofence, mission, mission_raw
+    from mavsdk.plugins import geofence, mission, mission_raw, offboard
 
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as mavsdk:
@@ -228,7 +230,8 @@ async def native_drone(port: int, timeout: float = 20.0):
         types = SimpleNamespace(
             MissionItem=mission.MissionItem, MissionPlan=mission.MissionPlan, RawItem=mission_raw.MissionItem,
             Point=geofence.Point, Polygon=geofence.Polygon, Circle=geofence.Circle,
-            GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType)
+            GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType, Attitude=offboard.Attitude,
+            AttitudeRate=offboard.AttitudeRate)
         try:
             yield Drone("native", *plugins[:3], PositionNedYaw, "subscribe_", *plugins[3:], types)
         finally:

@@ -51,6 +51,10 @@ def _random_controller_state(rng, cp):
     cs[CS.PHI_D] = rng.uniform(-0.3, 0.3)
     cs[CS.THETA_D] = rng.uniform(-0.3, 0.3)
     cs[CS.TICK] = rng.integers(0, 1000)
+    mode = int(rng.integers(0, 4))  # the attitude input: off, attitude, thrust, both
+    if mode:
+        controller.command_attitude(cp, cs, mode, *rng.uniform(-0.5, 0.5, 2), *rng.uniform(-1.0, 1.0, 2),
+                                    rng.uniform(0.0, 15.0))
     return cs
 
 

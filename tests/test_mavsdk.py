@@ -15,6 +15,9 @@ import time
 
 import pytest
 
+from fcu.control.params import hover_thrust_fraction
+from sim.vehicle import PAPER_VEHICLE
+
 from .mavsdk_helpers import DRONES, HEALTH_FIELDS, ModeLog, first, healthy, quadfcu
 
 SPEED = 3.0
@@ -144,3 +147,41 @@ async def fly(drone, modes: ModeLog) -> None:
     await first(drone.stream("armed"), lambda armed: not armed, 30, "disarmed after landing")
     position = await drone.next("position")
     assert position.relative_altitude_m == pytest.approx(0.0, abs=0.15)
+
+
+def test_offboard_attitude_and_attitude_rate(api):
+    """MAVSDK's offboard.set_attitude and set_attitude_rate: the roll flown, the thrust read
+    against the vehicle's hover thrust (MPC_THR_HOVER), the yaw rate turned."""
+    async def scenario():
+        with quadfcu(speed=SPEED) as port:
+            async with DRONES[api](port) as drone:
+                await wait_healthy(drone)
+                t = drone.types
+                await drone.action.set_takeoff_altitude(5.0)
+                await drone.action.arm()
+                await drone.action.takeoff()
+                await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "HOLD after the takeoff")
+                await asyncio.sleep(2.0)
+                hover = hover_thrust_fraction(PAPER_VEHICLE.with_rotor_limits(1.8))  # serve's vehicle's MPC_THR_HOVER
+                heading = (await drone.next("heading")).heading_deg
+                await drone.offboard.set_attitude(t.Attitude(0.0, 0.0, heading, hover))
+                await drone.offboard.start()
+                await drone.next("flight_mode", lambda m: m.name == "OFFBOARD", 5, "OFFBOARD")
+                await drone.offboard.set_attitude(t.Attitude(6.0, 0.0, heading, hover))
+                euler = await drone.next("attitude_euler", lambda e: abs(e.roll_deg - 6.0) < 0.5, 10,
+                                         "roll 6 deg")
+                assert abs(euler.pitch_deg) < 1.0
+                await drone.offboard.set_attitude(t.Attitude(0.0, 0.0, heading, hover))
+                await drone.next("attitude_euler", lambda e: abs(e.roll_deg) < 0.5, 10, "level again")
+                start = (await drone.next("heading")).heading_deg
+                await drone.offboard.set_attitude_rate(t.AttitudeRate(0.0, 0.0, 30.0, hover))
+                turned = await drone.next("heading", lambda h: angle_error(h.heading_deg, start) > 60.0, 15,
+                                          "turned 60 deg at 30 deg/s")
+                assert (turned.heading_deg - start) % 360.0 < 180.0  # to the right (clockwise)
+                await drone.offboard.set_attitude_rate(t.AttitudeRate(0.0, 0.0, 0.0, hover))
+                await drone.offboard.stop()
+                await drone.next("flight_mode", lambda m: m.name == "HOLD", 5, "HOLD after offboard stop")
+                await drone.action.land()
+                await drone.next("in_air", lambda air: not air, 40, "landed")
+
+    run(scenario(), 90)

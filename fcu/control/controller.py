@@ -4,6 +4,7 @@
     reference      -> land detector (idle on the ground, adaptation frozen)
                    -> position stage (BSMC, eqs 57-66, every POS_RATE_HZ tick)
                    -> U1 from the held vertical demand and the current attitude (eq 66)
+    attitude input -> (in place of) phi_d, theta_d and / or U1, its rates integrated
                    -> command filter on phi_d, theta_d
                    -> attitude stage (ANFTSMC, eqs 30-52), yaw wrap-aware
                    -> mixer (inverse of eq 9, desaturation) -> four rotor speeds
@@ -100,6 +101,15 @@ class CS(enum.IntEnum):
     SIGMA_PHI = 46
     SIGMA_THETA = 47
     SIGMA_PSI = 48
+    #: the attitude input (:func:`command_attitude`): which parts come from it (bits of
+    #: :class:`AttitudeInput`), the commanded roll and pitch (rad, inside Euler angles) with
+    #: their rates (rad/s, integrated every tick), and the commanded collective (N)
+    ATT_MODE = 49
+    ATT_PHI = 50
+    ATT_THETA = 51
+    ATT_DPHI = 52
+    ATT_DTHETA = 53
+    ATT_U1 = 54
 
 
 N_CS = max(int(m) for m in CS) + 1
@@ -118,6 +128,15 @@ class Status(enum.IntFlag):
     COLLECTIVE_SHIFTED = 128
 
 
+class AttitudeInput(enum.IntFlag):
+    """What the attitude input gives in place of the position stage's output."""
+
+    ATTITUDE = 1  # roll and pitch (the position stage's phi_d, theta_d)
+    THRUST = 2  # the collective U1 (else eq 66 from the vertical channel of the position stage)
+
+
+_AI_ATTITUDE = int(AttitudeInput.ATTITUDE)
+_AI_THRUST = int(AttitudeInput.THRUST)
 _ST_ARMED = int(Status.ARMED)
 _ST_GROUND = int(Status.ON_GROUND)
 _ST_INVALID = int(Status.SAMPLE_INVALID)
@@ -182,6 +201,21 @@ def arm(cp, cs, sample, home_z, landed):
     _reset_filter(cs, sample)
     cs[CS.NABLA_Z] = cp[P.VEH_G]
     cs[CS.PSI_D] = sample[S.PSI]
+
+
+@kernel
+def command_attitude(cp, cs, mode, phi, theta, dphi, dtheta, u1):
+    """The attitude input: roll and pitch (rad) moving at (dphi, dtheta) rad/s between
+    calls, and the collective U1 (N), used as ``mode`` (:class:`AttitudeInput` bits) says;
+    mode 0 gives control back to the position stage. With the safety layer on, roll and
+    pitch are held within SAF_TILT_MAX."""
+    cs[CS.ATT_MODE] = mode
+    limit = cp[P.SAF_TILT_MAX] if cp[P.SAF_ENABLE] != 0.0 else 1.5
+    cs[CS.ATT_PHI] = min(max(phi, -limit), limit)
+    cs[CS.ATT_THETA] = min(max(theta, -limit), limit)
+    cs[CS.ATT_DPHI] = dphi
+    cs[CS.ATT_DTHETA] = dtheta
+    cs[CS.ATT_U1] = max(u1, 0.0)
 
 
 @kernel
@@ -302,9 +336,18 @@ def tick(cp, cs, sample, ref, dt, w_out):
         rdpsi = 0.0
         rddpsi = 0.0
 
+    # --- the attitude input, if any (never in the failsafe): integrate its rates ----------
+    att = int(cs[CS.ATT_MODE]) if cs[CS.FAILSAFE] == 0.0 else 0
+    if att & _AI_ATTITUDE:
+        limit = cp[P.SAF_TILT_MAX] if cp[P.SAF_ENABLE] != 0.0 else 1.5
+        cs[CS.ATT_PHI] = min(max(cs[CS.ATT_PHI] + cs[CS.ATT_DPHI] * dt, -limit), limit)
+        cs[CS.ATT_THETA] = min(max(cs[CS.ATT_THETA] + cs[CS.ATT_DTHETA] * dt, -limit), limit)
+
     # --- land detector -------------------------------------------------------------
     home = cs[CS.HOME_Z]
     ref_on_ground = rz - home <= cp[P.LND_ALT_MAX] and rvz <= 0.0
+    if att & _AI_THRUST:  # a commanded collective: on the ground while it is low
+        ref_on_ground = cs[CS.ATT_U1] <= cp[P.LND_THR_FRAC] * cp[P.VEH_MASS] * cp[P.VEH_G]
     lifting_off = False
     if cs[CS.ON_GROUND] != 0.0:
         if not ref_on_ground:
@@ -355,7 +398,13 @@ def tick(cp, cs, sample, ref, dt, w_out):
         cs[CS.NABLA_Z] = demand.nabla_z_m_s2
         cs[CS.PHI_D] = demand.phi_d_rad
         cs[CS.THETA_D] = demand.theta_d_rad
-    u1 = collective_thrust(cp, cs[CS.NABLA_Z], sample[S.PHI], sample[S.THETA])
+    if att & _AI_ATTITUDE:
+        cs[CS.PHI_D] = cs[CS.ATT_PHI]
+        cs[CS.THETA_D] = cs[CS.ATT_THETA]
+    if att & _AI_THRUST:
+        u1 = cs[CS.ATT_U1]
+    else:
+        u1 = collective_thrust(cp, cs[CS.NABLA_Z], sample[S.PHI], sample[S.THETA])
 
     # --- command filter ----------------------------------------------------------
     if cp[P.CF_ENABLE] != 0.0:

@@ -143,6 +143,10 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("NAV_ACC_RAD", 2.0, "m", 0.05, 200.0,
            "mission: horizontal acceptance radius of a waypoint without its own (the next one is flown from here)"),
         _f("NAV_MC_ALT_RAD", 0.8, "m", 0.05, 200.0, "mission: vertical acceptance of a waypoint"),
+        _f("MPC_THR_HOVER", 0.25, "-", 0.1, 0.8,
+           "hover thrust as a fraction of full scale (attitude setpoints' thrust; set to the vehicle's own)"),
+        _i("GUID_OPTIONS", 0, "bitmask", 0, 255,
+           "ArduPilot guided: bit 3 (8) reads SET_ATTITUDE_TARGET's thrust as thrust, not a climb rate"),
         _i("RALLY_INCL_HOME", 1, "bool", 0, 1, "return: home is a place to return to besides the rally points"),
         _f("RALLY_LIMIT_KM", 0.0, "km", 0.0, 100.0,
            "return: rally points farther than this are not returned to (0: no limit)"),
@@ -220,9 +224,24 @@ class ParamSet(Mapping[str, float]):
         return np.array([self._values[spec.name] for spec in SPECS], dtype=np.float64)
 
     def matching(self, vehicle: Vehicle) -> ParamSet:
-        """These parameters with the mixer's rotor limits set to ``vehicle``'s."""
+        """These parameters with the mixer's rotor limits set to ``vehicle``'s, and its
+        hover thrust as a fraction of full scale (the rotor limit, or twice the hover
+        speed for unlimited rotors)."""
         w_max = min(vehicle.omega_max_rad_s, SPEC_BY_NAME["MIX_W_MAX"].maximum)
-        return self.replace(MIX_W_MIN=f32(vehicle.omega_min_rad_s), MIX_W_MAX=f32(w_max))
+        return self.replace(MIX_W_MIN=f32(vehicle.omega_min_rad_s), MIX_W_MAX=f32(w_max),
+                            MPC_THR_HOVER=f32(hover_thrust_fraction(vehicle)))
+
+
+def full_scale_rotor_speed_rad_s(vehicle: Vehicle) -> float:
+    """The rotor speed that is full scale (thrust 1, VFR_HUD 100 %, PWM 2000 us): the rotor
+    limit, or twice the hover speed for the paper's unlimited rotors."""
+    w_max = vehicle.omega_max_rad_s
+    return w_max if math.isfinite(w_max) else 2.0 * vehicle.hover_omega_rad_s
+
+
+def hover_thrust_fraction(vehicle: Vehicle) -> float:
+    """The hover thrust as a fraction of the full-scale thrust (MPC_THR_HOVER's value for it)."""
+    return min(0.8, max(0.1, (vehicle.hover_omega_rad_s / full_scale_rotor_speed_rad_s(vehicle)) ** 2))
 
 
 def _checked(name: str, value: float) -> float:

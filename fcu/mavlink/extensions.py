@@ -60,3 +60,21 @@ class MissionCurrent(M.MAVLink_mission_current_message):
         payload = self.unpacker.pack(self.seq, self.total, self.mission_state, self.mission_mode)
         ids = _THREE_U32.pack(self.mission_id, self.fence_id, self.rally_points_id)
         return self._pack(mav, self.crc_extra, payload + ids, force_mavlink1=force_mavlink1)
+
+
+#: SET_ATTITUDE_TARGET: the standard payload's length, and ``thrust_body`` (float[3]) after it
+_ATTITUDE_TARGET_BASE = 39
+_THREE_F32 = struct.Struct("<fff")
+#: its type_mask bit that makes ``thrust_body`` the thrust (MAVLink's ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET)
+THRUST_BODY_SET = 32
+
+
+def thrust_body(msg: M.MAVLink_set_attitude_target_message) -> tuple[float, float, float]:
+    """SET_ATTITUDE_TARGET's ``thrust_body`` extension (body FRD, normalised; zeros when the
+    sender left it out or MAVLink 2 truncated it), read from the received frame."""
+    buf = msg.get_msgbuf()
+    if not buf or buf[0] != 0xFD:  # MAVLink 1 carries no extensions
+        return (0.0, 0.0, 0.0)
+    length = buf[1]
+    payload = bytes(buf[10:10 + length]) + bytes(_ATTITUDE_TARGET_BASE + 12)
+    return _THREE_F32.unpack_from(payload, _ATTITUDE_TARGET_BASE)

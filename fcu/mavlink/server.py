@@ -27,6 +27,7 @@ from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
 from ..vehicle.plans import PlanItem, height_m
 from ..vehicle.simvehicle import DT_S, SimVehicle
 from . import telemetry
+from .attitude import Refused, attitude_setpoint
 from .flightlog import FlightLog
 from .links import Link
 from .mission import MissionService, home_plan_item
@@ -142,6 +143,7 @@ class MavlinkServer:
             "SET_MODE": self._set_mode_msg,
             "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
             "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
+            "SET_ATTITUDE_TARGET": self._attitude_target,
             "TIMESYNC": self._timesync,
             "PING": self._ping,
             "REQUEST_DATA_STREAM": self._request_data_stream,
@@ -728,6 +730,20 @@ class MavlinkServer:
             yaw_rate_rad_s=frames.yaw_flu_from_ned(msg.yaw_rate) if use_rate and not use_yaw else None,
         )
         self._geofence_or(link, sp)
+
+    def _attitude_target(self, link: Link, msg) -> None:
+        """SET_ATTITUDE_TARGET (:mod:`fcu.mavlink.attitude`): flown in offboard (PX4) or
+        guided (ArduPilot) mode, like the other setpoints."""
+        v = self.vehicle
+        got = attitude_setpoint(msg, self.flavor is Flavor.ARDUPILOT)
+        if isinstance(got, Refused):
+            if got.hold:
+                self.statustext(M.MAV_SEVERITY_WARNING, f"attitude setpoint: {got.reason}; holding", link)
+                v.commander.offboard_setpoint(Setpoint(position_m=v.position_m, yaw_rad=v.attitude_rad[2]))
+            else:
+                self.statustext(M.MAV_SEVERITY_WARNING, f"attitude setpoint refused: {got.reason}", link)
+            return
+        v.commander.offboard_setpoint(Setpoint(attitude=got))
 
     def _amsl_m(self, alt_m: float, frame: int) -> float | None:
         """The altitude above mean sea level (m) of ``alt_m`` given in the global ``frame``

@@ -14,6 +14,8 @@ from sim.state import R
 
 from .. import frames
 from ..control.controller import CS
+from ..control.params import full_scale_rotor_speed_rad_s
+from ..vehicle.attitude_input import full_thrust_n
 from ..vehicle.commander import Landed
 from ..vehicle.modes import Flavor, Mode, custom_mode
 from ..vehicle.navigator import MissionState
@@ -221,27 +223,17 @@ def vfr_hud(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
     _, _, alt = ctx.lla(v.position_m)
-    u1 = float(v.cs[CS.U1])  # the commanded thrust, N
-    w_full = full_scale_rotor_speed_rad_s(v)
-    t_full = 4 * v.vehicle.thrust_coeff_n_s2 * w_full * w_full
-    throttle = int(round(100 * max(0.0, min(1.0, u1 / t_full)))) if v.armed else 0
+    u1 = float(v.cs[CS.U1])  # the commanded thrust, N: as a fraction of full scale, as attitude setpoints give it
+    throttle = int(round(100 * max(0.0, min(1.0, u1 / full_thrust_n(v.params))))) if v.armed else 0
     heading = int(round(frames.heading_ned_deg(v.attitude_rad[2]))) % 360
     return M.MAVLink_vfr_hud_message(math.hypot(vn, ve), math.hypot(vn, ve), heading, throttle, alt, -vd)
-
-
-def full_scale_rotor_speed_rad_s(v: SimVehicle) -> float:
-    """The rotor speed that reads as full throttle (VFR_HUD 100 %, PWM 2000 us): the rotor
-    limit, or twice the hover speed for the paper's unlimited rotors (hover then reads 25 %
-    thrust, a usual quadrotor's)."""
-    w_max = v.vehicle.omega_max_rad_s
-    return w_max if math.isfinite(w_max) else 2.0 * v.vehicle.hover_omega_rad_s
 
 
 def servo_output_raw(ctx: Context) -> mavlink.MAVLink_message:
     """Rotor outputs as PWM (1000 us at rest, 2000 us at full scale), motor order
     1 front, 2 left, 3 rear, 4 right (the paper's)."""
     v = ctx.vehicle
-    w_full = full_scale_rotor_speed_rad_s(v)
+    w_full = full_scale_rotor_speed_rad_s(v.vehicle)
     pwm = [1000 + int(round(1000 * max(0.0, min(1.0, w / w_full)))) for w in v.rotor_speeds_rad_s]
     return M.MAVLink_servo_output_raw_message(ctx.time_usec & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
 
@@ -257,6 +249,20 @@ def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
         ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw,
         frames.yaw_flu_from_ned(float(ref[R.DPSI])),  # the flip is its own inverse
     )
+
+
+def attitude_target(ctx: Context) -> mavlink.MAVLink_message:
+    """ATTITUDE_TARGET: the attitude the attitude stage tracks, whichever input is active
+    (the command filter's roll and pitch and the desired yaw, as a FRD-to-NED quaternion),
+    its body rates, and the collective as a fraction of full scale."""
+    v = ctx.vehicle
+    cs = v.cs
+    phi, theta, psi = float(cs[CS.CF_PHI]), float(cs[CS.CF_THETA]), float(cs[CS.PSI_D])
+    q = frames.quaternion_frd(*frames.frd_euler_from_flu(phi, theta, psi))
+    p, q_rate, r = frames.body_rates_frd(phi, theta, psi, float(cs[CS.CF_DPHI]), float(cs[CS.CF_DTHETA]),
+                                         float(v.ref[R.DPSI]))
+    thrust = max(0.0, min(1.0, float(cs[CS.U1]) / full_thrust_n(v.params))) if v.armed else 0.0
+    return M.MAVLink_attitude_target_message(ctx.time_boot_ms, 0, q, p, q_rate, r, thrust)
 
 
 def mission_current(ctx: Context) -> mavlink.MAVLink_message:
@@ -322,6 +328,7 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
     "VFR_HUD": vfr_hud,
     "SERVO_OUTPUT_RAW": servo_output_raw,
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
+    "ATTITUDE_TARGET": attitude_target,
     "SYSTEM_TIME": system_time,
     "MISSION_CURRENT": mission_current,
     "ORBIT_EXECUTION_STATUS": orbit_execution_status,
@@ -344,12 +351,14 @@ RATES_NORMAL = {
     "GPS_RAW_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
+    "ATTITUDE_TARGET": 2.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
     "GPS_RAW_INT": UNLIMITED, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
+    "ATTITUDE_TARGET": 10.0,
 }
 
 def flavor_rates(rates_hz: dict[str, float], flavor: Flavor) -> dict[str, float]:

@@ -52,6 +52,7 @@ ALIASES = (
     Alias("FENCE_ENABLE", "GF_ENABLE", integer=True, meaning="0: every fence off"),
     Alias("FENCE_RADIUS", "GF_MAX_HOR_DIST", meaning="m: circular fence about home (0: off)"),
     Alias("FENCE_ALT_MAX", "GF_MAX_VER_DIST", meaning="m: fence ceiling above home (0: off)"),
+    Alias("MOT_THST_HOVER", "MPC_THR_HOVER", meaning="hover thrust, fraction of full scale"),
     Alias("FENCE_TYPE", "GF_TYPE", integer=True, meaning="1 ceiling, 2 circle about home, 4 the fence plan"),
     Alias("FENCE_ACTION", "GF_ACTION", integer=True, values=_FENCE_ACTION,
           meaning="0 report, 1 RTL, 2 land, 4 brake (GF_ACTION 1, 3, 5, 2)"),

@@ -33,6 +33,7 @@ import math
 from .. import frames
 from ..control.params import ParamSet
 from ..control.shaping import stop_distance
+from .attitude_input import AttitudeSetpoint
 from .fence import Geofence
 from .modes import Flavor, Mode
 from .navigator import Handover, MissionState, Navigator
@@ -122,6 +123,9 @@ class Setpoint:
     max_climb_m_s: float | None = None
     max_descent_m_s: float | None = None
     max_speed_xy_m_s: float | None = None
+    #: an attitude or body-rate target (offboard / guided): flown by the attitude stage in
+    #: place of the position stage's output (the fields above are then not used)
+    attitude: AttitudeSetpoint | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -661,6 +665,8 @@ class Commander:
         """The offboard setpoint, its acceleration-only parts integrated into a velocity."""
         sp = self._offboard
         assert sp is not None
+        if sp.attitude is not None:
+            return sp
         horizontal, vertical = _acceleration_parts(sp)
         if not (horizontal or vertical):
             self._acc_velocity = None
@@ -741,6 +747,8 @@ class Commander:
 
 def _acceleration_parts(sp: Setpoint) -> tuple[bool, bool]:
     """Which parts (horizontal, vertical) of ``sp`` have neither a position nor a velocity."""
+    if sp.attitude is not None:
+        return False, False
     horizontal = sp.position_m[0] is None and sp.velocity_m_s[0] is None
     vertical = sp.position_m[2] is None and sp.velocity_m_s[2] is None
     return horizontal, vertical

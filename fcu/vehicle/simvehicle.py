@@ -21,6 +21,8 @@ from sim.vehicle import PAPER_VEHICLE, Vehicle
 from ..control import closed_loop, controller, shaping
 from ..control.controller import CS, Status
 from ..control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
+from . import attitude_input
+from .attitude_input import AttitudeSetpoint
 from .battery import Battery
 from .commander import Commander, Setpoint, VehicleState
 
@@ -216,6 +218,11 @@ class SimVehicle:
                 sh[R.Z] = z + math.copysign(leash, dz)
 
     def _write_target(self, sp: Setpoint) -> None:
+        if sp.attitude is not None:
+            sp = self._attitude_input(sp.attitude)
+        elif self.cs[CS.ATT_MODE] != 0.0:  # back from the attitude input: position control from here
+            controller.command_attitude(self.cp, self.cs, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            shaping.reset(self.sh, *self.position_m, *self.velocity_m_s, float(self.x[X.PSI]))
         tg = self.target
         tg[:] = 0.0
         px, py, pz = sp.position_m
@@ -244,6 +251,21 @@ class SimVehicle:
             tg[shaping.TG.YAW_RATE] = 1.0
             tg[shaping.TG.DPSI] = sp.yaw_rate_rad_s
         self._set_limits(sp)
+
+    def _attitude_input(self, sp: AttitudeSetpoint) -> Setpoint:
+        """Give the controller an attitude setpoint (:mod:`fcu.vehicle.attitude_input`); the
+        shaper's target that goes with it: the yaw, and the height or climb rate."""
+        cs = self.cs
+        flying = cs[CS.ATT_MODE] != 0.0
+        flown = (float(cs[CS.ATT_PHI]) if flying else float(self.x[X.PHI]),
+                 float(cs[CS.ATT_THETA]) if flying else float(self.x[X.THETA]), float(self.sh[R.PSI]))
+        cmd = attitude_input.command(sp, self.commander.ardupilot, self.params, flown)
+        controller.command_attitude(self.cp, cs, cmd.mode, cmd.phi_rad, cmd.theta_rad, cmd.dphi_rad_s,
+                                    cmd.dtheta_rad_s, cmd.u1_n)
+        x, y, _ = self.position_m
+        climb = cmd.climb_m_s if cmd.climb_m_s is not None else 0.0
+        return Setpoint(position_m=(x, y, None), velocity_m_s=(None, None, climb), yaw_rad=cmd.yaw_rad,
+                        yaw_rate_rad_s=cmd.yaw_rate_rad_s if cmd.yaw_rad is None else None)
 
     @property
     def controller_status(self) -> Status:
