@@ -143,6 +143,17 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("NAV_ACC_RAD", 2.0, "m", 0.05, 200.0,
            "mission: horizontal acceptance radius of a waypoint without its own (the next one is flown from here)"),
         _f("NAV_MC_ALT_RAD", 0.8, "m", 0.05, 200.0, "mission: vertical acceptance of a waypoint"),
+        _f("MPC_VEL_MANUAL", 10.0, "m/s", 3.0, 20.0, "sticks, position mode: horizontal speed at full stick"),
+        _f("MPC_MAN_TILT_MAX", 35.0, "deg", 1.0, 85.0, "sticks, altitude and stabilized modes: tilt at full stick"),
+        _f("MPC_MAN_Y_MAX", 150.0, "deg/s", 0.0, 400.0, "sticks: yaw rate at full stick"),
+        _f("MPC_HOLD_DZ", 0.1, "-", 0.0, 0.8, "sticks: dead zone about the centre (fraction of the stick's travel)"),
+        _i("COM_RC_IN_MODE", 1, "-", 0, 4,
+           "stick input: 1 joystick (MANUAL_CONTROL; QGroundControl then asks for no RC), 2, 3 either, "
+           "0 RC only and 4 none (MANUAL_CONTROL ignored)"),
+        _f("COM_RC_LOSS_T", 0.5, "s", 0.0, 35.0, "sticks older than this in a manual mode: NAV_RCL_ACT"),
+        _i("NAV_RCL_ACT", 2, "-", 0, 6, "stick loss in a manual mode: 0 none, 1 hold, 2 return, 3 land, "
+           "5 terminate, 6 lockdown (4: as 2)"),
+        _i("FS_THR_VALUE", 975, "us", 910, 1100, "ArduPilot: a throttle channel below this is a stick loss"),
         _f("MPC_THR_HOVER", 0.25, "-", 0.1, 0.8,
            "hover thrust as a fraction of full scale (attitude setpoints' thrust; set to the vehicle's own)"),
         _i("GUID_OPTIONS", 0, "bitmask", 0, 255,
@@ -172,9 +183,7 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _i("CAL_ACC0_ID", 1310988, "-", 0, 16777215, "accelerometer calibration id; compatibility only"),
         _i("CAL_MAG0_ID", 197388, "-", 0, 16777215, "magnetometer calibration id; compatibility only"),
         _i("SENS_BOARD_ROT", 0, "-", 0, 0, "board rotation: none; compatibility only"),
-        _i("COM_RC_IN_MODE", 1, "-", 0, 4, "RC input: 1 = joystick / no RC checks; compatibility only"),
         _i("COM_ARM_WO_GPS", 1, "-", 0, 1, "arming without GPS allowed; compatibility only"),
-        _i("NAV_RCL_ACT", 0, "-", 0, 6, "RC loss action: none (no RC); compatibility only"),
         _i("NAV_DLL_ACT", 0, "-", 0, 6, "data link loss action: none; compatibility only"),
         _i("BAT1_N_CELLS", 4, "-", 1, 16, "cells of the simulated battery (4S); compatibility only"),
     ]

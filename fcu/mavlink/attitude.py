@@ -22,7 +22,8 @@ import math
 from pymavlink.dialects.v20 import common as mavlink
 
 from .. import frames
-from ..vehicle.attitude_input import AttitudeSetpoint
+from ..control.params import ParamSet
+from ..vehicle.attitude_input import AttitudeSetpoint, guided_thrust
 from .extensions import THRUST_BODY_SET, thrust_body
 
 M = mavlink
@@ -44,7 +45,8 @@ class Refused:
     hold: bool = False
 
 
-def attitude_setpoint(msg: M.MAVLink_set_attitude_target_message, ardupilot: bool) -> AttitudeSetpoint | Refused:
+def attitude_setpoint(msg: M.MAVLink_set_attitude_target_message, ardupilot: bool,
+                      params: ParamSet) -> AttitudeSetpoint | Refused:
     mask = int(msg.type_mask)
     attitude: tuple[float, float, float] | None = None
     rates: tuple[float, float, float] | None = None
@@ -76,7 +78,10 @@ def attitude_setpoint(msg: M.MAVLink_set_attitude_target_message, ardupilot: boo
         if not math.isfinite(thrust) or not 0.0 <= thrust <= 1.0:
             shown = -thrust if mask & THRUST_BODY_SET else thrust
             return Refused(f"{name} {shown:g} is outside {'-1..0' if mask & THRUST_BODY_SET else '0..1'}")
-    return AttitudeSetpoint(attitude_rad=attitude, body_rates_frd=rates, thrust=thrust)
+    climb: float | None = None
+    if ardupilot and thrust is not None:
+        thrust, climb = guided_thrust(thrust, params)
+    return AttitudeSetpoint(attitude_rad=attitude, body_rates_frd=rates, thrust=thrust, climb_m_s=climb)
 
 
 __all__ = ["Refused", "attitude_setpoint"]

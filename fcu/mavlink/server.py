@@ -26,6 +26,7 @@ from ..vehicle.commander import Outcome, Refusal, Setpoint
 from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
 from ..vehicle.plans import PlanItem, height_m
 from ..vehicle.simvehicle import DT_S, SimVehicle
+from ..vehicle.sticks import Sticks
 from . import telemetry
 from .attitude import Refused, attitude_setpoint
 from .flightlog import FlightLog
@@ -144,6 +145,8 @@ class MavlinkServer:
             "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
             "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
             "SET_ATTITUDE_TARGET": self._attitude_target,
+            "MANUAL_CONTROL": self._manual_control,
+            "RC_CHANNELS_OVERRIDE": self._rc_override,
             "TIMESYNC": self._timesync,
             "PING": self._ping,
             "REQUEST_DATA_STREAM": self._request_data_stream,
@@ -735,7 +738,7 @@ class MavlinkServer:
         """SET_ATTITUDE_TARGET (:mod:`fcu.mavlink.attitude`): flown in offboard (PX4) or
         guided (ArduPilot) mode, like the other setpoints."""
         v = self.vehicle
-        got = attitude_setpoint(msg, self.flavor is Flavor.ARDUPILOT)
+        got = attitude_setpoint(msg, self.flavor is Flavor.ARDUPILOT, v.params)
         if isinstance(got, Refused):
             if got.hold:
                 self.statustext(M.MAV_SEVERITY_WARNING, f"attitude setpoint: {got.reason}; holding", link)
@@ -744,6 +747,34 @@ class MavlinkServer:
                 self.statustext(M.MAV_SEVERITY_WARNING, f"attitude setpoint refused: {got.reason}", link)
             return
         v.commander.offboard_setpoint(Setpoint(attitude=got))
+
+    def _manual_control(self, link: Link, msg) -> None:
+        """MANUAL_CONTROL (both flavors): x forward, y right, z throttle 0..1000, r yaw right."""
+        if int(msg.target) not in (0, self.system_id):
+            return
+        values = (msg.x, msg.y, msg.z, msg.r)
+        if not all(-1000 <= int(value) <= 1000 for value in values):
+            self.statustext(M.MAV_SEVERITY_WARNING, "MANUAL_CONTROL refused: x, y, z and r must be -1000..1000", link)
+            return
+        v = self.vehicle
+        why = v.commander.manual_control(Sticks.from_manual_control(*values, v.t_s))
+        if why is not None:
+            self.statustext(M.MAV_SEVERITY_WARNING, why, link)
+
+    def _rc_override(self, link: Link, msg) -> None:
+        """RC_CHANNELS_OVERRIDE (ArduPilot; PX4 ignores it here): channels 1-4 as roll, pitch,
+        throttle, yaw (ArduCopter's default map), in us; 0 or 65535 on all four: released."""
+        if self.flavor is not Flavor.ARDUPILOT:
+            return
+        channels = [int(getattr(msg, f"chan{i}_raw")) for i in range(1, 5)]
+        if all(c in (0, 65535) for c in channels):
+            return  # released: nothing overridden (the sticks age out)
+        if not all(800 <= c <= 2200 for c in channels):
+            self.statustext(M.MAV_SEVERITY_WARNING, "RC_CHANNELS_OVERRIDE refused: channels 1-4 must be "
+                            f"800..2200 us (got {channels})", link)
+            return
+        v = self.vehicle
+        v.commander.manual_control(Sticks.from_pwm(*channels, v.t_s), joystick=False)
 
     def _amsl_m(self, alt_m: float, frame: int) -> float | None:
         """The altitude above mean sea level (m) of ``alt_m`` given in the global ``frame``

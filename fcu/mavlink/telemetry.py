@@ -265,6 +265,16 @@ def attitude_target(ctx: Context) -> mavlink.MAVLink_message:
     return M.MAVLink_attitude_target_message(ctx.time_boot_ms, 0, q, p, q_rate, r, thrust)
 
 
+def rc_channels(ctx: Context) -> mavlink.MAVLink_message:
+    """RC_CHANNELS: the last sticks as channels 1-4 (roll, pitch, throttle, yaw, us); none
+    yet: no channels (count 0, every channel UINT16_MAX)."""
+    sticks = ctx.vehicle.commander.sticks
+    unused = 65535
+    if sticks is None:
+        return M.MAVLink_rc_channels_message(ctx.time_boot_ms, 0, *([unused] * 18), 0)
+    return M.MAVLink_rc_channels_message(ctx.time_boot_ms, 4, *sticks.pwm(), *([unused] * 14), 255)
+
+
 def mission_current(ctx: Context) -> mavlink.MAVLink_message:
     """MISSION_CURRENT with its MAVLink 2 extensions: the item flown, the total (ArduPilot:
     without home), the mission's state and mode, and the three plan ids (PX4 flavor)."""
@@ -329,6 +339,7 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
     "SERVO_OUTPUT_RAW": servo_output_raw,
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
     "ATTITUDE_TARGET": attitude_target,
+    "RC_CHANNELS": rc_channels,
     "SYSTEM_TIME": system_time,
     "MISSION_CURRENT": mission_current,
     "ORBIT_EXECUTION_STATUS": orbit_execution_status,
@@ -351,14 +362,14 @@ RATES_NORMAL = {
     "GPS_RAW_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
-    "ATTITUDE_TARGET": 2.0,
+    "ATTITUDE_TARGET": 2.0, "RC_CHANNELS": 5.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
     "GPS_RAW_INT": UNLIMITED, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
-    "ATTITUDE_TARGET": 10.0,
+    "ATTITUDE_TARGET": 10.0, "RC_CHANNELS": 20.0,
 }
 
 def flavor_rates(rates_hz: dict[str, float], flavor: Flavor) -> dict[str, float]:

@@ -39,7 +39,11 @@ class AttitudeSetpoint:
 
     attitude_rad: tuple[float, float, float] | None = None
     body_rates_frd: tuple[float, float, float] | None = None
-    thrust: float | None = None
+    thrust: float | None = None  # the collective, 0..1 of full scale (MPC_THR_HOVER hovers)
+    #: with an attitude: its yaw is not used, the yaw turns at this rate (inside, rad/s; sticks)
+    yaw_rate_rad_s: float | None = None
+    #: instead of a thrust: the vertical velocity to fly (m/s, up +; ArduPilot's guided thrust, sticks)
+    climb_m_s: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,8 +66,17 @@ def full_thrust_n(params: ParamSet) -> float:
     return params["VEH_MASS"] * params["VEH_G"] / params["MPC_THR_HOVER"]
 
 
-def command(sp: AttitudeSetpoint, ardupilot: bool, params: ParamSet,
-            flown_rad: tuple[float, float, float]) -> AttitudeCommand:
+def guided_thrust(thrust: float, params: ParamSet) -> tuple[float | None, float | None]:
+    """ArduPilot's reading of SET_ATTITUDE_TARGET's thrust in GUIDED: (thrust, None) with
+    GUID_OPTIONS bit 3, else (None, the climb rate): 0.5 holds, 1 and 0 the full climb and
+    descent speeds."""
+    if int(params["GUID_OPTIONS"]) & GUIDED_THRUST_BIT:
+        return thrust, None
+    demand = 2.0 * (thrust - 0.5)
+    return None, demand * (params["MPC_Z_VEL_MAX_UP"] if demand > 0 else params["MPC_Z_VEL_MAX_DN"])
+
+
+def command(sp: AttitudeSetpoint, params: ParamSet, flown_rad: tuple[float, float, float]) -> AttitudeCommand:
     """The controller's attitude input for ``sp``; ``flown_rad`` is the attitude flown now
     (the reference the rates are integrated from: roll, pitch, yaw)."""
     phi, theta, psi = flown_rad
@@ -72,20 +85,17 @@ def command(sp: AttitudeSetpoint, ardupilot: bool, params: ParamSet,
     dphi = dtheta = 0.0
     if sp.attitude_rad is not None:
         phi, theta, yaw = sp.attitude_rad
+        if sp.yaw_rate_rad_s is not None:
+            yaw, yaw_rate = None, sp.yaw_rate_rad_s
     else:
         p, q, r = sp.body_rates_frd if sp.body_rates_frd is not None else (0.0, 0.0, 0.0)
         dphi, dtheta, yaw_rate = frames.euler_rates_from_body_frd(phi, theta, psi, p, q, r)
     mode = int(AttitudeInput.ATTITUDE)
     u1 = 0.0
-    climb: float | None = None
     if sp.thrust is not None:
-        if ardupilot and not int(params["GUID_OPTIONS"]) & GUIDED_THRUST_BIT:
-            demand = 2.0 * (sp.thrust - 0.5)
-            climb = demand * (params["MPC_Z_VEL_MAX_UP"] if demand > 0 else params["MPC_Z_VEL_MAX_DN"])
-        else:
-            mode |= int(AttitudeInput.THRUST)
-            u1 = sp.thrust * full_thrust_n(params)
-    return AttitudeCommand(mode, phi, theta, dphi, dtheta, u1, yaw, yaw_rate, climb)
+        mode |= int(AttitudeInput.THRUST)
+        u1 = sp.thrust * full_thrust_n(params)
+    return AttitudeCommand(mode, phi, theta, dphi, dtheta, u1, yaw, yaw_rate, sp.climb_m_s)
 
 
-__all__ = ["GUIDED_THRUST_BIT", "AttitudeCommand", "AttitudeSetpoint", "command", "full_thrust_n"]
+__all__ = ["GUIDED_THRUST_BIT", "AttitudeCommand", "AttitudeSetpoint", "command", "full_thrust_n", "guided_thrust"]

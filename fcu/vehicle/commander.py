@@ -35,10 +35,14 @@ from ..control.params import ParamSet
 from ..control.shaping import stop_distance
 from .attitude_input import AttitudeSetpoint
 from .fence import Geofence
-from .modes import Flavor, Mode
+from .modes import MANUAL_MODES, Flavor, Mode
 from .navigator import Handover, MissionState, Navigator
 from .orbit import DEFAULT_RADIUS_M, DEFAULT_SPEED_M_S, Orbit, YawBehaviour, limited
 from .plans import Plans, PlanType
+from .sticks import Sticks
+from .sticks import attitude as stick_attitude
+from .sticks import velocity_m_s as stick_velocity
+from .sticks import yaw_rate_rad_s as stick_yaw_rate
 
 #: GF_PREDICT: the predicted stop point is pushed this far (m) further along the motion, for
 #: the plant's lag behind the reference and the 10 ms between two looks
@@ -123,6 +127,9 @@ class Setpoint:
     max_climb_m_s: float | None = None
     max_descent_m_s: float | None = None
     max_speed_xy_m_s: float | None = None
+    #: flown by sticks: the shaper's horizontal speed and yaw-rate limits are the manual ones
+    #: (MPC_VEL_MANUAL, MPC_MAN_Y_MAX) instead of MPC_XY_CRUISE and MPC_YAWRAUTO_MAX
+    manual: bool = False
     #: an attitude or body-rate target (offboard / guided): flown by the attitude stage in
     #: place of the position stage's output (the fields above are then not used)
     attitude: AttitudeSetpoint | None = None
@@ -175,6 +182,9 @@ class Commander:
         self.orbit_state: Orbit | None = None
         self._fence_revision = -1
         self._breached = False  # a breach whose GF_ACTION was taken, until back inside
+        #: the last sticks (MANUAL_CONTROL, RC_CHANNELS_OVERRIDE), None before any came
+        self.sticks: Sticks | None = None
+        self._sticks_lost = False
 
     # -- the interface the edge reads ------------------------------------------------
     def set_flavor(self, flavor: Flavor) -> None:
@@ -550,6 +560,61 @@ class Commander:
     def _set_home(self, position_m: tuple[float, float, float]) -> None:
         self.set_home(position_m, "mission")
 
+    def manual_control(self, sticks: Sticks, joystick: bool = True) -> str | None:
+        """Sticks from the ground (``joystick``: MANUAL_CONTROL, else RC_CHANNELS_OVERRIDE):
+        flown in the manual modes (:mod:`fcu.vehicle.sticks`). Returns why they are ignored
+        (COM_RC_IN_MODE), None when taken."""
+        source = int(self.params["COM_RC_IN_MODE"])
+        if joystick and source in (0, 4):
+            return f"MANUAL_CONTROL ignored: COM_RC_IN_MODE {source} takes no joystick"
+        self.sticks = sticks
+        if self._sticks_lost:
+            self._sticks_lost = False
+            self._say(6, "sticks back")
+        return None
+
+    def _sticks_fresh(self) -> bool:
+        return self.sticks is not None and self._now() - self.sticks.t_s <= self.params["COM_RC_LOSS_T"]
+
+    def _stick_loss(self) -> None:
+        """Sticks lost in a manual mode (or ArduPilot's throttle below FS_THR_VALUE): NAV_RCL_ACT."""
+        if self._sticks_lost or self.sticks is None or not self.armed:
+            return
+        flying_by_sticks = self.mode in MANUAL_MODES or (self.ardupilot and self.mode is Mode.HOLD)
+        throttle_us = self.sticks.throttle_us
+        low_throttle = self.ardupilot and throttle_us is not None and throttle_us < self.params["FS_THR_VALUE"]
+        if not flying_by_sticks or (self._sticks_fresh() and not low_throttle):
+            return
+        self._sticks_lost = True
+        action = int(self.params["NAV_RCL_ACT"])
+        what = "throttle below FS_THR_VALUE" if low_throttle and self._sticks_fresh() else "sticks lost"
+        if action == 0:
+            self._say(4, f"failsafe: {what} (NAV_RCL_ACT 0: no action)")
+        elif action == 1:
+            self._set_mode(Mode.HOLD)
+            self._say(4, f"failsafe: {what}, holding position")
+        elif action in (2, 4):
+            self._set_mode(Mode.RTL)
+            self._say(4, f"failsafe: {what}, returning")
+        elif action == 3:
+            self._set_mode(Mode.LAND)
+            self._say(4, f"failsafe: {what}, landing")
+        else:
+            self.armed = False
+            self._say(2, f"failsafe: {what}, motors stopped")
+
+    def _stick_target(self, st: VehicleState) -> Setpoint:
+        """The target of the sticks (centred when none came) in the manual mode flown."""
+        p = self.params
+        sticks = self.sticks if self.sticks is not None else Sticks(0.0, 0.0, 0.5, 0.0, st.t_s)
+        self._hold_point = st.position_m  # (a hold after the sticks holds here, not where the mode began)
+        self._hold_yaw = st.yaw_rad
+        if self.mode is Mode.ALTITUDE or self.mode is Mode.STABILIZED:
+            return Setpoint(attitude=stick_attitude(sticks, p, self.mode is Mode.STABILIZED), manual=True)
+        vx, vy, vz = stick_velocity(sticks, p, st.yaw_rad)
+        return Setpoint(velocity_m_s=(vx, vy, vz), yaw_rate_rad_s=stick_yaw_rate(sticks, p),
+                        manual=True)
+
     def offboard_setpoint(self, setpoint: Setpoint) -> None:
         if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):
             self._acc_velocity = None  # a stream of acceleration-only setpoints integrates from its start
@@ -604,6 +669,7 @@ class Commander:
             if now - last > p["COM_OF_LOSS_T"]:
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
+        self._stick_loss()
         self._geofence_breach(st)
         self.target = self._target(st)
         return self.target
@@ -638,6 +704,13 @@ class Commander:
         if self.mode is Mode.ORBIT and self.orbit_state is not None:
             point, velocity, acceleration, yaw = self.orbit_state.target(st.t_s, st.position_m, st.yaw_rad)
             return Setpoint(position_m=point, velocity_m_s=velocity, acceleration_m_s2=acceleration, yaw_rad=yaw)
+        if self.mode in MANUAL_MODES and (self.mode is not Mode.POSITION or self._sticks_fresh()):
+            return self._stick_target(st)
+        if (self.ardupilot and self.mode is Mode.HOLD and self._sticks_fresh() and self.sticks is not None
+                and not self.sticks.centred(p)):  # ArduCopter's LOITER flies the sticks
+            self._hold_point = st.position_m
+            self._hold_yaw = st.yaw_rad
+            return self._stick_target(st)
         if self.mode is Mode.MISSION:
             nav = self.navigator.update(st.t_s, st.position_m, st.yaw_rad, st.on_ground, home, p, self._set_home,
                                         st.velocity_m_s)

@@ -24,6 +24,12 @@ class Mode(enum.Enum):
     POSITION = "position"  # PX4 POSCTL, ArduPilot POSHOLD: holds position without sticks
     MISSION = "mission"  # PX4 AUTO.MISSION, ArduPilot AUTO: flies the uploaded mission
     ORBIT = "orbit"  # PX4 POSCTL.ORBIT (MAV_CMD_DO_ORBIT), ArduPilot CIRCLE
+    ALTITUDE = "altitude"  # PX4 ALTCTL, ArduPilot ALT_HOLD: sticks tilt, the throttle climbs
+    STABILIZED = "stabilized"  # PX4 STABILIZED, ArduPilot STABILIZE: sticks tilt, the throttle is thrust
+
+
+#: the modes flown by sticks (fcu.vehicle.sticks)
+MANUAL_MODES = frozenset({Mode.POSITION, Mode.ALTITUDE, Mode.STABILIZED})
 
 
 class Flavor(enum.Enum):
@@ -44,6 +50,8 @@ _PX4_OF_MODE = {
     Mode.POSITION: (PX4_MAIN["POSCTL"], 0),
     Mode.MISSION: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["MISSION"]),
     Mode.ORBIT: (PX4_MAIN["POSCTL"], PX4_POSCTL_SUB["ORBIT"]),
+    Mode.ALTITUDE: (PX4_MAIN["ALTCTL"], 0),
+    Mode.STABILIZED: (PX4_MAIN["STABILIZED"], 0),
 }
 _MODE_OF_PX4 = {v: k for k, v in _PX4_OF_MODE.items()}
 
@@ -58,6 +66,8 @@ _AP_OF_MODE = {
     Mode.POSITION: ARDUPILOT_NUMBERS["POSHOLD"],
     Mode.MISSION: ARDUPILOT_NUMBERS["AUTO"],
     Mode.ORBIT: ARDUPILOT_NUMBERS["CIRCLE"],
+    Mode.ALTITUDE: ARDUPILOT_NUMBERS["ALT_HOLD"],
+    Mode.STABILIZED: ARDUPILOT_NUMBERS["STABILIZE"],
 }
 _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["LOITER"]: Mode.HOLD,
@@ -66,6 +76,8 @@ _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["GUIDED"]: Mode.OFFBOARD,
     ARDUPILOT_NUMBERS["POSHOLD"]: Mode.POSITION,
     ARDUPILOT_NUMBERS["AUTO"]: Mode.MISSION,
+    ARDUPILOT_NUMBERS["ALT_HOLD"]: Mode.ALTITUDE,
+    ARDUPILOT_NUMBERS["STABILIZE"]: Mode.STABILIZED,
 }
 
 

@@ -94,6 +94,9 @@ class SimVehicle:
         if target is not None and target.max_descent_m_s is not None:
             down = min(down, target.max_descent_m_s)
         cruise = p["MPC_XY_CRUISE"]
+        manual = target is not None and target.manual
+        if manual:
+            cruise = p["MPC_VEL_MANUAL"]
         if target is not None and target.max_speed_xy_m_s is not None:
             cruise = min(cruise, target.max_speed_xy_m_s)
         lim[shaping.LIM.CRUISE_XY] = cruise
@@ -104,7 +107,7 @@ class SimVehicle:
         lim[shaping.LIM.ACC_DN] = p["MPC_ACC_DOWN_MAX"]
         lim[shaping.LIM.JERK] = p["MPC_JERK_AUTO"]
         lim[shaping.LIM.TILT] = math.radians(p["MPC_TILTMAX_AIR"])
-        lim[shaping.LIM.YAW_RATE] = math.radians(p["MPC_YAWRAUTO_MAX"])
+        lim[shaping.LIM.YAW_RATE] = math.radians(p["MPC_MAN_Y_MAX"] if manual else p["MPC_YAWRAUTO_MAX"])
         lim[shaping.LIM.YAW_ACC] = math.radians(p["MPC_YAWRAUTO_ACC"])
         lim[shaping.LIM.YAW_JERK] = math.radians(p["SHP_YAW_JERK"])
         lim[shaping.LIM.SHAPING] = p["SHP_ENABLE"]
@@ -219,7 +222,7 @@ class SimVehicle:
 
     def _write_target(self, sp: Setpoint) -> None:
         if sp.attitude is not None:
-            sp = self._attitude_input(sp.attitude)
+            sp = self._attitude_input(sp.attitude, sp.manual)
         elif self.cs[CS.ATT_MODE] != 0.0:  # back from the attitude input: position control from here
             controller.command_attitude(self.cp, self.cs, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
             shaping.reset(self.sh, *self.position_m, *self.velocity_m_s, float(self.x[X.PSI]))
@@ -252,20 +255,20 @@ class SimVehicle:
             tg[shaping.TG.DPSI] = sp.yaw_rate_rad_s
         self._set_limits(sp)
 
-    def _attitude_input(self, sp: AttitudeSetpoint) -> Setpoint:
+    def _attitude_input(self, sp: AttitudeSetpoint, manual: bool) -> Setpoint:
         """Give the controller an attitude setpoint (:mod:`fcu.vehicle.attitude_input`); the
         shaper's target that goes with it: the yaw, and the height or climb rate."""
         cs = self.cs
         flying = cs[CS.ATT_MODE] != 0.0
         flown = (float(cs[CS.ATT_PHI]) if flying else float(self.x[X.PHI]),
                  float(cs[CS.ATT_THETA]) if flying else float(self.x[X.THETA]), float(self.sh[R.PSI]))
-        cmd = attitude_input.command(sp, self.commander.ardupilot, self.params, flown)
+        cmd = attitude_input.command(sp, self.params, flown)
         controller.command_attitude(self.cp, cs, cmd.mode, cmd.phi_rad, cmd.theta_rad, cmd.dphi_rad_s,
                                     cmd.dtheta_rad_s, cmd.u1_n)
         x, y, _ = self.position_m
         climb = cmd.climb_m_s if cmd.climb_m_s is not None else 0.0
         return Setpoint(position_m=(x, y, None), velocity_m_s=(None, None, climb), yaw_rad=cmd.yaw_rad,
-                        yaw_rate_rad_s=cmd.yaw_rate_rad_s if cmd.yaw_rad is None else None)
+                        yaw_rate_rad_s=cmd.yaw_rate_rad_s if cmd.yaw_rad is None else None, manual=manual)
 
     @property
     def controller_status(self) -> Status:
