@@ -44,6 +44,15 @@ class Pilot:
         return np.array(self.rows)
 
 
+def engaged(rig, main, mode):
+    """A pilot holding the sticks centred, then the PX4 main mode ``main`` (``mode`` inside)."""
+    pilot = Pilot(rig)
+    pilot.fly(0.5)
+    set_mode(rig, main)
+    assert rig.vehicle.commander.mode is mode
+    return pilot
+
+
 def set_mode(rig, main, px4=True):
     if px4:
         ack = rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, 0)
@@ -62,10 +71,7 @@ def rig():
 
 
 def test_posctl_full_stick_reaches_mpc_vel_manual_then_centred_holds(rig):
-    pilot = Pilot(rig)
-    pilot.fly(0.5)
-    set_mode(rig, POSCTL)
-    assert rig.vehicle.commander.mode is Mode.POSITION
+    pilot = engaged(rig, POSCTL, Mode.POSITION)
     z0 = rig.vehicle.position_m[2]
     rows = pilot.fly(8.0, x=1000)  # full forward, heading north
     v_max = rig.vehicle.params["MPC_VEL_MANUAL"]
@@ -90,10 +96,7 @@ def test_posctl_full_stick_reaches_mpc_vel_manual_then_centred_holds(rig):
 
 
 def test_altctl_sticks_tilt_the_vehicle_and_the_height_holds(rig):
-    pilot = Pilot(rig)
-    pilot.fly(0.5)
-    set_mode(rig, ALTCTL)
-    assert rig.vehicle.commander.mode is Mode.ALTITUDE
+    pilot = engaged(rig, ALTCTL, Mode.ALTITUDE)
     z0 = rig.vehicle.position_m[2]
     rows = pilot.fly(2.0, y=500)
     late = rows[rows[:, 0] > rows[-1, 0] - 1.0]
@@ -106,9 +109,7 @@ def test_altctl_sticks_tilt_the_vehicle_and_the_height_holds(rig):
 
 
 def test_stabilized_mid_throttle_is_the_hover_thrust(rig):
-    pilot = Pilot(rig)
-    pilot.fly(0.5)
-    set_mode(rig, STABILIZED)
+    pilot = engaged(rig, STABILIZED, Mode.STABILIZED)
     rows = pilot.fly(3.0)
     assert abs(rows[-1, 6]) < 0.3  # mid stick: MPC_THR_HOVER, about a hover
     rows = pilot.fly(1.5, z=800)
@@ -119,9 +120,7 @@ def test_stabilized_mid_throttle_is_the_hover_thrust(rig):
 
 
 def test_stick_loss_in_posctl_triggers_nav_rcl_act_after_com_rc_loss_t(rig):
-    pilot = Pilot(rig)
-    pilot.fly(0.5)
-    set_mode(rig, POSCTL)
+    pilot = engaged(rig, POSCTL, Mode.POSITION)
     pilot.fly(1.0, x=300)
     rig.gcs.texts()
     t0 = rig.vehicle.t_s
