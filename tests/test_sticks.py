@@ -171,3 +171,26 @@ def test_ardupilot_rc_override_flies_loiter_and_alt_hold_and_low_throttle_return
         assert "throttle below FS_THR_VALUE" in "".join(rig.gcs.texts())
     finally:
         rig.close()
+
+
+def test_ground_link_loss_takes_nav_dll_act_after_com_dl_loss_t(rig):
+    gcs = rig.gcs
+
+    def heartbeat():
+        gcs.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    heartbeat()
+    rig.step(12.0)  # NAV_DLL_ACT 0 (PX4's default): nothing happens
+    assert rig.vehicle.commander.mode is Mode.HOLD
+    rig.vehicle.set_param("NAV_DLL_ACT", 2)
+    rig.vehicle.set_param("COM_DL_LOSS_T", 5.0)
+    gcs.texts()
+    heartbeat()
+    rig.step(0.05)
+    t0 = rig.vehicle.t_s
+    assert rig.until(lambda: rig.vehicle.commander.mode is Mode.RTL, 8.0, dt=0.02)
+    assert rig.vehicle.t_s - t0 == pytest.approx(5.0, abs=0.1)
+    heartbeat()
+    rig.step(0.1)
+    text = "".join(gcs.texts())
+    assert "failsafe: ground link lost, returning" in text and "ground link back" in text

@@ -153,6 +153,9 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("COM_RC_LOSS_T", 0.5, "s", 0.0, 35.0, "sticks older than this in a manual mode: NAV_RCL_ACT"),
         _i("NAV_RCL_ACT", 2, "-", 0, 6, "stick loss in a manual mode: 0 none, 1 hold, 2 return, 3 land, "
            "5 terminate, 6 lockdown (4: as 2)"),
+        _i("NAV_DLL_ACT", 0, "-", 0, 6, "ground link loss (no ground station heartbeat for COM_DL_LOSS_T): "
+           "0 none, 1 hold, 2 return, 3 land, 5 terminate, 6 lockdown (4: as 2)"),
+        _f("COM_DL_LOSS_T", 10.0, "s", 5.0, 300.0, "ground station heartbeats older than this: NAV_DLL_ACT"),
         _i("FS_THR_VALUE", 975, "us", 910, 1100, "ArduPilot: a throttle channel below this is a stick loss"),
         _f("MPC_THR_HOVER", 0.25, "-", 0.1, 0.8,
            "hover thrust as a fraction of full scale (attitude setpoints' thrust; set to the vehicle's own)"),
@@ -184,7 +187,6 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _i("CAL_MAG0_ID", 197388, "-", 0, 16777215, "magnetometer calibration id; compatibility only"),
         _i("SENS_BOARD_ROT", 0, "-", 0, 0, "board rotation: none; compatibility only"),
         _i("COM_ARM_WO_GPS", 1, "-", 0, 1, "arming without GPS allowed; compatibility only"),
-        _i("NAV_DLL_ACT", 0, "-", 0, 6, "data link loss action: none; compatibility only"),
         _i("BAT1_N_CELLS", 4, "-", 1, 16, "cells of the simulated battery (4S); compatibility only"),
     ]
 )

@@ -135,7 +135,7 @@ class MavlinkServer:
         self.log: FlightLog | None = None  # --log: the true state every STATE_LOG_INTERVAL_S of simulated time
         self._state_row_slot: int | None = None  # the 10 ms slot of the last state row
         self._handlers = {
-            "HEARTBEAT": lambda link, msg: None,
+            "HEARTBEAT": self._heartbeat,
             "PARAM_REQUEST_LIST": self._param_request_list,
             "PARAM_REQUEST_READ": self._param_request_read,
             "PARAM_SET": self._param_set,
@@ -747,6 +747,11 @@ class MavlinkServer:
                 self.statustext(M.MAV_SEVERITY_WARNING, f"attitude setpoint refused: {got.reason}", link)
             return
         v.commander.offboard_setpoint(Setpoint(attitude=got))
+
+    def _heartbeat(self, link: Link, msg) -> None:
+        """A ground station's heartbeat (MAV_TYPE_GCS) keeps the ground-link loss failsafe quiet."""
+        if int(msg.type) == M.MAV_TYPE_GCS:
+            self.vehicle.commander.ground_heartbeat()
 
     def _manual_control(self, link: Link, msg) -> None:
         """MANUAL_CONTROL (both flavors): x forward, y right, z throttle 0..1000, r yaw right."""

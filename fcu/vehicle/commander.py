@@ -185,6 +185,8 @@ class Commander:
         #: the last sticks (MANUAL_CONTROL, RC_CHANNELS_OVERRIDE), None before any came
         self.sticks: Sticks | None = None
         self._sticks_lost = False
+        self._ground_heartbeat_s: float | None = None  # the last ground station heartbeat
+        self._ground_lost = False
 
     # -- the interface the edge reads ------------------------------------------------
     def set_flavor(self, flavor: Flavor) -> None:
@@ -586,10 +588,31 @@ class Commander:
         if not flying_by_sticks or (self._sticks_fresh() and not low_throttle):
             return
         self._sticks_lost = True
-        action = int(self.params["NAV_RCL_ACT"])
         what = "throttle below FS_THR_VALUE" if low_throttle and self._sticks_fresh() else "sticks lost"
+        self._failsafe_action(int(self.params["NAV_RCL_ACT"]), what, "NAV_RCL_ACT")
+
+    def ground_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT came (the ground-link loss failsafe watches them)."""
+        self._ground_heartbeat_s = self._now()
+        if self._ground_lost:
+            self._ground_lost = False
+            self._say(6, "ground link back")
+
+    def _ground_link_loss(self) -> None:
+        """No ground station heartbeat for COM_DL_LOSS_T while armed (once one has come): NAV_DLL_ACT."""
+        last = self._ground_heartbeat_s
+        if self._ground_lost or last is None or not self.armed or self._now() - last <= self.params["COM_DL_LOSS_T"]:
+            return
+        if int(self.params["NAV_DLL_ACT"]) == 0:
+            return  # (off, PX4's default: not even said)
+        self._ground_lost = True
+        self._failsafe_action(int(self.params["NAV_DLL_ACT"]), "ground link lost", "NAV_DLL_ACT")
+
+    def _failsafe_action(self, action: int, what: str, name: str) -> None:
+        """A link failsafe's action, PX4's numbers: 0 none, 1 hold, 2 (and 4) return, 3 land,
+        5 terminate, 6 lockdown (the motors stop)."""
         if action == 0:
-            self._say(4, f"failsafe: {what} (NAV_RCL_ACT 0: no action)")
+            self._say(4, f"failsafe: {what} ({name} 0: no action)")
         elif action == 1:
             self._set_mode(Mode.HOLD)
             self._say(4, f"failsafe: {what}, holding position")
@@ -670,6 +693,7 @@ class Commander:
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
         self._stick_loss()
+        self._ground_link_loss()
         self._geofence_breach(st)
         self.target = self._target(st)
         return self.target
