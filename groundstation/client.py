@@ -851,6 +851,24 @@ class Client:
         self.command_int(M.MAV_CMD_DO_ORBIT, M.MAV_FRAME_GLOBAL, (radius_m, speed_m_s, yaw, math.nan), x, y,
                          altitude_amsl_m)
 
+    def follow_target(self, latitude_deg: float, longitude_deg: float, altitude_amsl_m: float,
+                      velocity_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """One FOLLOW_TARGET report (position and velocity), as a follow-me ground station
+        streams it; the vehicle follows it in its follow mode (PX4 FOLLOWME, ArduPilot FOLLOW)."""
+        values = (latitude_deg, longitude_deg, altitude_amsl_m, *velocity_ned_m_s)
+        if not all(math.isfinite(v) for v in values) or not (-90 <= latitude_deg <= 90
+                                                               and -180 <= longitude_deg <= 180):
+            raise GroundStationError(f"follow target: position or velocity out of range: {values}")
+        self._need_vehicle()
+        self.send(self.mav.follow_target_encode(
+            int(self.clock.now() * 1000) & 0xFFFFFFFFFFFFFFFF, 0b11, int(round(latitude_deg * 1e7)),
+            int(round(longitude_deg * 1e7)), altitude_amsl_m, [float(v) for v in velocity_ned_m_s], [0.0] * 3,
+            [1.0, 0.0, 0.0, 0.0], [0.0] * 3, [0.0] * 3, 0))
+
+    @property
+    def follow_mode(self) -> str:
+        return "FOLLOWME" if self.flavor == "px4" else "FOLLOW"
+
     def goto(self, north_m: float, east_m: float, down_m: float, yaw_deg: float | None = None) -> None:
         """Fly to a point of the local NED frame, converted to a geodetic one about the
         vehicle's present global and local positions."""

@@ -185,3 +185,46 @@ def test_offboard_attitude_and_attitude_rate(api):
                 await drone.next("in_air", lambda air: not air, 40, "landed")
 
     run(scenario(), 90)
+
+
+def test_follow_me_behind_a_target_moving_at_3_m_s(api):
+    """MAVSDK's follow_me plugin: its config written as the FLW_TGT_* parameters, start() to the
+    follow mode, a target moving east at 3 m/s reported with set_target_location."""
+    async def scenario():
+        with quadfcu(speed=SPEED) as port:
+            async with DRONES[api](port) as drone:
+                await wait_healthy(drone)
+                t = drone.types
+                await drone.action.arm()
+                await drone.action.takeoff()
+                await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "HOLD after the takeoff")
+                mode = t.FollowConfig.FollowAltitudeMode.CONSTANT
+                await drone.follow_me.set_config(t.FollowConfig(10.0, 6.0, 0.1, mode, 5.0, 180.0))
+                config = await drone.follow_me.get_config()
+                assert config.follow_distance_m == pytest.approx(6.0) and config.follow_height_m == pytest.approx(10)
+                home = await drone.next("position")
+                m_per_deg_lon = 111_195.0 * math.cos(math.radians(home.latitude_deg))
+                t0 = time.monotonic()
+
+                def target(elapsed):  # east at 3 m/s of the vehicle's time, from 10 m east of home
+                    east = 10.0 + 3.0 * elapsed * SPEED
+                    return t.TargetLocation(home.latitude_deg, home.longitude_deg + east / m_per_deg_lon,
+                                            home.absolute_altitude_m, 0.0, 3.0, 0.0)
+
+                await drone.follow_me.start()  # (MAVSDK takes target locations only once started)
+                await drone.next("flight_mode", lambda m: m.name == "FOLLOW_ME", 5, "FOLLOW_ME")
+                while (elapsed := time.monotonic() - t0) < 30.0 / SPEED:
+                    await drone.follow_me.set_target_location(target(elapsed))
+                    await asyncio.sleep(0.1)
+                ned = await drone.next("position_velocity_ned")
+                east_target = 10.0 + 3.0 * (time.monotonic() - t0) * SPEED
+                assert ned.velocity.east_m_s == pytest.approx(3.0, abs=0.3)
+                behind = east_target - ned.position.east_m
+                # MAVSDK re-sends the last location at its own pace, so a report is up to about a second
+                # of wall time old when it arrives (3 s of the vehicle's at 3x, 9 m at 3 m/s): the vehicle
+                # keeps FLW_TGT_DST behind what it was told (tests/test_follow.py holds that to 0.2 m)
+                assert 5.5 < behind < 6.0 + 3.0 * SPEED * 1.0
+                assert abs(ned.position.north_m) < 0.5 and -ned.position.down_m == pytest.approx(10.0, abs=0.5)
+                await drone.follow_me.stop()
+
+    run(scenario(), 60)

@@ -23,6 +23,7 @@ from .. import frames
 from ..control.params import SPEC_BY_NAME, SPECS, ParamSpec
 from ..vehicle.ardupilot import ALIASES, Alias
 from ..vehicle.commander import Outcome, Refusal, Setpoint
+from ..vehicle.follow import Report
 from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
 from ..vehicle.plans import PlanItem, height_m
 from ..vehicle.simvehicle import DT_S, SimVehicle
@@ -146,6 +147,7 @@ class MavlinkServer:
             "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
             "SET_ATTITUDE_TARGET": self._attitude_target,
             "MANUAL_CONTROL": self._manual_control,
+            "FOLLOW_TARGET": self._follow_target,
             "RC_CHANNELS_OVERRIDE": self._rc_override,
             "TIMESYNC": self._timesync,
             "PING": self._ping,
@@ -747,6 +749,24 @@ class MavlinkServer:
                 self.statustext(M.MAV_SEVERITY_WARNING, f"attitude setpoint refused: {got.reason}", link)
             return
         v.commander.offboard_setpoint(Setpoint(attitude=got))
+
+    def _follow_target(self, link: Link, msg) -> None:
+        """FOLLOW_TARGET: the target's position (est_capabilities bit 0; lat, lon 1e-7 deg,
+        alt AMSL m) and velocity (bit 1; NED m/s; else none)."""
+        caps = int(msg.est_capabilities)
+        lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, float(msg.alt)
+        if not caps & 1:
+            self.statustext(M.MAV_SEVERITY_WARNING, "FOLLOW_TARGET refused: no position (est_capabilities bit 0)",
+                            link)
+            return
+        velocity = tuple(float(c) for c in msg.vel) if caps & 2 else (0.0, 0.0, 0.0)
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or not all(
+                math.isfinite(c) for c in (alt, *velocity)):
+            self.statustext(M.MAV_SEVERITY_WARNING, "FOLLOW_TARGET refused: latitude, longitude, alt or vel out "
+                            "of range or not finite", link)
+            return
+        v = self.vehicle
+        v.commander.follow_target(Report(v.t_s, self.ctx.nwu_from_lla(lat, lon, alt), frames.nwu_from_ned(*velocity)))
 
     def _heartbeat(self, link: Link, msg) -> None:
         """A ground station's heartbeat (MAV_TYPE_GCS) keeps the ground-link loss failsafe quiet."""

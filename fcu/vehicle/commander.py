@@ -35,6 +35,7 @@ from ..control.params import ParamSet
 from ..control.shaping import stop_distance
 from .attitude_input import AttitudeSetpoint
 from .fence import Geofence
+from .follow import Follow, Report
 from .modes import MANUAL_MODES, Flavor, Mode
 from .navigator import Handover, MissionState, Navigator
 from .orbit import DEFAULT_RADIUS_M, DEFAULT_SPEED_M_S, Orbit, YawBehaviour, limited
@@ -185,6 +186,9 @@ class Commander:
         #: the last sticks (MANUAL_CONTROL, RC_CHANNELS_OVERRIDE), None before any came
         self.sticks: Sticks | None = None
         self._sticks_lost = False
+        #: follow-me: the target's reports and the follow point (fcu.vehicle.follow)
+        self.follow = Follow()
+        self._target_lost = False
         self._ground_heartbeat_s: float | None = None  # the last ground station heartbeat
         self._ground_lost = False
 
@@ -243,6 +247,11 @@ class Commander:
         self._braking = False
         if mode is Mode.MISSION:
             self.navigator.start()
+        if mode is Mode.FOLLOW:  # the follow point starts afresh from the next report
+            self.follow.filtered_m = None
+            self.follow.angle_rad = None
+            self._target_lost = False
+            self._enter_hold()
         if mode is Mode.HOLD or mode is Mode.POSITION:
             self._enter_hold()
         if mode is Mode.RTL:
@@ -591,6 +600,23 @@ class Commander:
         what = "throttle below FS_THR_VALUE" if low_throttle and self._sticks_fresh() else "sticks lost"
         self._failsafe_action(int(self.params["NAV_RCL_ACT"]), what, "NAV_RCL_ACT")
 
+    def follow_target(self, report: Report) -> None:
+        """FOLLOW_TARGET: where the target is and how it moves (flown in FOLLOW mode)."""
+        self.follow.heard(report)
+        if self._target_lost:
+            self._target_lost = False
+            self._say(6, "follow: target back")
+
+    def _follow_setpoint(self, st: VehicleState) -> Setpoint:
+        if self.follow.lost(st.t_s):
+            if not self._target_lost:
+                self._target_lost = True
+                self._enter_hold()
+                self._say(4, "follow: no target (FOLLOW_TARGET), holding")
+            return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
+        point, velocity, yaw = self.follow.target(st.t_s, st.position_m, self.home_m, self.params)
+        return Setpoint(position_m=point, velocity_m_s=velocity, yaw_rad=yaw)
+
     def ground_heartbeat(self) -> None:
         """A ground station's HEARTBEAT came (the ground-link loss failsafe watches them)."""
         self._ground_heartbeat_s = self._now()
@@ -728,6 +754,8 @@ class Commander:
         if self.mode is Mode.ORBIT and self.orbit_state is not None:
             point, velocity, acceleration, yaw = self.orbit_state.target(st.t_s, st.position_m, st.yaw_rad)
             return Setpoint(position_m=point, velocity_m_s=velocity, acceleration_m_s2=acceleration, yaw_rad=yaw)
+        if self.mode is Mode.FOLLOW:
+            return self._follow_setpoint(st)
         if self.mode in MANUAL_MODES and (self.mode is not Mode.POSITION or self._sticks_fresh()):
             return self._stick_target(st)
         if (self.ardupilot and self.mode is Mode.HOLD and self._sticks_fresh() and self.sticks is not None

@@ -26,6 +26,7 @@ class Mode(enum.Enum):
     ORBIT = "orbit"  # PX4 POSCTL.ORBIT (MAV_CMD_DO_ORBIT), ArduPilot CIRCLE
     ALTITUDE = "altitude"  # PX4 ALTCTL, ArduPilot ALT_HOLD: sticks tilt, the throttle climbs
     STABILIZED = "stabilized"  # PX4 STABILIZED, ArduPilot STABILIZE: sticks tilt, the throttle is thrust
+    FOLLOW = "follow"  # PX4 AUTO.FOLLOW_TARGET, ArduPilot FOLLOW: follow-me (FOLLOW_TARGET)
 
 
 #: the modes flown by sticks (fcu.vehicle.sticks)
@@ -38,7 +39,7 @@ class Flavor(enum.Enum):
 
 
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
-PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "FOLLOW_TARGET": 8}
 PX4_POSCTL_SUB = {"POSCTL": 0, "ORBIT": 1}
 
 _PX4_OF_MODE = {
@@ -52,11 +53,12 @@ _PX4_OF_MODE = {
     Mode.ORBIT: (PX4_MAIN["POSCTL"], PX4_POSCTL_SUB["ORBIT"]),
     Mode.ALTITUDE: (PX4_MAIN["ALTCTL"], 0),
     Mode.STABILIZED: (PX4_MAIN["STABILIZED"], 0),
+    Mode.FOLLOW: (PX4_MAIN["AUTO"], PX4_AUTO_SUB["FOLLOW_TARGET"]),
 }
 _MODE_OF_PX4 = {v: k for k, v in _PX4_OF_MODE.items()}
 
 ARDUPILOT_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
-                     "LAND": 9, "POSHOLD": 16}
+                     "LAND": 9, "POSHOLD": 16, "FOLLOW": 23}
 _AP_OF_MODE = {
     Mode.HOLD: ARDUPILOT_NUMBERS["LOITER"],
     Mode.TAKEOFF: ARDUPILOT_NUMBERS["GUIDED"],
@@ -68,6 +70,7 @@ _AP_OF_MODE = {
     Mode.ORBIT: ARDUPILOT_NUMBERS["CIRCLE"],
     Mode.ALTITUDE: ARDUPILOT_NUMBERS["ALT_HOLD"],
     Mode.STABILIZED: ARDUPILOT_NUMBERS["STABILIZE"],
+    Mode.FOLLOW: ARDUPILOT_NUMBERS["FOLLOW"],
 }
 _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["LOITER"]: Mode.HOLD,
@@ -78,6 +81,7 @@ _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["AUTO"]: Mode.MISSION,
     ARDUPILOT_NUMBERS["ALT_HOLD"]: Mode.ALTITUDE,
     ARDUPILOT_NUMBERS["STABILIZE"]: Mode.STABILIZED,
+    ARDUPILOT_NUMBERS["FOLLOW"]: Mode.FOLLOW,
 }
 
 

@@ -8,7 +8,7 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,18 @@ from .common import (
     _warning,
     add_command,
 )
+
+
+@contextlib.contextmanager
+def in_vehicle_time(args: argparse.Namespace) -> Iterator[tuple[Client, VehicleRateClock]]:
+    """A client on ``--connect`` whose clock runs in the vehicle's time (:class:`VehicleRateClock`),
+    once its rate is measured (at most 4 s)."""
+    clock = VehicleRateClock()
+    with _connected(args, lambda c: c.subscribe(None, clock.observe), clock=clock) as client:
+        t_measure = time.monotonic() + 4.0
+        while not clock.measured and time.monotonic() < t_measure:
+            time.sleep(0.02)
+        yield client, clock
 
 
 class VehicleRateClock:
@@ -187,11 +199,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     kind = "scenario" if scenario is not None else "shape" if is_shape else "waypoint file"
     description = scenario.description if scenario is not None else f"{kind} {spec}"
-    clock = VehicleRateClock()
-    with _connected(args, lambda c: c.subscribe(None, clock.observe), clock=clock) as client:
-        t_measure = time.monotonic() + 4.0
-        while not clock.measured and time.monotonic() < t_measure:
-            time.sleep(0.02)
+    with in_vehicle_time(args) as (client, clock):
         if clock.rate != 1.0:
             console.print(f"the vehicle's clock runs at {clock.rate:.2f}x real time (a simulator?): the "
                           "trajectory is streamed in its time")

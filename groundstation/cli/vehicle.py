@@ -1,11 +1,13 @@
-"""``quadgcs arm|disarm|takeoff|land|rtl|goto|orbit|mode``: one command to the vehicle each,
-optionally waiting (``--wait``) until it has got there."""
+"""``quadgcs arm|disarm|takeoff|land|rtl|goto|orbit|follow|mode``: one command to the vehicle
+each, optionally waiting (``--wait``) until it has got there."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import math
+
+from fcu import frames
 
 from ..client import Client, GroundStationError
 from .common import (
@@ -20,6 +22,7 @@ from .common import (
     _wait,
     add_command,
 )
+from .fly import in_vehicle_time
 
 
 def _distance_to(client: Client, target: tuple[float, float, float]) -> float:
@@ -126,6 +129,60 @@ def cmd_orbit(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_follow(args: argparse.Namespace) -> int:
+    """Follow-me: a target starting --lead m ahead of the vehicle moves at --speed along
+    --heading (or round a --circle), reported at --rate Hz for --duration s, the vehicle in
+    its follow mode; each second the distance and bearing from the target are printed. The
+    target moves in the vehicle's time (a simulator run faster than real time too)."""
+    with in_vehicle_time(args) as (client, _):
+        g = client.telemetry.global_position
+        if g is None:
+            client.advance_until(lambda: client.telemetry.global_position is not None, 3.0, "GLOBAL_POSITION_INT")
+            g = client.telemetry.global_position
+        assert g is not None
+        here = client.position()
+        heading = math.radians(args.heading)
+        start = (here.north_m + args.lead * math.cos(heading), here.east_m + args.lead * math.sin(heading))
+        lat0, lon0, alt0 = g.latitude_deg, g.longitude_deg, g.altitude_amsl_m
+
+        def target(t: float) -> tuple[float, float, float, float]:
+            """north, east (m, local NED) and velocity north, east of the target at ``t`` s."""
+            if args.circle:
+                w = args.speed / args.circle
+                a = heading + w * t
+                cn, ce = start[0] - args.circle * math.cos(heading), start[1] - args.circle * math.sin(heading)
+                return (cn + args.circle * math.cos(a), ce + args.circle * math.sin(a),
+                        -args.speed * math.sin(a), args.speed * math.cos(a))
+            return (start[0] + args.speed * math.cos(heading) * t, start[1] + args.speed * math.sin(heading) * t,
+                    args.speed * math.cos(heading), args.speed * math.sin(heading))
+
+        def report(t: float) -> None:
+            n, e, vn, ve = target(t)
+            lat, lon, alt = frames.global_from_local_ned(n - here.north_m, e - here.east_m, 0.0, lat0, lon0, alt0)
+            client.follow_target(lat, lon, alt, (vn, ve, 0.0))
+
+        report(0.0)
+        client.set_mode(client.follow_mode)
+        _say(f"following a target {args.lead:g} m ahead at {args.speed:g} m/s "
+             + (f"round a {args.circle:g} m circle" if args.circle else f"heading {args.heading:g} deg"))
+        t0 = client.clock.now()
+        boot0 = client.vehicle_time_s  # (the vehicle's time stamps say where the target was)
+        next_print = 1.0
+        while (t := client.clock.now() - t0) < args.duration:
+            report(t)
+            client.advance(1.0 / args.rate)
+            p = client.telemetry.position
+            if t >= next_print and p is not None:
+                next_print += 1.0
+                n, e, _, _ = target(p.time_s - boot0)
+                dn, de = p.north_m - n, p.east_m - e
+                _say(f"t {t:5.1f} s: {math.hypot(dn, de):5.2f} m from the target, bearing "
+                     f"{math.degrees(math.atan2(de, dn)) % 360:5.1f} deg, {-p.down_m:.1f} m up")
+        client.hold()
+        _say("target stopped; holding")
+    return EXIT_OK
+
+
 def cmd_mode(args: argparse.Namespace) -> int:
     with _connected(args) as client:
         names = client.mode_names()
@@ -172,6 +229,17 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
                    help="0 nose to the centre (default), 1 initial heading, 2 free, 3 along the circle, 5 unchanged")
     p.add_argument("--center", default=None, metavar="LAT,LON", help="the centre, degrees (default: here)")
     p.add_argument("--alt", type=_finite, default=None, metavar="M", help="altitude AMSL (default: the current one)")
+    p = add_command(sub, "follow", cmd_follow, "follow-me: stream a moving target (FOLLOW_TARGET) and follow it",
+                    link, description="Stream a target moving in a line (or round --circle) as FOLLOW_TARGET and "
+                                      "switch the vehicle to its follow mode (PX4 FOLLOWME, ArduPilot FOLLOW); the "
+                                      "vehicle keeps FLW_TGT_DST at FLW_TGT_FA and FLW_TGT_HT (set them with "
+                                      "quadgcs params set). Example: quadgcs follow --speed 3 --duration 30")
+    p.add_argument("--speed", type=_finite, default=3.0, metavar="M_S", help="the target's speed (default 3)")
+    p.add_argument("--heading", type=_finite, default=0.0, metavar="DEG", help="its course, deg from north")
+    p.add_argument("--lead", type=_finite, default=10.0, metavar="M", help="how far ahead it starts (default 10)")
+    p.add_argument("--circle", type=_positive, default=None, metavar="M", help="go round a circle of this radius")
+    p.add_argument("--duration", type=_positive, default=30.0, metavar="S", help="seconds to stream (default 30)")
+    p.add_argument("--rate", type=_positive, default=5.0, metavar="HZ", help="reports per second (default 5)")
     p = add_command(sub, "mode", cmd_mode, "set a flight mode by the flavor's name (LOITER, OFFBOARD, GUIDED ...)",
                     link)
     p.add_argument("name", help="PX4: LOITER, POSCTL, OFFBOARD, LAND, RTL ...; ArduPilot: GUIDED, LOITER, LAND ...")
