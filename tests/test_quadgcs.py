@@ -52,8 +52,8 @@ LAUNCH = ("import runpy, signal; signal.signal(signal.SIGINT, signal.default_int
 class Proc:
     """A subprocess whose output lines are collected as they come."""
 
-    def __init__(self, args: list[str]) -> None:
-        self.popen = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    def __init__(self, args: list[str], stdin: int | None = None) -> None:
+        self.popen = subprocess.Popen(args, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.out: list[str] = []
         self.err: list[str] = []
         self._lines: queue.Queue[str] = queue.Queue()
@@ -110,8 +110,8 @@ class Proc:
         assert "Traceback" not in self.stderr, self.stderr
 
 
-def gcs_start(*args: object) -> Proc:
-    return Proc([sys.executable, "-c", LAUNCH, *map(str, args)])
+def gcs_start(*args: object, stdin: int | None = None) -> Proc:
+    return Proc([sys.executable, "-c", LAUNCH, *map(str, args)], stdin=stdin)
 
 
 def gcs(*args: object, timeout: float = 60.0) -> Proc:

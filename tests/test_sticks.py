@@ -194,3 +194,49 @@ def test_ground_link_loss_takes_nav_dll_act_after_com_dl_loss_t(rig):
     rig.step(0.1)
     text = "".join(gcs.texts())
     assert "failsafe: ground link lost, returning" in text and "ground link back" in text
+
+
+def test_quadgcs_sticks_flies_by_keyboard_under_a_pseudo_terminal(tmp_path):
+    """``quadgcs sticks`` with a real pseudo-terminal as its keyboard: W three times flies
+    forward at the stick's share of MPC_VEL_MANUAL, space stops it, arrow up climbs, Q holds."""
+    import os
+    import pty
+    import re
+
+    from .test_quadgcs import gcs, gcs_start, vehicle
+
+    prflt = tmp_path / "sticks.params"
+    prflt.write_text("COM_DISARM_PRFLT 0\n")
+    with vehicle("--params", prflt) as (url, _):
+        assert gcs("arm", "--connect", url).rc == 0
+        assert gcs("takeoff", "--altitude", "3", "--wait", "--connect", url).rc == 0
+        keyboard, terminal = pty.openpty()
+        proc = gcs_start("sticks", "--connect", url, stdin=terminal)
+        os.close(terminal)
+        try:
+            proc.wait_for("sticks in POSCTL")
+
+            def state(predicate, what):
+                for _ in range(200):
+                    line = proc.wait_for("m/s, heading")
+                    m = re.search(r"POSCTL: +(\S+) m/s, heading +(\S+) deg, +(\S+) m up", line)
+                    if m and predicate(*(float(g) for g in m.groups())):
+                        return line
+                raise AssertionError(f"never {what}:\n{proc.stdout}")
+
+            os.write(keyboard, b"www")  # pitch 0.6 forward
+            line = state(lambda v, h, up: v > 5.0, "flying forward")
+            assert "pitch +0.60" in line
+            speed = float(state(lambda v, h, up: True, "a line").split("POSCTL:")[1].split("m/s")[0])
+            assert speed == pytest.approx(dead(0.6) * 10.0, abs=0.3)  # its share of MPC_VEL_MANUAL
+            os.write(keyboard, b" ")  # centred: it stops
+            state(lambda v, h, up: v < 0.1, "stopped")
+            os.write(keyboard, b"\x1b[A\x1b[A")  # throttle 0.7: climbing
+            state(lambda v, h, up: up > 4.0, "climbing")
+            os.write(keyboard, b"q")
+            proc.finish(20)
+        finally:
+            os.close(keyboard)
+        assert proc.rc == 0 and "sticks released: holding" in proc.stdout, proc.stderr
+    r = gcs("sticks", "--connect", "udpin:127.0.0.1:9", "--timeout", "0.5")  # no terminal
+    assert r.rc == 2 and "run it in a terminal" in r.stderr

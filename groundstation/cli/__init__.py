@@ -56,7 +56,7 @@ from collections.abc import Sequence
 from sim.errors import ConfigError
 
 from ..client import ConnectError, GroundStationError, LinkTimeout
-from . import fly, logs, mission, monitor, params, scenarios, vehicle
+from . import fly, logs, mission, monitor, params, scenarios, sticks, vehicle
 from .common import (
     EXIT_CODES,
     EXIT_INTERRUPTED,
@@ -91,7 +91,7 @@ __all__ = [
 ]
 
 #: The command families, in the order ``quadgcs --help`` lists their commands.
-FAMILIES = (monitor, vehicle, fly, mission, params, logs, scenarios)
+FAMILIES = (monitor, vehicle, sticks, fly, mission, params, logs, scenarios)
 
 
 def build_parser(with_demo: bool = True) -> argparse.ArgumentParser:
