@@ -129,6 +129,12 @@ class WallClock:
 # ------------------------------------------------------------------------------ telemetry
 
 
+#: short names of MAVLink's FAILURE_UNIT (:meth:`Client.inject_failure`; the full names also do)
+FAILURE_UNITS = {"gyro": "SENSOR_GYRO", "accel": "SENSOR_ACCEL", "mag": "SENSOR_MAG", "baro": "SENSOR_BARO",
+                 "gps": "SENSOR_GPS", "battery": "SYSTEM_BATTERY", "motor": "SYSTEM_MOTOR",
+                 "rc": "SYSTEM_RC_SIGNAL", "mavlink": "SYSTEM_MAVLINK_SIGNAL"}
+
+
 @dataclasses.dataclass(frozen=True)
 class Position:
     """LOCAL_POSITION_NED: position and velocity in the local north-east-down frame."""
@@ -179,6 +185,16 @@ class Home:
 
 
 @dataclasses.dataclass(frozen=True)
+class Gps:
+    """GPS_RAW_INT: the fix (MAVLink's GPS_FIX_TYPE: 0-1 none, 3 3D) and the satellites seen."""
+
+    fix_type: int
+    satellites: int
+    latitude_deg: float
+    longitude_deg: float
+
+
+@dataclasses.dataclass(frozen=True)
 class Battery:
     voltage_v: float
     remaining: float | None  # fraction 0-1, None if the vehicle does not say
@@ -197,6 +213,7 @@ class Telemetry:
     global_position: GlobalPosition | None = None
     home: Home | None = None
     battery: Battery | None = None
+    gps: Gps | None = None
     target: Position | None = None  # POSITION_TARGET_LOCAL_NED: the setpoint the vehicle flies
     status_texts: deque = dataclasses.field(default_factory=lambda: deque(maxlen=50))
 
@@ -231,6 +248,32 @@ class Setpoint:
 
 #: What a stream sends: a fixed setpoint, or a function of the time since the stream began.
 SetpointSource = Setpoint | Callable[[float], Setpoint]
+
+
+class MessageStream:
+    """A message built by ``build()`` and sent at a fixed rate until stopped (see
+    :meth:`Client.stream_message`), by the client's own timing, also while it waits for an
+    answer."""
+
+    def __init__(self, client: Client, build: Callable[[], Any], rate_hz: float) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise GroundStationError(f"message rate must be > 0 Hz, got {rate_hz!r}")
+        self.client = client
+        self.build = build
+        self.period_s = 1.0 / rate_hz
+        self.t0_s = client.clock.now()
+        self.sent = 0
+        self.stopped = False
+
+    def next_due(self) -> float:
+        return self.t0_s + self.sent * self.period_s
+
+    def fire(self) -> None:
+        self.client.send(self.build())
+        self.sent += 1
+
+    def stop(self) -> None:
+        self.stopped = True
 
 
 class SetpointStream:
@@ -373,7 +416,7 @@ class Client:
         self._subscribers: dict[str | None, list[Callable[[Any], None]]] = {}
         self._acks: list[Any] = []
         self._params: dict[str, tuple[float, int, int, int]] = {}  # name -> value, type, index, count
-        self._streams: list[SetpointStream] = []
+        self._streams: list[SetpointStream | MessageStream] = []
         self._next_heartbeat_s = self.clock.now()
         self._last_heartbeat_s: float | None = None
         self._vehicle_time: tuple[float, float] | None = None  # (vehicle time_boot s, clock s) of the last stamp
@@ -501,6 +544,9 @@ class Client:
     def _on_global_position_int(self, m: Any) -> None:
         self.telemetry.global_position = GlobalPosition(m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7,
                                                         m.alt / 1000.0, m.relative_alt / 1000.0)
+
+    def _on_gps_raw_int(self, m: Any) -> None:
+        self.telemetry.gps = Gps(int(m.fix_type), int(m.satellites_visible), m.lat / 1e7, m.lon / 1e7)
 
     def _on_home_position(self, m: Any) -> None:
         self.telemetry.home = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0, m.x, m.y, m.z)
@@ -851,6 +897,22 @@ class Client:
         self.command_int(M.MAV_CMD_DO_ORBIT, M.MAV_FRAME_GLOBAL, (radius_m, speed_m_s, yaw, math.nan), x, y,
                          altitude_amsl_m)
 
+    def inject_failure(self, unit: str, kind: str = "off", instance: int = 0) -> None:
+        """MAV_CMD_INJECT_FAILURE by names: ``unit`` gps, baro, mag, motor, rc, mavlink ...
+        (or MAVLink's FAILURE_UNIT name), ``kind`` off, stuck, garbage, wrong, slow, delayed,
+        intermittent, or ok to end it; ``instance`` the motor (1-4, 0 all). The vehicle must
+        allow it (PX4: SYS_FAILURE_EN 1); a refusal raises :class:`CommandRefused`."""
+        name = FAILURE_UNITS.get(unit.lower(), unit.upper())
+        unit_value = getattr(M, f"FAILURE_UNIT_{name}", None)
+        kind_value = getattr(M, f"FAILURE_TYPE_{kind.upper()}", None)
+        if unit_value is None:
+            raise GroundStationError(f"failure unit {unit!r} unknown; known: {', '.join(FAILURE_UNITS)} or "
+                                     "a MAVLink FAILURE_UNIT name")
+        if kind_value is None:
+            raise GroundStationError(f"failure type {kind!r} unknown: off, stuck, garbage, wrong, slow, delayed, "
+                                     "intermittent or ok")
+        self.command(M.MAV_CMD_INJECT_FAILURE, unit_value, kind_value, instance)
+
     def follow_target(self, latitude_deg: float, longitude_deg: float, altitude_amsl_m: float,
                       velocity_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         """One FOLLOW_TARGET report (position and velocity), as a follow-me ground station
@@ -905,6 +967,17 @@ class Client:
         ``source(t)`` with t the seconds since the stream began (up to ``duration_s``)."""
         self._need_vehicle()
         stream = SetpointStream(self, source, rate_hz, duration_s)
+        with self._send_lock:
+            self._streams.append(stream)
+            stream.fire()
+        return stream
+
+    def stream_message(self, build: Callable[[], Any], rate_hz: float) -> MessageStream:
+        """Send ``build()`` (a message made with ``self.mav``'s ``*_encode``) at ``rate_hz``
+        from now on, the first at once: MANUAL_CONTROL from a joystick, for one. Stopped by
+        ``stop()`` or :meth:`stop_streams`."""
+        self._need_vehicle()
+        stream = MessageStream(self, build, rate_hz)
         with self._send_lock:
             self._streams.append(stream)
             stream.fire()

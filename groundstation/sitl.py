@@ -105,6 +105,13 @@ class Sitl:
     def lockstep(self) -> bool:
         return self.speed is None
 
+    def inject(self, unit: str, kind: str = "off", instance: int = 0) -> None:
+        """Inject a failure over MAVLink (:meth:`Client.inject_failure`), allowing it first
+        (SYS_FAILURE_EN 1) as a PX4 SITL test would."""
+        if self.client.get_param("SYS_FAILURE_EN") != 1:
+            self.client.set_param("SYS_FAILURE_EN", 1)
+        self.client.inject_failure(unit, kind, instance)
+
     def close(self) -> None:
         if self._server is not None:
             self._server.stop()

@@ -253,13 +253,16 @@ def rk4_step(x, t, h, wa, wb, wc, vp, dp, work):
 
 
 @kernel
-def _motor(x, i, w_cmd, w_min, w_max, tau, decay_half, decay_full):
-    """Rotor i's speed (rad/s) at t, t + h/2, t + h under its clipped command."""
+def _motor(x, i, w_cmd, w_min, w_max, tau, decay_half, decay_full, ok):
+    """Rotor i's speed (rad/s) at t, t + h/2, t + h under its clipped command (a failed
+    rotor, ``ok`` 0: under none, spinning down to rest)."""
     c = w_cmd[i]
     if not (c >= w_min):  # also catches NaN: a rotor cannot spin at NaN
         c = w_min
     if c > w_max:
         c = w_max
+    if ok == 0.0:
+        c = 0.0
     if tau > 0.0:
         w0 = x[_W1 + i]
         return w0, c + (w0 - c) * decay_half, c + (w0 - c) * decay_full
@@ -280,10 +283,10 @@ def plant_step(x, t, h, w_cmd, vp, dp, work):
     if tau > 0.0:
         decay_half = math.exp(-0.5 * h / tau)
         decay_full = math.exp(-h / tau)
-    a1, b1, c1 = _motor(x, 0, w_cmd, w_min, w_max, tau, decay_half, decay_full)
-    a2, b2, c2 = _motor(x, 1, w_cmd, w_min, w_max, tau, decay_half, decay_full)
-    a3, b3, c3 = _motor(x, 2, w_cmd, w_min, w_max, tau, decay_half, decay_full)
-    a4, b4, c4 = _motor(x, 3, w_cmd, w_min, w_max, tau, decay_half, decay_full)
+    a1, b1, c1 = _motor(x, 0, w_cmd, w_min, w_max, tau, decay_half, decay_full, vp[VP.MOTOR_OK1])
+    a2, b2, c2 = _motor(x, 1, w_cmd, w_min, w_max, tau, decay_half, decay_full, vp[VP.MOTOR_OK2])
+    a3, b3, c3 = _motor(x, 2, w_cmd, w_min, w_max, tau, decay_half, decay_full, vp[VP.MOTOR_OK3])
+    a4, b4, c4 = _motor(x, 3, w_cmd, w_min, w_max, tau, decay_half, decay_full, vp[VP.MOTOR_OK4])
     zg = vp[VP.GROUND_Z]
     resting = (
         x[X.PZ] <= zg

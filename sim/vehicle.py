@@ -49,6 +49,10 @@ class VP(enum.IntEnum):
     NOISE_ATT = 14
     NOISE_RATE = 15
     GROUND_Z = 16
+    MOTOR_OK1 = 17  # 1: rotor 1 works; 0: it has failed (no thrust, no torque: it spins down)
+    MOTOR_OK2 = 18
+    MOTOR_OK3 = 19
+    MOTOR_OK4 = 20
 
 
 N_VP = len(VP)
@@ -172,6 +176,7 @@ class Vehicle:
         a[VP.NOISE_ATT] = self.noise_att_rad
         a[VP.NOISE_RATE] = self.noise_rate_rad_s
         a[VP.GROUND_Z] = self.ground_z_m
+        a[VP.MOTOR_OK1 : VP.MOTOR_OK4 + 1] = 1.0  # (failures are injected into the array, not the model)
         return a
 
 

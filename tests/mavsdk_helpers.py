@@ -132,7 +132,7 @@ class Drone:
 
     def __init__(self, api: str, telemetry: Any, action: Any, offboard: Any, position_ned_yaw: type,
                  stream_prefix: str, mission_raw: Any = None, mission: Any = None, geofence: Any = None,
-                 types: SimpleNamespace | None = None, follow_me: Any = None) -> None:
+                 types: SimpleNamespace | None = None, follow_me: Any = None, failure: Any = None) -> None:
         self.api = api
         self.telemetry = telemetry
         self.action = action
@@ -141,10 +141,12 @@ class Drone:
         self.mission = mission
         self.geofence = geofence
         self.follow_me = follow_me
+        self.failure = failure
         self.types = types
         """The API's value types by one set of names: MissionItem, MissionPlan (mission plugin), RawItem
         (mission_raw's MissionItem), Point, Polygon, Circle, GeofenceData, FenceType (geofence plugin),
-        Attitude, AttitudeRate (offboard plugin), FollowConfig, TargetLocation (follow_me plugin)."""
+        Attitude, AttitudeRate (offboard plugin), FollowConfig, TargetLocation (follow_me plugin),
+        FailureUnit, FailureType (failure plugin)."""
         self.PositionNedYaw = position_ned_yaw
         self._prefix = stream_prefix
 
@@ -196,15 +198,16 @@ async def grpc_drone(port: int, timeout: float = 20.0):
         except TimeoutError:
             raise AssertionError(f"mavsdk_server discovered no system within {timeout} s") from None
         await first(system.core.connection_state(), lambda s: s.is_connected, timeout, "gRPC connection_state")
-        from mavsdk_grpc import follow_me, geofence, mission, mission_raw, offboard
+        from mavsdk_grpc import failure, follow_me, geofence, mission, mission_raw, offboard
         types = SimpleNamespace(
             MissionItem=mission.MissionItem, MissionPlan=mission.MissionPlan, RawItem=mission_raw.MissionItem,
             Point=geofence.Point, Polygon=geofence.Polygon, Circle=geofence.Circle,
             GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType, Attitude=offboard.Attitude,
-            AttitudeRate=offboard.AttitudeRate, FollowConfig=follow_me.Config, TargetLocation=follow_me.TargetLocation)
+            AttitudeRate=offboard.AttitudeRate, FollowConfig=follow_me.Config, TargetLocation=follow_me.TargetLocation,
+            FailureUnit=failure.FailureUnit, FailureType=failure.FailureType)
         yield Drone("grpc", system.telemetry, system.action, system.offboard,
                     mavsdk_grpc.offboard.PositionNedYaw, "", system.mission_raw, system.mission, system.geofence,
-                    types, system.follow_me)
+                    types, system.follow_me, system.failure)
     finally:
         system._stop_mavsdk_server()  # what System.__del__ and its atexit hook do; no public API for it
 
@@ -214,13 +217,14 @@ async def native_drone(port: int, timeout: float = 20.0):
     """Native MAVSDK 4.x (``mavsdk.asyncio``, ctypes over libcmavsdk) listening on UDP ``port``."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.failure import FailureAsync
     from mavsdk.asyncio.plugins.follow_me import FollowMeAsync
     from mavsdk.asyncio.plugins.geofence import GeofenceAsync
     from mavsdk.asyncio.plugins.mission import MissionAsync
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-    from mavsdk.plugins import follow_me, geofence, mission, mission_raw, offboard
+    from mavsdk.plugins import failure, follow_me, geofence, mission, mission_raw, offboard
 
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as mavsdk:
@@ -228,14 +232,15 @@ async def native_drone(port: int, timeout: float = 20.0):
         system = await mavsdk.first_autopilot(timeout_s=timeout)
         assert system is not None, f"native MAVSDK found no autopilot within {timeout} s"
         plugins = (TelemetryAsync(system), ActionAsync(system), OffboardAsync(system), MissionRawAsync(system),
-                   MissionAsync(system), GeofenceAsync(system), FollowMeAsync(system))
+                   MissionAsync(system), GeofenceAsync(system), FollowMeAsync(system), FailureAsync(system))
         types = SimpleNamespace(
             MissionItem=mission.MissionItem, MissionPlan=mission.MissionPlan, RawItem=mission_raw.MissionItem,
             Point=geofence.Point, Polygon=geofence.Polygon, Circle=geofence.Circle,
             GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType, Attitude=offboard.Attitude,
-            AttitudeRate=offboard.AttitudeRate, FollowConfig=follow_me.Config, TargetLocation=follow_me.TargetLocation)
+            AttitudeRate=offboard.AttitudeRate, FollowConfig=follow_me.Config, TargetLocation=follow_me.TargetLocation,
+            FailureUnit=failure.FailureUnit, FailureType=failure.FailureType)
         try:
-            yield Drone("native", *plugins[:3], PositionNedYaw, "subscribe_", *plugins[3:6], types, plugins[6])
+            yield Drone("native", *plugins[:3], PositionNedYaw, "subscribe_", *plugins[3:6], types, *plugins[6:])
         finally:
             for plugin in plugins:
                 plugin.destroy()

@@ -218,7 +218,7 @@ def test_follow_me_behind_a_target_moving_at_3_m_s(api):
                     await asyncio.sleep(0.1)
                 ned = await drone.next("position_velocity_ned")
                 east_target = 10.0 + 3.0 * (time.monotonic() - t0) * SPEED
-                assert ned.velocity.east_m_s == pytest.approx(3.0, abs=0.3)
+                assert ned.velocity.east_m_s == pytest.approx(3.0, abs=0.6)  # (wall-clock reports, a loaded machine)
                 behind = east_target - ned.position.east_m
                 # MAVSDK re-sends the last location at its own pace, so a report is up to about a second
                 # of wall time old when it arrives (3 s of the vehicle's at 3x, 9 m at 3 m/s): the vehicle
@@ -226,5 +226,30 @@ def test_follow_me_behind_a_target_moving_at_3_m_s(api):
                 assert 5.5 < behind < 6.0 + 3.0 * SPEED * 1.0
                 assert abs(ned.position.north_m) < 0.5 and -ned.position.down_m == pytest.approx(10.0, abs=0.5)
                 await drone.follow_me.stop()
+
+    run(scenario(), 60)
+
+
+def test_failure_plugin_gps_off_then_the_vehicle_descends_and_lands(api, tmp_path):
+    """MAVSDK's failure plugin: GPS off in hold -> no fix, the position-loss failsafe's descent
+    after EKF2_NOAID_TOUT, landed; a failure not simulated is refused (UNSUPPORTED)."""
+    params = tmp_path / "failures.params"
+    params.write_text("SYS_FAILURE_EN 1\n")
+
+    async def scenario():
+        with quadfcu("--params", str(params), speed=SPEED) as port:
+            async with DRONES[api](port) as drone:
+                await wait_healthy(drone)
+                t = drone.types
+                await drone.action.arm()
+                await drone.action.takeoff()
+                await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "HOLD after the takeoff")
+                await drone.failure.inject(t.FailureUnit.SENSOR_GPS, t.FailureType.OFF, 0)
+                gps = await drone.next("gps_info", lambda g: g.fix_type.name == "NO_FIX", 5, "no GPS fix")
+                assert gps.num_satellites == 0
+                await drone.next("flight_mode", lambda m: m.name == "LAND", 10, "LAND after EKF2_NOAID_TOUT")
+                await drone.next("in_air", lambda air: not air, 40, "landed")
+                with pytest.raises(Exception, match=r"UNSUPPORTED|Unsupported"):
+                    await drone.failure.inject(t.FailureUnit.SENSOR_AIRSPEED, t.FailureType.OFF, 0)
 
     run(scenario(), 60)

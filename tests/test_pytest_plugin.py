@@ -24,9 +24,9 @@ def _kernel_cache(monkeypatch):
     monkeypatch.setenv("QUADFCU_CACHE_DIR", _CACHE_ROOT)
 
 
-def _example() -> str:
-    blocks = re.findall(r"```python\n(# test_square_mission.py\n.*?)```", DOC.read_text(), re.S)
-    assert len(blocks) == 1, "docs/testing.md must hold exactly one '# test_square_mission.py' example"
+def _example(name: str = "test_square_mission.py") -> str:
+    blocks = re.findall(rf"```python\n(# {re.escape(name)}\n.*?)```", DOC.read_text(), re.S)
+    assert len(blocks) == 1, f"docs/testing.md must hold exactly one '# {name}' example"
     return blocks[0]
 
 
@@ -51,6 +51,12 @@ def test_the_docs_example_passes_as_a_user_runs_it(pytester):
     pytester.makepyfile(test_square_mission=_example())
     result = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider")
     result.assert_outcomes(passed=4)
+
+
+def test_the_docs_failure_injection_example_passes(pytester):
+    pytester.makepyfile(test_gps_loss=_example("test_gps_loss.py"))
+    result = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider")
+    result.assert_outcomes(passed=1)
 
 
 def test_a_failing_test_still_tears_the_vehicle_down(pytester, tmp_path):

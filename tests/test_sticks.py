@@ -206,7 +206,8 @@ def test_quadgcs_sticks_flies_by_keyboard_under_a_pseudo_terminal(tmp_path):
     from .test_quadgcs import gcs, gcs_start, vehicle
 
     prflt = tmp_path / "sticks.params"
-    prflt.write_text("COM_DISARM_PRFLT 0\n")
+    # (at --speed 5, COM_RC_LOSS_T's 0.5 s are 0.1 s of wall time: a loaded machine could lose the sticks)
+    prflt.write_text("COM_DISARM_PRFLT 0\nCOM_RC_LOSS_T 5\n")
     with vehicle("--params", prflt) as (url, _):
         assert gcs("arm", "--connect", url).rc == 0
         assert gcs("takeoff", "--altitude", "3", "--wait", "--connect", url).rc == 0

@@ -50,6 +50,7 @@ _RESULT = {
     Refusal.DENIED: M.MAV_RESULT_DENIED,
     Refusal.TEMPORARILY_REJECTED: M.MAV_RESULT_TEMPORARILY_REJECTED,
     Refusal.FAILED: M.MAV_RESULT_FAILED,
+    Refusal.UNSUPPORTED: M.MAV_RESULT_UNSUPPORTED,
 }
 
 # SET_POSITION_TARGET type_mask bits (set = ignore)
@@ -504,6 +505,11 @@ class MavlinkServer:
             return self._outcome(link, cmd.set_home(self.ctx.nwu_from_lla(lat, lon, amsl)))
         if command == M.MAV_CMD_DO_ORBIT:
             return self._outcome(link, self._orbit(p, frame))
+        if command == M.MAV_CMD_INJECT_FAILURE:  # param1 unit, param2 type, param3 instance
+            if not all(math.isfinite(v) and v == int(v) for v in p[:3]):
+                return self._outcome(link, Outcome.denied("failure injection: unit, type and instance must be "
+                                                          "whole numbers"))
+            return self._outcome(link, self.vehicle.inject_failure(int(p[0]), int(p[1]), int(p[2])))
         if command == M.MAV_CMD_MISSION_START:
             if not (math.isfinite(p[0]) and p[0] == int(p[0]) and p[0] >= -1):
                 return self._outcome(link, Outcome.denied(f"mission start refused: first item {p[0]!r}"))

@@ -17,6 +17,7 @@ from ..control.controller import CS
 from ..control.params import full_scale_rotor_speed_rad_s
 from ..vehicle.attitude_input import full_thrust_n
 from ..vehicle.commander import Landed
+from ..vehicle.failures import FailureUnit
 from ..vehicle.modes import Flavor, Mode, custom_mode
 from ..vehicle.navigator import MissionState
 from ..vehicle.plans import PlanType
@@ -165,6 +166,9 @@ def gps_raw_int(ctx: Context) -> mavlink.MAVLink_message:
     vn, ve, _ = frames.ned_from_nwu(*v.velocity_m_s)
     speed = math.hypot(vn, ve)
     cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if speed > 0.2 else 65535
+    if v.commander.failures.off(FailureUnit.SENSOR_GPS):  # an injected GPS failure: no fix
+        return M.MAVLink_gps_raw_int_message(ctx.time_usec, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 0,
+                                             65535, 0, 0, 0, 0, 0, 0, 0)
     return M.MAVLink_gps_raw_int_message(
         ctx.time_usec, M.GPS_FIX_TYPE_3D_FIX, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)),
         80, 120, int(round(speed * 100)), cog, 12, int(round(alt * 1000)), 500, 800, 100, 0, 0,
@@ -174,6 +178,14 @@ def gps_raw_int(ctx: Context) -> mavlink.MAVLink_message:
 def sys_status(ctx: Context) -> mavlink.MAVLink_message:
     b = ctx.vehicle.battery
     health = SENSORS if not ctx.vehicle.failsafe else SENSORS & ~M.MAV_SYS_STATUS_AHRS
+    failures = ctx.vehicle.commander.failures
+    for unit, bit in ((FailureUnit.SENSOR_GPS, M.MAV_SYS_STATUS_SENSOR_GPS),
+                      (FailureUnit.SENSOR_BARO, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE),
+                      (FailureUnit.SENSOR_MAG, M.MAV_SYS_STATUS_SENSOR_3D_MAG)):
+        if failures.off(unit):
+            health &= ~bit
+    if failures.motors_off():
+        health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     return M.MAVLink_sys_status_message(
         SENSORS, SENSORS, health, 200, int(b.voltage_v * 1000), int(b.current_a * 100),
         int(round(b.remaining * 100)), 0, 0, 0, 0, 0, 0, 0, 0, 0,

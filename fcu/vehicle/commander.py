@@ -34,6 +34,7 @@ from .. import frames
 from ..control.params import ParamSet
 from ..control.shaping import stop_distance
 from .attitude_input import AttitudeSetpoint
+from .failures import Failures, FailureUnit
 from .fence import Geofence
 from .follow import Follow, Report
 from .modes import MANUAL_MODES, Flavor, Mode
@@ -67,6 +68,7 @@ class Landed(enum.IntEnum):
 
 class Refusal(enum.Enum):
     DENIED = "denied"
+    UNSUPPORTED = "unsupported"
     TEMPORARILY_REJECTED = "temporarily rejected"
     FAILED = "failed"
 
@@ -104,6 +106,9 @@ class VehicleState:
     reference_m: tuple[float, float, float] | None = None
     reference_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     reference_acceleration_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    roll_rad: float = 0.0  # inside Euler angles (the failure detector reads them)
+    pitch_rad: float = 0.0
+    near_ground: bool = False  # the plant is within 0.2 m of the ground (whatever the land detector says)
 
 
 @dataclasses.dataclass
@@ -186,6 +191,13 @@ class Commander:
         #: the last sticks (MANUAL_CONTROL, RC_CHANNELS_OVERRIDE), None before any came
         self.sticks: Sticks | None = None
         self._sticks_lost = False
+        #: injected failures (MAV_CMD_INJECT_FAILURE; fcu.vehicle.failures)
+        self.failures = Failures()
+        self._gps_off_since: float | None = None
+        self.position_valid = True  # the position estimate (invalid after EKF2_NOAID_TOUT without GPS)
+        self._tilted_since: float | None = None
+        self._attitude_failure = False
+        self._last_vz = 0.0
         #: follow-me: the target's reports and the follow point (fcu.vehicle.follow)
         self.follow = Follow()
         self._target_lost = False
@@ -575,6 +587,8 @@ class Commander:
         """Sticks from the ground (``joystick``: MANUAL_CONTROL, else RC_CHANNELS_OVERRIDE):
         flown in the manual modes (:mod:`fcu.vehicle.sticks`). Returns why they are ignored
         (COM_RC_IN_MODE), None when taken."""
+        if self.failures.off(FailureUnit.SYSTEM_RC_SIGNAL):
+            return None  # (an injected RC failure: as if nothing came)
         source = int(self.params["COM_RC_IN_MODE"])
         if joystick and source in (0, 4):
             return f"MANUAL_CONTROL ignored: COM_RC_IN_MODE {source} takes no joystick"
@@ -599,6 +613,58 @@ class Commander:
         self._sticks_lost = True
         what = "throttle below FS_THR_VALUE" if low_throttle and self._sticks_fresh() else "sticks lost"
         self._failsafe_action(int(self.params["NAV_RCL_ACT"]), what, "NAV_RCL_ACT")
+
+    # -- failure injection ----------------------------------------------------------------
+    def inject_failure(self, unit: int, kind: int, instance: int) -> Outcome:
+        """MAV_CMD_INJECT_FAILURE (PX4's units and types, :mod:`fcu.vehicle.failures`)."""
+        if not self.params["SYS_FAILURE_EN"]:
+            return Outcome.denied("failure injection refused: SYS_FAILURE_EN is 0")
+        why = self.failures.check(unit, kind, instance)
+        if why is not None:
+            return Outcome(False, Refusal.UNSUPPORTED, f"failure injection refused: {why}")
+        self._say(4, self.failures.inject(unit, kind, instance))
+        return Outcome.ok()
+
+    def _failure_reactions(self, st: VehicleState) -> None:
+        """What PX4 does about the failures: GPS off -> the position estimate invalid after
+        EKF2_NOAID_TOUT -> position control given up (POSCTL -> ALTCTL, autonomous modes ->
+        a level descent); the attitude failure detector; a crash into the ground."""
+        p = self.params
+        now = st.t_s
+        if self.failures.off(FailureUnit.SENSOR_GPS):
+            if self._gps_off_since is None:
+                self._gps_off_since = now
+            if self.position_valid and now - self._gps_off_since >= p["EKF2_NOAID_TOUT"] * 1e-6:
+                self.position_valid = False
+                self._say(2, f"failsafe: position estimate invalid (no GPS for {p['EKF2_NOAID_TOUT'] * 1e-6:g} s)")
+                if self.armed and not st.on_ground:
+                    if self.mode is Mode.POSITION:
+                        self._set_mode(Mode.ALTITUDE)
+                        self._say(4, "failsafe: position control lost, altitude mode")
+                    elif self.mode not in (Mode.ALTITUDE, Mode.STABILIZED):
+                        self._set_mode(Mode.LAND)
+                        self._say(4, "failsafe: position control lost, descending")
+        elif self._gps_off_since is not None:
+            self._gps_off_since = None
+            if not self.position_valid:
+                self.position_valid = True
+                self._say(6, "position estimate valid again")
+        # the attitude failure detector (PX4's FD_FAIL_R / FD_FAIL_P over FD_FAIL_R_TTRI): reported
+        roll, pitch = abs(math.degrees(st.roll_rad)), abs(math.degrees(st.pitch_rad))
+        tilted = self.armed and ((p["FD_FAIL_R"] > 0 and roll > p["FD_FAIL_R"])
+                                 or (p["FD_FAIL_P"] > 0 and pitch > p["FD_FAIL_P"]))
+        if not tilted:
+            self._tilted_since = None
+        elif self._tilted_since is None:
+            self._tilted_since = now
+        elif now - self._tilted_since >= p["FD_FAIL_R_TTRI"] and not self._attitude_failure:
+            self._attitude_failure = True
+            self._say(2, f"failure detector: attitude failure (roll {roll:.0f} deg, pitch {pitch:.0f} deg)")
+        # a crash: the ground met faster than 2 m/s (the last look's speed, 10 ms before)
+        if self.armed and st.near_ground and self._last_vz < -2.0:
+            self._say(2, f"crash: hit the ground at {-self._last_vz:.1f} m/s; motors stopped")
+            self.armed = False
+        self._last_vz = st.velocity_m_s[2]
 
     def follow_target(self, report: Report) -> None:
         """FOLLOW_TARGET: where the target is and how it moves (flown in FOLLOW mode)."""
@@ -665,6 +731,8 @@ class Commander:
                         manual=True)
 
     def offboard_setpoint(self, setpoint: Setpoint) -> None:
+        if self.failures.off(FailureUnit.SYSTEM_MAVLINK_SIGNAL):
+            return  # (an injected MAVLink signal failure: setpoints do not arrive)
         if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):
             self._acc_velocity = None  # a stream of acceleration-only setpoints integrates from its start
         self._offboard = setpoint
@@ -718,6 +786,7 @@ class Commander:
             if now - last > p["COM_OF_LOSS_T"]:
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
+        self._failure_reactions(st)
         self._stick_loss()
         self._ground_link_loss()
         self._geofence_breach(st)
@@ -745,6 +814,9 @@ class Commander:
                     self._braking = False
                 return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
             return Setpoint(position_m=(hx, hy, alt), yaw_rad=self._hold_yaw, max_climb_m_s=p["MPC_TKO_SPEED"])
+        if self.mode is Mode.LAND and not self.position_valid:  # no position: a level descent (PX4's Descend)
+            return Setpoint(attitude=AttitudeSetpoint(attitude_rad=(0.0, 0.0, self._hold_yaw),
+                                                      climb_m_s=-p["MPC_LAND_SPEED"]))
         if self.mode is Mode.LAND:
             hx, hy, _ = self._hold_point
             return Setpoint(position_m=(hx, hy, None), velocity_m_s=(None, None, -p["MPC_LAND_SPEED"]),

@@ -16,7 +16,7 @@ from sim.disturbance import NONE
 from sim.errors import ConfigError
 from sim.scenarios import Scenario
 from sim.state import N_R, N_S, R, X
-from sim.vehicle import PAPER_VEHICLE, Vehicle
+from sim.vehicle import PAPER_VEHICLE, VP, Vehicle
 
 from ..control import closed_loop, controller, shaping
 from ..control.controller import CS, Status
@@ -24,7 +24,7 @@ from ..control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
 from . import attitude_input
 from .attitude_input import AttitudeSetpoint
 from .battery import Battery
-from .commander import Commander, Setpoint, VehicleState
+from .commander import Commander, Outcome, Setpoint, VehicleState
 
 DT_S = closed_loop.DT_S
 
@@ -163,7 +163,19 @@ class SimVehicle:
             reference_m=(float(self.ref[R.X]), float(self.ref[R.Y]), float(self.ref[R.Z])),
             reference_velocity_m_s=(float(self.ref[R.VX]), float(self.ref[R.VY]), float(self.ref[R.VZ])),
             reference_acceleration_m_s2=(float(self.ref[R.AX]), float(self.ref[R.AY]), float(self.ref[R.AZ])),
+            roll_rad=float(self.x[X.PHI]),
+            pitch_rad=float(self.x[X.THETA]),
+            near_ground=bool(self.x[X.PZ] <= self.vehicle.ground_z_m + 0.2),
         )
+
+    def inject_failure(self, unit: int, kind: int, instance: int) -> Outcome:
+        """MAV_CMD_INJECT_FAILURE: the commander's record, and the plant's rotors (a motor off
+        gives no thrust and no torque)."""
+        outcome = self.commander.inject_failure(unit, kind, instance)
+        off = self.commander.failures.motors_off()
+        for i in range(4):
+            self.vp[VP.MOTOR_OK1 + i] = 0.0 if i + 1 in off else 1.0
+        return outcome
 
     # -- time --------------------------------------------------------------------------
     def advance(self, seconds: float) -> None:

@@ -113,7 +113,8 @@ def cmd_sticks(args: argparse.Namespace) -> int:
     sticks = Sticks()
     with in_vehicle_time(args) as (client, _), _keyboard() as fd:
         mode = args.mode or ("POSCTL" if client.flavor == "px4" else "LOITER")
-        client.send(client.mav.manual_control_encode(client.target_system, *sticks.manual_control(), 0))
+        stream = client.stream_message(
+            lambda: client.mav.manual_control_encode(client.target_system, *sticks.manual_control(), 0), args.rate)
         client.set_mode(mode)
         console = _console()
         _say(f"sticks in {mode}: W/S pitch, A/D roll, arrows throttle and yaw, space centres, Q quits")
@@ -129,8 +130,7 @@ def cmd_sticks(args: argparse.Namespace) -> int:
             while True:
                 if not all(sticks.press(key) for key in _keys(fd)):
                     break
-                client.send(client.mav.manual_control_encode(client.target_system, *sticks.manual_control(), 0))
-                client.advance(1.0 / args.rate)
+                client.advance(0.05)
                 t = client.clock.now() - t0
                 line = f"t {t:6.1f} s  {sticks.describe()}  |  {_state(client)}"
                 if live is not None:
@@ -142,6 +142,7 @@ def cmd_sticks(args: argparse.Namespace) -> int:
             if live is not None:
                 live.stop()
         client.hold()
+        stream.stop()
         _say("sticks released: holding")
     return EXIT_OK
 

@@ -183,6 +183,21 @@ def cmd_follow(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_inject(args: argparse.Namespace) -> int:
+    with _connected(args) as client:
+        if args.enable and client.get_param("SYS_FAILURE_EN") != 1:
+            client.set_param("SYS_FAILURE_EN", 1)
+            _say("SYS_FAILURE_EN 1")
+        try:
+            client.inject_failure(args.unit, args.type, args.instance)
+        except GroundStationError as e:
+            if "unknown" in str(e):
+                raise UsageError(str(e)) from None
+            raise
+        _say(f"{args.unit} {args.type}" + (f" (instance {args.instance})" if args.instance else "") + ": injected")
+    return EXIT_OK
+
+
 def cmd_mode(args: argparse.Namespace) -> int:
     with _connected(args) as client:
         names = client.mode_names()
@@ -240,6 +255,16 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
     p.add_argument("--circle", type=_positive, default=None, metavar="M", help="go round a circle of this radius")
     p.add_argument("--duration", type=_positive, default=30.0, metavar="S", help="seconds to stream (default 30)")
     p.add_argument("--rate", type=_positive, default=5.0, metavar="HZ", help="reports per second (default 5)")
+    p = add_command(sub, "inject", cmd_inject, "inject a failure (MAV_CMD_INJECT_FAILURE, PX4's units and types)",
+                    link, description="Inject a failure as PX4 SITL takes it: UNIT gps, baro, mag, motor, rc, "
+                                      "mavlink (or a MAVLink FAILURE_UNIT name), --type off (default) ... or ok "
+                                      "to end it. The vehicle must allow it (SYS_FAILURE_EN 1; --enable sets it). "
+                                      "Example: quadgcs inject gps --enable; quadgcs inject motor --instance 1")
+    p.add_argument("unit", help="gps, baro, mag, motor, rc, mavlink, or a FAILURE_UNIT name")
+    p.add_argument("--type", default="off", metavar="TYPE",
+                   help="off (default), stuck, garbage, wrong, slow, delayed, intermittent, or ok to end it")
+    p.add_argument("--instance", type=int, default=0, metavar="N", help="the motor, 1-4 (0: all)")
+    p.add_argument("--enable", action="store_true", help="set SYS_FAILURE_EN 1 first")
     p = add_command(sub, "mode", cmd_mode, "set a flight mode by the flavor's name (LOITER, OFFBOARD, GUIDED ...)",
                     link)
     p.add_argument("name", help="PX4: LOITER, POSCTL, OFFBOARD, LAND, RTL ...; ArduPilot: GUIDED, LOITER, LAND ...")

@@ -1,0 +1,168 @@
+"""Failure injection (MAV_CMD_INJECT_FAILURE with PX4's units and types) in lock-step over real
+UDP with pymavlink's codec, each failure with the vehicle's reaction and its timing: refused
+without SYS_FAILURE_EN and for what is not simulated; GPS off -> no fix at once, the position
+estimate invalid after EKF2_NOAID_TOUT, then a level descent (autonomous modes) or altitude
+mode (POSCTL); a motor off -> the vehicle falls, the attitude failure is detected and the
+crash reported; baro and magnetometer off reported unhealthy; the RC and MAVLink signals off
+-> the stick-loss and offboard-loss failsafes; type OK clears each."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fcu.vehicle.failures import FailureType, FailureUnit
+from fcu.vehicle.modes import Mode
+
+from .lockstep import M, Rig
+
+RATES = {"SYS_STATUS": 10.0, "GPS_RAW_INT": 10.0}
+
+
+@pytest.fixture
+def rig():
+    r = Rig(rates=RATES)
+    r.vehicle.set_param("SYS_FAILURE_EN", 1)
+    r.take_off(10.0 + 488.0)
+    r.step(3.0)
+    yield r
+    r.close()
+
+
+def inject(rig, unit, kind, instance=0):
+    return rig.command(M.MAV_CMD_INJECT_FAILURE, int(unit), int(kind), instance).result
+
+
+def test_refused_without_sys_failure_en_and_for_what_is_not_simulated():
+    rig = Rig(rates=RATES)
+    try:
+        assert inject(rig, FailureUnit.SENSOR_GPS, FailureType.OFF) == M.MAV_RESULT_DENIED
+        assert "SYS_FAILURE_EN is 0" in "".join(rig.gcs.texts())
+        rig.vehicle.set_param("SYS_FAILURE_EN", 1)
+        assert inject(rig, FailureUnit.SENSOR_AIRSPEED, FailureType.OFF) == M.MAV_RESULT_UNSUPPORTED
+        assert inject(rig, FailureUnit.SENSOR_GPS, FailureType.DELAYED) == M.MAV_RESULT_UNSUPPORTED
+        assert inject(rig, 77, FailureType.OFF) == M.MAV_RESULT_UNSUPPORTED
+        assert inject(rig, FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 7) == M.MAV_RESULT_UNSUPPORTED
+        text = "".join(rig.gcs.texts())
+        assert "SENSOR_AIRSPEED OFF is not simulated" in text and "failure unit 77" in text
+        assert "motor instance 7" in text
+    finally:
+        rig.close()
+
+
+def test_gps_off_no_fix_then_position_invalid_after_ekf2_noaid_tout_then_a_level_descent(rig):
+    assert rig.vehicle.commander.mode is Mode.HOLD
+    assert inject(rig, FailureUnit.SENSOR_GPS, FailureType.OFF) == M.MAV_RESULT_ACCEPTED
+    t0 = rig.vehicle.t_s
+    rig.step(0.3)
+    assert rig.gcs.last("GPS_RAW_INT").fix_type == M.GPS_FIX_TYPE_NO_FIX
+    assert not rig.gcs.last("SYS_STATUS").onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS
+    assert rig.until(lambda: not rig.vehicle.commander.position_valid, 10.0, dt=0.01)
+    assert rig.vehicle.t_s - t0 == pytest.approx(rig.vehicle.params["EKF2_NOAID_TOUT"] * 1e-6, abs=0.05)
+    assert rig.vehicle.commander.mode is Mode.LAND
+    text = "".join(rig.gcs.texts())
+    assert "position estimate invalid (no GPS for 5 s)" in text and "descending" in text
+    z0 = rig.vehicle.position_m[2]
+    rig.step(3.0)  # level, descending at MPC_LAND_SPEED
+    assert (z0 - rig.vehicle.position_m[2]) / 3.0 == pytest.approx(rig.vehicle.params["MPC_LAND_SPEED"], abs=0.15)
+    assert abs(math.degrees(rig.vehicle.attitude_rad[0])) < 1.0
+    assert inject(rig, FailureUnit.SENSOR_GPS, FailureType.OK) == M.MAV_RESULT_ACCEPTED
+    rig.step(0.2)
+    assert rig.vehicle.commander.position_valid and rig.gcs.last("GPS_RAW_INT").fix_type == M.GPS_FIX_TYPE_3D_FIX
+    assert "position estimate valid again" in "".join(rig.gcs.texts())
+
+
+def test_gps_off_in_posctl_falls_back_to_altitude_mode(rig):
+    for _ in range(10):
+        rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)
+        rig.step(0.05)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0).result == 0
+    inject(rig, FailureUnit.SENSOR_GPS, FailureType.OFF)
+    for _ in range(120):  # 6 s of centred sticks
+        rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)
+        rig.step(0.05)
+    assert rig.vehicle.commander.mode is Mode.ALTITUDE
+    assert "position control lost, altitude mode" in "".join(rig.gcs.texts())
+
+
+def test_a_motor_off_makes_the_vehicle_fall_the_failure_detected_and_the_crash_reported(rig):
+    assert inject(rig, FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 1) == M.MAV_RESULT_ACCEPTED
+    t0 = rig.vehicle.t_s
+    rig.step(0.3)
+    assert rig.vehicle.rotor_speeds_rad_s[0] < 50.0  # rotor 1 spun down
+    assert not rig.gcs.last("SYS_STATUS").onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    said = []
+    assert rig.until(lambda: (said.append("".join(rig.gcs.texts())) or True)
+                     and "attitude failure" in "".join(said), 5.0, dt=0.01)
+    detected = rig.vehicle.t_s - t0
+    assert detected < 2.0  # it tumbles within a second or two, detected FD_FAIL_R_TTRI later
+    assert rig.until(lambda: not rig.vehicle.armed, 10.0, dt=0.01)
+    text = "".join(said) + "".join(rig.gcs.texts())
+    assert "crash: hit the ground at" in text
+    speed = float(text.split("hit the ground at ")[1].split(" m/s")[0])
+    assert speed > 5.0  # fell from 10 m
+
+
+def test_baro_and_mag_off_are_reported_and_flown_through(rig):
+    inject(rig, FailureUnit.SENSOR_BARO, FailureType.OFF)
+    inject(rig, FailureUnit.SENSOR_MAG, FailureType.OFF)
+    rig.step(2.0)
+    health = rig.gcs.last("SYS_STATUS").onboard_control_sensors_health
+    assert not health & M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE and not health & M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    assert rig.vehicle.commander.mode is Mode.HOLD and math.hypot(*rig.vehicle.velocity_m_s) < 0.1
+    inject(rig, FailureUnit.SENSOR_BARO, FailureType.OK)
+    rig.step(0.2)
+    assert rig.gcs.last("SYS_STATUS").onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+
+
+def test_rc_and_mavlink_signal_off_trigger_the_stick_and_offboard_loss_failsafes(rig):
+    for _ in range(10):
+        rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)
+        rig.step(0.05)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0).result == 0
+    inject(rig, FailureUnit.SYSTEM_RC_SIGNAL, FailureType.OFF)
+    t0 = rig.vehicle.commander.sticks.t_s  # the last sticks heard
+    while rig.vehicle.commander.mode is Mode.POSITION and rig.vehicle.t_s - t0 < 3.0:
+        rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)  # still sent, no longer heard
+        rig.step(0.01)
+    assert rig.vehicle.commander.mode is Mode.RTL
+    assert rig.vehicle.t_s - t0 == pytest.approx(rig.vehicle.params["COM_RC_LOSS_T"], abs=0.06)
+    inject(rig, FailureUnit.SYSTEM_RC_SIGNAL, FailureType.OK)
+    # offboard, then the MAVLink signal off: the setpoints go unheard
+    for k in range(20):
+        rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b1101_1111_1000, 0, 0, -10,
+                                                       0, 0, 0, 0, 0, 0, 0, 0)
+        rig.step(0.05)
+        if k == 5:
+            assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0).result == 0
+    assert rig.vehicle.commander.mode is Mode.OFFBOARD
+    rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b1101_1111_1000, 0, 0, -10,
+                                                   0, 0, 0, 0, 0, 0, 0, 0)
+    t0 = rig.vehicle.t_s  # the last setpoint heard
+    rig.step(0.01)
+    inject(rig, FailureUnit.SYSTEM_MAVLINK_SIGNAL, FailureType.OFF)
+    while rig.vehicle.commander.mode is Mode.OFFBOARD and rig.vehicle.t_s - t0 < 3.0:
+        rig.gcs.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b1101_1111_1000, 0, 0, -10,
+                                                       0, 0, 0, 0, 0, 0, 0, 0)
+        rig.step(0.01)
+    assert rig.vehicle.commander.mode is Mode.HOLD
+    assert rig.vehicle.t_s - t0 == pytest.approx(rig.vehicle.params["COM_OF_LOSS_T"], abs=0.06)
+
+
+def test_quadgcs_inject():
+    from .test_quadgcs import gcs, vehicle
+
+    with vehicle() as (url, _):
+        r = gcs("inject", "gps", "--connect", url)
+        assert r.rc == 1 and "SYS_FAILURE_EN is 0" in r.stderr
+        r = gcs("inject", "gps", "--enable", "--connect", url)
+        assert r.rc == 0 and "gps off: injected" in r.stdout, r.stderr
+        r = gcs("inject", "motor", "--instance", "2", "--connect", url)
+        assert r.rc == 0 and "(instance 2)" in r.stdout
+        r = gcs("inject", "airspeed", "--connect", url)
+        assert r.rc == 2 and "unknown" in r.stderr
+        r = gcs("inject", "SENSOR_AIRSPEED", "--connect", url)
+        assert r.rc == 1 and "not simulated" in r.stderr
+        r = gcs("inject", "gps", "--type", "ok", "--connect", url)
+        assert r.rc == 0
