@@ -30,6 +30,14 @@ def rig():
     r.close()
 
 
+def posctl_with_sticks(rig):
+    """Centred sticks for half a second, then POSCTL."""
+    for _ in range(10):
+        rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)
+        rig.step(0.05)
+    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0).result == 0
+
+
 def inject(rig, unit, kind, instance=0):
     return rig.command(M.MAV_CMD_INJECT_FAILURE, int(unit), int(kind), instance).result
 
@@ -74,10 +82,7 @@ def test_gps_off_no_fix_then_position_invalid_after_ekf2_noaid_tout_then_a_level
 
 
 def test_gps_off_in_posctl_falls_back_to_altitude_mode(rig):
-    for _ in range(10):
-        rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)
-        rig.step(0.05)
-    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0).result == 0
+    posctl_with_sticks(rig)
     inject(rig, FailureUnit.SENSOR_GPS, FailureType.OFF)
     for _ in range(120):  # 6 s of centred sticks
         rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)
@@ -117,10 +122,7 @@ def test_baro_and_mag_off_are_reported_and_flown_through(rig):
 
 
 def test_rc_and_mavlink_signal_off_trigger_the_stick_and_offboard_loss_failsafes(rig):
-    for _ in range(10):
-        rig.gcs.mav.manual_control_send(1, 0, 0, 500, 0, 0)
-        rig.step(0.05)
-    assert rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, 0).result == 0
+    posctl_with_sticks(rig)
     inject(rig, FailureUnit.SYSTEM_RC_SIGNAL, FailureType.OFF)
     t0 = rig.vehicle.commander.sticks.t_s  # the last sticks heard
     while rig.vehicle.commander.mode is Mode.POSITION and rig.vehicle.t_s - t0 < 3.0:

@@ -55,6 +55,14 @@ async def wait_healthy(drone, timeout: float = 15.0):
     return health
 
 
+async def airborne(drone):
+    """Healthy, armed, taken off and in HOLD at the takeoff altitude."""
+    await wait_healthy(drone)
+    await drone.action.arm()
+    await drone.action.takeoff()
+    await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "HOLD after the takeoff")
+
+
 def test_connect_health_home_and_state(api):
     async def scenario():
         with quadfcu(speed=SPEED) as port:
@@ -155,12 +163,9 @@ def test_offboard_attitude_and_attitude_rate(api):
     async def scenario():
         with quadfcu(speed=SPEED) as port:
             async with DRONES[api](port) as drone:
-                await wait_healthy(drone)
                 t = drone.types
                 await drone.action.set_takeoff_altitude(5.0)
-                await drone.action.arm()
-                await drone.action.takeoff()
-                await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "HOLD after the takeoff")
+                await airborne(drone)
                 await asyncio.sleep(2.0)
                 hover = hover_thrust_fraction(PAPER_VEHICLE.with_rotor_limits(1.8))  # serve's vehicle's MPC_THR_HOVER
                 heading = (await drone.next("heading")).heading_deg
@@ -193,11 +198,8 @@ def test_follow_me_behind_a_target_moving_at_3_m_s(api):
     async def scenario():
         with quadfcu(speed=SPEED) as port:
             async with DRONES[api](port) as drone:
-                await wait_healthy(drone)
                 t = drone.types
-                await drone.action.arm()
-                await drone.action.takeoff()
-                await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "HOLD after the takeoff")
+                await airborne(drone)
                 mode = t.FollowConfig.FollowAltitudeMode.CONSTANT
                 await drone.follow_me.set_config(t.FollowConfig(10.0, 6.0, 0.1, mode, 5.0, 180.0))
                 config = await drone.follow_me.get_config()
@@ -239,11 +241,8 @@ def test_failure_plugin_gps_off_then_the_vehicle_descends_and_lands(api, tmp_pat
     async def scenario():
         with quadfcu("--params", str(params), speed=SPEED) as port:
             async with DRONES[api](port) as drone:
-                await wait_healthy(drone)
                 t = drone.types
-                await drone.action.arm()
-                await drone.action.takeoff()
-                await drone.next("flight_mode", lambda m: m.name == "HOLD", 20, "HOLD after the takeoff")
+                await airborne(drone)
                 await drone.failure.inject(t.FailureUnit.SENSOR_GPS, t.FailureType.OFF, 0)
                 gps = await drone.next("gps_info", lambda g: g.fix_type.name == "NO_FIX", 5, "no GPS fix")
                 assert gps.num_satellites == 0

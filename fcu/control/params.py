@@ -165,6 +165,19 @@ SPECS: tuple[ParamSpec, ...] = tuple(
            "RS / (1 - RS) s)"),
         _i("FLW_TGT_ALT_M", 0, "-", 0, 2, "follow-me altitude: 0 above home, 1 as 0 (flat ground), 2 above the target"),
         _f("FLW_TGT_MAX_VEL", 5.0, "m/s", 0.0, 20.0, "follow-me: fastest the follow point goes round the target"),
+        _i("BAT1_N_CELLS", 4, "-", 1, 16, "battery: cells in series"),
+        _f("BAT1_CAPACITY", 5000.0, "mAh", 10.0, 100000.0, "battery: capacity"),
+        _f("BAT1_V_CHARGED", 4.05, "V", 3.0, 5.0, "battery: a full cell's open-circuit voltage"),
+        _f("BAT1_V_EMPTY", 3.6, "V", 2.5, 4.5, "battery: an empty cell's open-circuit voltage"),
+        _f("BAT1_R_INTERNAL", 0.005, "ohm", 0.0, 0.2, "battery: internal resistance of a cell"),
+        _f("BAT_P_HOVER", 120.0, "W", 1.0, 100000.0, "battery: electrical power of a hover at the weight "
+           "(momentum theory scales it, T^1.5, per rotor)"),
+        _f("BAT_P_AVIONICS", 5.0, "W", 0.0, 1000.0, "battery: power drawn besides the rotors"),
+        _f("BAT_LOW_THR", 0.15, "-", 0.12, 0.5, "battery: low below this level (a warning)"),
+        _f("BAT_CRIT_THR", 0.07, "-", 0.05, 0.25, "battery: critical below this level (COM_LOW_BAT_ACT)"),
+        _f("BAT_EMERGEN_THR", 0.05, "-", 0.03, 0.1, "battery: emergency below this level (land)"),
+        _i("COM_LOW_BAT_ACT", 0, "-", 0, 3, "battery critical: 0 warning, 2 land, 3 return (land at emergency); "
+           "1 as 3"),
         _i("SYS_FAILURE_EN", 0, "bool", 0, 1, "failure injection (MAV_CMD_INJECT_FAILURE) allowed"),
         _i("EKF2_NOAID_TOUT", 5000000, "us", 500000, 10000000,
            "without GPS this long, the position estimate is invalid (the position-loss failsafe)"),
@@ -201,7 +214,6 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _i("CAL_MAG0_ID", 197388, "-", 0, 16777215, "magnetometer calibration id; compatibility only"),
         _i("SENS_BOARD_ROT", 0, "-", 0, 0, "board rotation: none; compatibility only"),
         _i("COM_ARM_WO_GPS", 1, "-", 0, 1, "arming without GPS allowed; compatibility only"),
-        _i("BAT1_N_CELLS", 4, "-", 1, 16, "cells of the simulated battery (4S); compatibility only"),
     ]
 )
 

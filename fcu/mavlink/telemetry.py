@@ -209,8 +209,9 @@ def home_position(ctx: Context) -> mavlink.MAVLink_message:
 
 def battery_status(ctx: Context) -> mavlink.MAVLink_message:
     b = ctx.vehicle.battery
-    cell_mv = int(b.voltage_v * 1000 / 4)
-    cells = [cell_mv] * 4 + [65535] * 6
+    n = int(ctx.vehicle.params["BAT1_N_CELLS"])
+    cell_mv = int(b.voltage_v * 1000 / n)
+    cells = [cell_mv if i < n else 65535 for i in range(10)]
     return M.MAVLink_battery_status_message(
         0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, cells, int(b.current_a * 100),
         int(b.consumed_mah), -1, int(round(b.remaining * 100)), 0, M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0],

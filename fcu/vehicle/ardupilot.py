@@ -60,6 +60,7 @@ ALIASES = (
     Alias("RC_OVERRIDE_TIME", "COM_RC_LOSS_T", meaning="s: RC overrides older than this are a stick loss"),
     Alias("FS_THR_ENABLE", "NAV_RCL_ACT", integer=True, values={0: 0, 2: 1, 3: 3},
           meaning="stick loss: 0 none, 1 RTL, 3 land (NAV_RCL_ACT 0, 2, 3)"),
+    Alias("BATT_CAPACITY", "BAT1_CAPACITY", meaning="mAh: battery capacity"),
     Alias("MOT_THST_HOVER", "MPC_THR_HOVER", meaning="hover thrust, fraction of full scale"),
     Alias("FENCE_TYPE", "GF_TYPE", integer=True, meaning="1 ceiling, 2 circle about home, 4 the fence plan"),
     Alias("FENCE_ACTION", "GF_ACTION", integer=True, values=_FENCE_ACTION,

@@ -109,6 +109,7 @@ class VehicleState:
     roll_rad: float = 0.0  # inside Euler angles (the failure detector reads them)
     pitch_rad: float = 0.0
     near_ground: bool = False  # the plant is within 0.2 m of the ground (whatever the land detector says)
+    battery_remaining: float = 1.0  # the battery's reported level, 0..1
 
 
 @dataclasses.dataclass
@@ -198,6 +199,7 @@ class Commander:
         self._tilted_since: float | None = None
         self._attitude_failure = False
         self._last_vz = 0.0
+        self._battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency (each said once)
         #: follow-me: the target's reports and the follow point (fcu.vehicle.follow)
         self.follow = Follow()
         self._target_lost = False
@@ -666,6 +668,27 @@ class Commander:
             self.armed = False
         self._last_vz = st.velocity_m_s[2]
 
+    def _battery_failsafe(self, st: VehicleState) -> None:
+        """PX4's battery levels: low (BAT_LOW_THR) warned, critical (BAT_CRIT_THR) takes
+        COM_LOW_BAT_ACT, emergency (BAT_EMERGEN_THR) lands (with COM_LOW_BAT_ACT 3, and 1)."""
+        p = self.params
+        r = st.battery_remaining
+        level = 3 if r < p["BAT_EMERGEN_THR"] else 2 if r < p["BAT_CRIT_THR"] else 1 if r < p["BAT_LOW_THR"] else 0
+        if level <= self._battery_level:
+            return
+        self._battery_level = level
+        action = int(p["COM_LOW_BAT_ACT"])
+        name = ("", "low", "critical", "emergency")[level]
+        flying = self.armed and not st.on_ground
+        if level == 1 or action == 0 or not flying:
+            self._say(4 if level == 1 else 2, f"battery {name}: {r * 100:.0f} % left")
+        elif level == 2 and action in (1, 3) and self.mode is not Mode.LAND:
+            self._set_mode(Mode.RTL)
+            self._say(2, f"battery {name}: {r * 100:.0f} % left, returning")
+        elif self.mode is not Mode.LAND:
+            self._set_mode(Mode.LAND)
+            self._say(2, f"battery {name}: {r * 100:.0f} % left, landing")
+
     def follow_target(self, report: Report) -> None:
         """FOLLOW_TARGET: where the target is and how it moves (flown in FOLLOW mode)."""
         self.follow.heard(report)
@@ -787,6 +810,7 @@ class Commander:
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
         self._failure_reactions(st)
+        self._battery_failsafe(st)
         self._stick_loss()
         self._ground_link_loss()
         self._geofence_breach(st)

@@ -10,6 +10,8 @@ PX4 takes the command only with ``SYS_FAILURE_EN`` 1 (else DENIED). Simulated he
   the GPS course), and so does this vehicle;
 * ``SYSTEM_MOTOR`` OFF, instance 1-4 (0: every motor): the rotor gives no thrust and no
   torque (the plant's rotor spins down);
+* ``SYSTEM_BATTERY`` WRONG: the battery reads just below ``BAT_CRIT_THR`` (its low-battery
+  failsafe follows, ``COM_LOW_BAT_ACT``);
 * beyond PX4, which answers UNSUPPORTED for them: ``SYSTEM_RC_SIGNAL`` OFF (sticks are
   ignored: the stick-loss failsafe follows) and ``SYSTEM_MAVLINK_SIGNAL`` OFF (setpoints are
   ignored: the offboard-loss failsafe follows).
@@ -61,6 +63,7 @@ SIMULATED = {
     FailureUnit.SENSOR_BARO: {FailureType.OFF},
     FailureUnit.SENSOR_MAG: {FailureType.OFF},
     FailureUnit.SYSTEM_MOTOR: {FailureType.OFF},
+    FailureUnit.SYSTEM_BATTERY: {FailureType.WRONG},
     FailureUnit.SYSTEM_RC_SIGNAL: {FailureType.OFF},
     FailureUnit.SYSTEM_MAVLINK_SIGNAL: {FailureType.OFF},
 }

@@ -25,6 +25,7 @@ from . import attitude_input
 from .attitude_input import AttitudeSetpoint
 from .battery import Battery
 from .commander import Commander, Outcome, Setpoint, VehicleState
+from .failures import FailureType, FailureUnit
 
 DT_S = closed_loop.DT_S
 
@@ -65,6 +66,7 @@ class SimVehicle:
         self.t_s = 0.0
         self.ticks = 0
         self.battery = Battery()
+        self.battery.update((0.0, 0.0, 0.0, 0.0), self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, 0.0)
         self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
         self._sample = np.empty(N_S)
         shaping.reset(self.sh, *position, 0.0, 0.0, 0.0, attitude[2])
@@ -166,15 +168,20 @@ class SimVehicle:
             roll_rad=float(self.x[X.PHI]),
             pitch_rad=float(self.x[X.THETA]),
             near_ground=bool(self.x[X.PZ] <= self.vehicle.ground_z_m + 0.2),
+            battery_remaining=self.battery.remaining,
         )
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> Outcome:
         """MAV_CMD_INJECT_FAILURE: the commander's record, and the plant's rotors (a motor off
         gives no thrust and no torque)."""
         outcome = self.commander.inject_failure(unit, kind, instance)
-        off = self.commander.failures.motors_off()
+        failures = self.commander.failures
+        off = failures.motors_off()
         for i in range(4):
             self.vp[VP.MOTOR_OK1 + i] = 0.0 if i + 1 in off else 1.0
+        wrong = failures.active.get((FailureUnit.SYSTEM_BATTERY, 0)) is FailureType.WRONG
+        # a wrong battery reads just below the critical level (PX4's simulated battery failure)
+        self.battery.reported_override = self.params["BAT_CRIT_THR"] - 0.01 if wrong else None
         return outcome
 
     # -- time --------------------------------------------------------------------------
@@ -192,8 +199,9 @@ class SimVehicle:
             self.ticks += n
             self.t_s = self.ticks * DT_S
             self.commander.controller_failsafe(self.failsafe)
-            u1 = self.cs[CS.U1_ACH]
-            self.battery.update(u1 / (self.vehicle.mass_kg * self.vehicle.gravity_m_s2), self.armed, n * DT_S)
+            b = self.vehicle.thrust_coeff_n_s2
+            thrusts = tuple(b * w * w for w in self.rotor_speeds_rad_s)
+            self.battery.update(thrusts, self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, n * DT_S)
             n_total -= n
 
     def _update_commander(self) -> None:
