@@ -349,6 +349,23 @@ def sense(x, vp, sample):
                 sigma = n_pos if i % 2 == 0 else n_vel
             sample[i] += sigma * g
         x[X.RNG] = float(state)
+    gps_fault(vp, sample)
+
+
+@kernel
+def gps_fault(vp, sample):
+    """An injected GPS fault on the horizontal position and velocity of a sample (or of a
+    state laid out alike): stuck at the values in ``vp``, or off by them (the estimate
+    follows the GPS: height and attitude come from the other sensors)."""
+    fault = vp[VP.GPS_FAULT]
+    if fault == 1.0:
+        sample[S.PX] = vp[VP.GPS_X]
+        sample[S.PY] = vp[VP.GPS_Y]
+        sample[S.VX] = vp[VP.GPS_VX]
+        sample[S.VY] = vp[VP.GPS_VY]
+    elif fault == 2.0:
+        sample[S.PX] += vp[VP.GPS_X]
+        sample[S.PY] += vp[VP.GPS_Y]
 
 
 def initial_state(

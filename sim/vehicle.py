@@ -53,6 +53,12 @@ class VP(enum.IntEnum):
     MOTOR_OK2 = 18
     MOTOR_OK3 = 19
     MOTOR_OK4 = 20
+    GPS_FAULT = 21  # 0 none; 1 stuck: the horizontal position and velocity are GPS_X .. GPS_VY;
+    #                 2 wrong: the horizontal position is off by GPS_X, GPS_Y (m)
+    GPS_X = 22
+    GPS_Y = 23
+    GPS_VX = 24
+    GPS_VY = 25
 
 
 N_VP = len(VP)
@@ -177,6 +183,7 @@ class Vehicle:
         a[VP.NOISE_RATE] = self.noise_rate_rad_s
         a[VP.GROUND_Z] = self.ground_z_m
         a[VP.MOTOR_OK1 : VP.MOTOR_OK4 + 1] = 1.0  # (failures are injected into the array, not the model)
+        a[VP.GPS_FAULT : VP.GPS_VY + 1] = 0.0
         return a
 
 

@@ -132,7 +132,8 @@ class Drone:
 
     def __init__(self, api: str, telemetry: Any, action: Any, offboard: Any, position_ned_yaw: type,
                  stream_prefix: str, mission_raw: Any = None, mission: Any = None, geofence: Any = None,
-                 types: SimpleNamespace | None = None, follow_me: Any = None, failure: Any = None) -> None:
+                 types: SimpleNamespace | None = None, follow_me: Any = None, failure: Any = None,
+                 calibration: Any = None) -> None:
         self.api = api
         self.telemetry = telemetry
         self.action = action
@@ -142,6 +143,7 @@ class Drone:
         self.geofence = geofence
         self.follow_me = follow_me
         self.failure = failure
+        self.calibration = calibration
         self.types = types
         """The API's value types by one set of names: MissionItem, MissionPlan (mission plugin), RawItem
         (mission_raw's MissionItem), Point, Polygon, Circle, GeofenceData, FenceType (geofence plugin),
@@ -207,7 +209,7 @@ async def grpc_drone(port: int, timeout: float = 20.0):
             FailureUnit=failure.FailureUnit, FailureType=failure.FailureType)
         yield Drone("grpc", system.telemetry, system.action, system.offboard,
                     mavsdk_grpc.offboard.PositionNedYaw, "", system.mission_raw, system.mission, system.geofence,
-                    types, system.follow_me, system.failure)
+                    types, system.follow_me, system.failure, system.calibration)
     finally:
         system._stop_mavsdk_server()  # what System.__del__ and its atexit hook do; no public API for it
 
@@ -217,6 +219,7 @@ async def native_drone(port: int, timeout: float = 20.0):
     """Native MAVSDK 4.x (``mavsdk.asyncio``, ctypes over libcmavsdk) listening on UDP ``port``."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.calibration import CalibrationAsync
     from mavsdk.asyncio.plugins.failure import FailureAsync
     from mavsdk.asyncio.plugins.follow_me import FollowMeAsync
     from mavsdk.asyncio.plugins.geofence import GeofenceAsync
@@ -232,7 +235,8 @@ async def native_drone(port: int, timeout: float = 20.0):
         system = await mavsdk.first_autopilot(timeout_s=timeout)
         assert system is not None, f"native MAVSDK found no autopilot within {timeout} s"
         plugins = (TelemetryAsync(system), ActionAsync(system), OffboardAsync(system), MissionRawAsync(system),
-                   MissionAsync(system), GeofenceAsync(system), FollowMeAsync(system), FailureAsync(system))
+                   MissionAsync(system), GeofenceAsync(system), FollowMeAsync(system), FailureAsync(system),
+                   CalibrationAsync(system))
         types = SimpleNamespace(
             MissionItem=mission.MissionItem, MissionPlan=mission.MissionPlan, RawItem=mission_raw.MissionItem,
             Point=geofence.Point, Polygon=geofence.Polygon, Circle=geofence.Circle,

@@ -168,3 +168,36 @@ def test_quadgcs_inject():
         assert r.rc == 1 and "not simulated" in r.stderr
         r = gcs("inject", "gps", "--type", "ok", "--connect", url)
         assert r.rc == 0
+
+
+def test_gps_wrong_shifts_the_estimate_and_the_vehicle_flies_to_correct_it(rig):
+    rig.gcs.take("LOCAL_POSITION_NED")
+    x0, y0, _ = rig.vehicle.position_m
+    assert inject(rig, FailureUnit.SENSOR_GPS, FailureType.WRONG) == M.MAV_RESULT_ACCEPTED
+    rig.step(15.0)
+    x, y, _ = rig.vehicle.position_m  # the truth: 20 m south, where the wrong fix says "the hold point"
+    assert x == pytest.approx(x0 - 20.0, abs=0.3) and y == pytest.approx(y0, abs=0.3)
+    est = rig.vehicle.estimated_position_m
+    assert est[0] == pytest.approx(x0, abs=0.3)  # what the vehicle believes (and reports)
+    fix = rig.gcs.last("GPS_RAW_INT")
+    lat_truth = rig.server.ctx.lla(rig.vehicle.position_m)[0]
+    assert (fix.lat / 1e7 - lat_truth) * 111_195.0 == pytest.approx(20.0, abs=0.5)
+    inject(rig, FailureUnit.SENSOR_GPS, FailureType.OK)
+    rig.step(15.0)
+    assert rig.vehicle.position_m[0] == pytest.approx(x0, abs=0.3)  # back over the hold point
+
+
+def test_gps_stuck_freezes_the_estimate_and_the_vehicle_flies_blind(rig):
+    assert inject(rig, FailureUnit.SENSOR_GPS, FailureType.STUCK) == M.MAV_RESULT_ACCEPTED
+    stuck = rig.vehicle.estimated_position_m
+    rig.step(0.5)
+    fix0 = rig.gcs.last("GPS_RAW_INT")
+    # a target 10 m north: the estimate never gets there, so the vehicle keeps going
+    lat, lon, alt = rig.server.ctx.lla((stuck[0] + 10.0, stuck[1], stuck[2]))
+    rig.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 0, 0, math.nan,
+                    x=int(lat * 1e7), y=int(lon * 1e7), z=alt)
+    rig.step(6.0)
+    assert rig.vehicle.position_m[0] > stuck[0] + 15.0  # past the target, still going
+    assert rig.vehicle.estimated_position_m[0] == pytest.approx(stuck[0], abs=1e-6)
+    fix = rig.gcs.last("GPS_RAW_INT")
+    assert (fix.lat, fix.lon) == (fix0.lat, fix0.lon)

@@ -252,3 +252,28 @@ def test_failure_plugin_gps_off_then_the_vehicle_descends_and_lands(api, tmp_pat
                     await drone.failure.inject(t.FailureUnit.SENSOR_AIRSPEED, t.FailureType.OFF, 0)
 
     run(scenario(), 60)
+
+
+def test_calibration_plugin_runs_each_calibration_to_its_end(api):
+    """MAVSDK's calibration plugin parses the vehicle's [cal] texts: gyro, accelerometer (its
+    six sides), magnetometer and level horizon each run to their end."""
+    async def scenario():
+        with quadfcu(speed=SPEED) as port:
+            async with DRONES[api](port) as drone:
+                await wait_healthy(drone)
+                for name in ("calibrate_gyro", "calibrate_accelerometer", "calibrate_magnetometer",
+                             "calibrate_level_horizon"):
+                    progress = []
+                    texts = []
+                    async for item in getattr(drone.calibration, name)():
+                        data = item[1] if isinstance(item, tuple) else item  # native: (result, data)
+                        if data.has_progress:
+                            progress.append(data.progress)
+                        if data.has_status_text:
+                            texts.append(data.status_text)
+                    assert progress and progress[-1] == pytest.approx(1.0), (name, progress)
+                    if name in ("calibrate_accelerometer", "calibrate_magnetometer"):
+                        sides = sum("orientation detected" in t.lower() or "side done" in t.lower() for t in texts)
+                        assert sides >= 6, (name, texts)
+
+    run(scenario(), 60)

@@ -505,6 +505,8 @@ class MavlinkServer:
             return self._outcome(link, cmd.set_home(self.ctx.nwu_from_lla(lat, lon, amsl)))
         if command == M.MAV_CMD_DO_ORBIT:
             return self._outcome(link, self._orbit(p, frame))
+        if command == M.MAV_CMD_PREFLIGHT_CALIBRATION:
+            return self._outcome(link, cmd.calibrate(tuple(float(v) for v in p)))
         if command == M.MAV_CMD_INJECT_FAILURE:  # param1 unit, param2 type, param3 instance
             if not all(math.isfinite(v) and v == int(v) for v in p[:3]):
                 return self._outcome(link, Outcome.denied("failure injection: unit, type and instance must be "

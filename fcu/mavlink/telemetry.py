@@ -135,8 +135,8 @@ def attitude_quaternion(ctx: Context) -> mavlink.MAVLink_message:
 
 def local_position_ned(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
-    n, e, d = ctx.ned(v.position_m)
-    vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
+    n, e, d = ctx.ned(v.estimated_position_m)
+    vn, ve, vd = frames.ned_from_nwu(*v.estimated_velocity_m_s)
     return M.MAVLink_local_position_ned_message(ctx.time_boot_ms, n, e, d, vn, ve, vd)
 
 
@@ -146,9 +146,9 @@ def _cdeg(value: float) -> int:
 
 def global_position_int(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
-    lat, lon, alt = ctx.lla(v.position_m)
+    lat, lon, alt = ctx.lla(v.estimated_position_m)
     rel = v.position_m[2] - v.commander.home_m[2]
-    vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
+    vn, ve, vd = frames.ned_from_nwu(*v.estimated_velocity_m_s)
     hdg = int(round(frames.heading_ned_deg(v.attitude_rad[2]) * 100.0)) % 36000
     return M.MAVLink_global_position_int_message(
         ctx.time_boot_ms, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), int(round(rel * 1000)),
@@ -162,8 +162,8 @@ def _clip16(value: float) -> int:
 
 def gps_raw_int(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
-    lat, lon, alt = ctx.lla(v.position_m)
-    vn, ve, _ = frames.ned_from_nwu(*v.velocity_m_s)
+    lat, lon, alt = ctx.lla(v.estimated_position_m)
+    vn, ve, _ = frames.ned_from_nwu(*v.estimated_velocity_m_s)
     speed = math.hypot(vn, ve)
     cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if speed > 0.2 else 65535
     if v.commander.failures.off(FailureUnit.SENSOR_GPS):  # an injected GPS failure: no fix

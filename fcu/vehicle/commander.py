@@ -34,6 +34,7 @@ from .. import frames
 from ..control.params import ParamSet
 from ..control.shaping import stop_distance
 from .attitude_input import AttitudeSetpoint
+from .calibration import Calibration, kind_of
 from .failures import Failures, FailureUnit
 from .fence import Geofence
 from .follow import Follow, Report
@@ -200,6 +201,8 @@ class Commander:
         self._attitude_failure = False
         self._last_vz = 0.0
         self._battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency (each said once)
+        #: the sensor calibration in progress (MAV_CMD_PREFLIGHT_CALIBRATION; fcu.vehicle.calibration)
+        self.calibration = Calibration()
         #: follow-me: the target's reports and the follow point (fcu.vehicle.follow)
         self.follow = Follow()
         self._target_lost = False
@@ -383,6 +386,8 @@ class Commander:
                 return Outcome.denied("arming refused: no offboard setpoints")
             if self.mode is Mode.LAND or self.mode is Mode.RTL:
                 return Outcome.denied(f"arming refused in {self.mode.value} mode")
+            if self.calibration.running:
+                return Outcome.denied("arming refused: calibrating")
         self.armed = True
         self._armed_at = self._now()
         self._has_flown = False
@@ -668,6 +673,23 @@ class Commander:
             self.armed = False
         self._last_vz = st.velocity_m_s[2]
 
+    def calibrate(self, params: tuple[float, ...]) -> Outcome:
+        """MAV_CMD_PREFLIGHT_CALIBRATION: start one (disarmed, none running), or cancel (all 0)."""
+        try:
+            kind = kind_of(params)
+        except ValueError as e:
+            return Outcome(False, Refusal.UNSUPPORTED, f"calibration refused: {e}")
+        if kind is None:
+            for text in self.calibration.cancel():
+                self._say(6, text)
+            return Outcome.ok()
+        if self.armed:
+            return Outcome.denied("calibration refused: armed")
+        if self.calibration.running:
+            return Outcome.rejected(f"calibration refused: the {self.calibration.kind} calibration is running")
+        self.calibration.start(kind, self._now())
+        return Outcome.ok()
+
     def _battery_failsafe(self, st: VehicleState) -> None:
         """PX4's battery levels: low (BAT_LOW_THR) warned, critical (BAT_CRIT_THR) takes
         COM_LOW_BAT_ACT, emergency (BAT_EMERGEN_THR) lands (with COM_LOW_BAT_ACT 3, and 1)."""
@@ -811,6 +833,8 @@ class Commander:
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
         self._failure_reactions(st)
         self._battery_failsafe(st)
+        for text in self.calibration.due(now):
+            self._say(6, text)
         self._stick_loss()
         self._ground_link_loss()
         self._geofence_breach(st)

@@ -6,6 +6,10 @@ PX4 takes the command only with ``SYS_FAILURE_EN`` 1 (else DENIED). Simulated he
 * ``SENSOR_GPS`` OFF: no fix (GPS_RAW_INT), the GPS unhealthy (SYS_STATUS); after
   ``EKF2_NOAID_TOUT`` without it the position estimate is invalid and the commander reacts
   as PX4 does (:meth:`fcu.vehicle.commander.Commander`'s position-loss failsafe);
+* ``SENSOR_GPS`` STUCK and WRONG: the fix freezes (position and velocity as they were) or
+  moves 20 m north of the truth, and the estimate follows it (the controller, the commander
+  and the telemetry see it; no consistency check rejects it): a vehicle holding over a
+  wrong fix flies 20 m south, one on a stuck fix flies blind;
 * ``SENSOR_BARO`` and ``SENSOR_MAG`` OFF: reported unhealthy; PX4 flies on (the GPS height,
   the GPS course), and so does this vehicle;
 * ``SYSTEM_MOTOR`` OFF, instance 1-4 (0: every motor): the rotor gives no thrust and no
@@ -59,7 +63,7 @@ class FailureType(enum.IntEnum):
 
 #: unit -> the types simulated (besides OK)
 SIMULATED = {
-    FailureUnit.SENSOR_GPS: {FailureType.OFF},
+    FailureUnit.SENSOR_GPS: {FailureType.OFF, FailureType.STUCK, FailureType.WRONG},
     FailureUnit.SENSOR_BARO: {FailureType.OFF},
     FailureUnit.SENSOR_MAG: {FailureType.OFF},
     FailureUnit.SYSTEM_MOTOR: {FailureType.OFF},

@@ -28,6 +28,8 @@ from .commander import Commander, Outcome, Setpoint, VehicleState
 from .failures import FailureType, FailureUnit
 
 DT_S = closed_loop.DT_S
+#: an injected "GPS wrong" fault puts the fix this far north (m) of the truth
+GPS_WRONG_OFFSET_M = 20.0
 
 
 class SimVehicle:
@@ -69,6 +71,7 @@ class SimVehicle:
         self.battery.update((0.0, 0.0, 0.0, 0.0), self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, 0.0)
         self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
         self._sample = np.empty(N_S)
+        self._estimated = np.empty(N_S)
         shaping.reset(self.sh, *position, 0.0, 0.0, 0.0, attitude[2])
         self.ref[:] = self.sh[:N_R]
         self._set_limits()
@@ -123,6 +126,24 @@ class SimVehicle:
     def velocity_m_s(self) -> tuple[float, float, float]:
         return (float(self.x[X.VX]), float(self.x[X.VY]), float(self.x[X.VZ]))
 
+    def _estimate(self) -> np.ndarray:
+        """The state as the vehicle estimates it (a sample without noise): the truth, but with
+        an injected GPS fault (stuck, wrong) on the horizontal position and velocity."""
+        s = self._estimated
+        s[:] = self.x[:N_S]
+        dynamics.gps_fault(self.vp, s)
+        return s
+
+    @property
+    def estimated_position_m(self) -> tuple[float, float, float]:
+        s = self._estimate()
+        return (float(s[X.PX]), float(s[X.PY]), float(s[X.PZ]))
+
+    @property
+    def estimated_velocity_m_s(self) -> tuple[float, float, float]:
+        s = self._estimate()
+        return (float(s[X.VX]), float(s[X.VY]), float(s[X.VZ]))
+
     @property
     def attitude_rad(self) -> tuple[float, float, float]:
         return (float(self.x[X.PHI]), float(self.x[X.THETA]), float(self.x[X.PSI]))
@@ -157,8 +178,8 @@ class SimVehicle:
         landed = self.x[X.PZ] <= self.vehicle.ground_z_m + 1e-9 and abs(self.x[X.VZ]) < 1e-6
         return VehicleState(
             t_s=self.t_s,
-            position_m=self.position_m,
-            velocity_m_s=self.velocity_m_s,
+            position_m=self.estimated_position_m,  # the commander knows what the estimate says
+            velocity_m_s=self.estimated_velocity_m_s,
             yaw_rad=float(self.x[X.PSI]),
             armed=self.armed,
             on_ground=bool(self.cs[CS.ON_GROUND] != 0.0) if self.armed else bool(landed),
@@ -179,6 +200,15 @@ class SimVehicle:
         off = failures.motors_off()
         for i in range(4):
             self.vp[VP.MOTOR_OK1 + i] = 0.0 if i + 1 in off else 1.0
+        gps = failures.active.get((FailureUnit.SENSOR_GPS, 0))
+        fault = {FailureType.STUCK: 1.0, FailureType.WRONG: 2.0}.get(gps, 0.0)  # type: ignore[arg-type]
+        if fault != self.vp[VP.GPS_FAULT]:
+            x, y, _ = self.position_m
+            vx, vy, _ = self.velocity_m_s
+            # stuck at what it said last; wrong by GPS_WRONG_OFFSET_M to the north
+            values = (x, y, vx, vy) if fault == 1.0 else (GPS_WRONG_OFFSET_M, 0.0, 0.0, 0.0)
+            self.vp[VP.GPS_FAULT] = fault
+            self.vp[VP.GPS_X : VP.GPS_VY + 1] = values
         wrong = failures.active.get((FailureUnit.SYSTEM_BATTERY, 0)) is FailureType.WRONG
         # a wrong battery reads just below the critical level (PX4's simulated battery failure)
         self.battery.reported_override = self.params["BAT_CRIT_THR"] - 0.01 if wrong else None
