@@ -3,7 +3,7 @@ emulator (as tests/test_mavsdk_missions.py runs the mission ones; skipped unless
 ``MAVSDK_PYTHON_EXAMPLES`` points at the examples folder of a checkout of
 github.com/mavlink/MAVSDK-Python, which no package ships): calibration.py, failure_injection.py,
 offboard_attitude.py, follow_me_example.py and manual_control.py (which never ends: it is
-stopped after its first minute of random sticks)."""
+stopped after 40 s of random sticks)."""
 
 from __future__ import annotations
 
@@ -46,7 +46,9 @@ def test_example_follow_me(tmp_path):
 
 
 def test_example_manual_control(tmp_path):
-    summary = run_example_in_private_net(grpc_example("manual_control.py"), tmp_path, timeout=60)
+    """manual_control.py: position control, random sticks every 0.1 s of wall time (on the wall clock,
+    speed 1: at 10x they would come every simulated second, past COM_RC_LOSS_T)."""
+    summary = run_example_in_private_net(grpc_example("manual_control.py"), tmp_path, speed=1.0, timeout=40)
     assert summary["exit"] is None, show(summary)  # still flying its random sticks when stopped
     assert "-- Starting manual control" in summary["output"] and "mode: position" in summary["texts"], show(summary)
     assert "failsafe" not in "\n".join(summary["texts"]), show(summary)  # the sticks kept coming
