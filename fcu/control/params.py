@@ -156,6 +156,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _i("NAV_DLL_ACT", 0, "-", 0, 6, "ground link loss (no ground station heartbeat for COM_DL_LOSS_T): "
            "0 none, 1 hold, 2 return, 3 land, 5 terminate, 6 lockdown (4: as 2)"),
         _f("COM_DL_LOSS_T", 10.0, "s", 5.0, 300.0, "ground station heartbeats older than this: NAV_DLL_ACT"),
+        _f("RC_OVERRIDE_TIME", 3.0, "s", 0.1, 120.0,
+           "ArduPilot: RC overrides older than this lapse (a stick loss in a manual mode)"),
         _i("FS_THR_VALUE", 975, "us", 910, 1100, "ArduPilot: a throttle channel below this is a stick loss"),
         _f("FLW_TGT_DST", 8.0, "m", 1.0, 100.0, "follow-me: horizontal distance kept from the target"),
         _f("FLW_TGT_FA", 180.0, "deg", -180.0, 180.0,
@@ -207,6 +209,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
            "geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate (motors off), 5 land"),
         _i("GF_PREDICT", 1, "bool", 0, 1, "geofence: act on the predicted stop point (the braking distance ahead)"),
         # what QGroundControl reads on connect to call a PX4 vehicle ready (no effect here)
+        _f("MOT_SPIN_MIN", 0.15, "-", 0.0, 0.3, "ArduPilot: lowest motor output in flight; compatibility only"),
+        _f("MOT_SPIN_ARM", 0.10, "-", 0.0, 0.2, "ArduPilot: motor output when armed; compatibility only"),
         _i("SYS_AUTOSTART", 10016, "-", 0, 9999999, "airframe id (10016: a SITL quadrotor); compatibility only"),
         _i("SYS_HITL", 0, "-", 0, 0, "hardware in the loop: off; compatibility only"),
         _i("CAL_GYRO0_ID", 1310988, "-", 0, 16777215, "gyro calibration id (non-zero: calibrated); compatibility only"),

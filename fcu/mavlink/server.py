@@ -795,19 +795,14 @@ class MavlinkServer:
             self.statustext(M.MAV_SEVERITY_WARNING, why, link)
 
     def _rc_override(self, link: Link, msg) -> None:
-        """RC_CHANNELS_OVERRIDE (ArduPilot; PX4 ignores it here): channels 1-4 as roll, pitch,
-        throttle, yaw (ArduCopter's default map), in us; 0 or 65535 on all four: released."""
+        """RC_CHANNELS_OVERRIDE (ArduPilot; PX4 ignores it here): per channel (fcu.vehicle.sticks.
+        RcOverrides); channels 1-4 fly as roll, pitch, throttle, yaw (ArduCopter's default map)."""
         if self.flavor is not Flavor.ARDUPILOT:
             return
-        channels = [int(getattr(msg, f"chan{i}_raw")) for i in range(1, 5)]
-        if all(c in (0, 65535) for c in channels):
-            return  # released: nothing overridden (the sticks age out)
-        if not all(800 <= c <= 2200 for c in channels):
-            self.statustext(M.MAV_SEVERITY_WARNING, "RC_CHANNELS_OVERRIDE refused: channels 1-4 must be "
-                            f"800..2200 us (got {channels})", link)
-            return
-        v = self.vehicle
-        v.commander.manual_control(Sticks.from_pwm(*channels, v.t_s), joystick=False)
+        raw = [int(getattr(msg, f"chan{i}_raw", 65535)) for i in range(1, 19)]
+        why = self.vehicle.commander.rc_override(raw)
+        if why is not None:
+            self.statustext(M.MAV_SEVERITY_WARNING, why, link)
 
     def _amsl_m(self, alt_m: float, frame: int) -> float | None:
         """The altitude above mean sea level (m) of ``alt_m`` given in the global ``frame``

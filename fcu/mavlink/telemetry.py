@@ -281,8 +281,12 @@ def attitude_target(ctx: Context) -> mavlink.MAVLink_message:
 def rc_channels(ctx: Context) -> mavlink.MAVLink_message:
     """RC_CHANNELS: the last sticks as channels 1-4 (roll, pitch, throttle, yaw, us); none
     yet: no channels (count 0, every channel UINT16_MAX)."""
-    sticks = ctx.vehicle.commander.sticks
+    cmd = ctx.vehicle.commander
+    sticks = cmd.sticks
     unused = 65535
+    if cmd.ardupilot:  # the radio's 18 channels as overridden (ArduPilot SITL's idle radio otherwise)
+        channels = cmd.rc.channels(ctx.vehicle.t_s, ctx.vehicle.params["RC_OVERRIDE_TIME"])
+        return M.MAVLink_rc_channels_message(ctx.time_boot_ms, len(channels), *channels, 255)
     if sticks is None:
         return M.MAVLink_rc_channels_message(ctx.time_boot_ms, 0, *([unused] * 18), 0)
     return M.MAVLink_rc_channels_message(ctx.time_boot_ms, 4, *sticks.pwm(), *([unused] * 14), 255)

@@ -57,7 +57,6 @@ ALIASES = (
     Alias("PILOT_Y_RATE", "MPC_MAN_Y_MAX", meaning="deg/s: yaw rate at full stick"),
     Alias("PILOT_SPEED_UP", "MPC_Z_VEL_MAX_UP", 100.0, meaning="cm/s: climb at full throttle"),
     Alias("PILOT_SPEED_DN", "MPC_Z_VEL_MAX_DN", 100.0, meaning="cm/s: descent at zero throttle"),
-    Alias("RC_OVERRIDE_TIME", "COM_RC_LOSS_T", meaning="s: RC overrides older than this are a stick loss"),
     Alias("FS_THR_ENABLE", "NAV_RCL_ACT", integer=True, values={0: 0, 2: 1, 3: 3},
           meaning="stick loss: 0 none, 1 RTL, 3 land (NAV_RCL_ACT 0, 2, 3)"),
     Alias("BATT_CAPACITY", "BAT1_CAPACITY", meaning="mAh: battery capacity"),

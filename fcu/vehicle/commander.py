@@ -42,7 +42,7 @@ from .modes import MANUAL_MODES, Flavor, Mode
 from .navigator import Handover, MissionState, Navigator
 from .orbit import DEFAULT_RADIUS_M, DEFAULT_SPEED_M_S, Orbit, YawBehaviour, limited
 from .plans import Plans, PlanType
-from .sticks import Sticks
+from .sticks import RcOverrides, Sticks
 from .sticks import attitude as stick_attitude
 from .sticks import velocity_m_s as stick_velocity
 from .sticks import yaw_rate_rad_s as stick_yaw_rate
@@ -192,6 +192,7 @@ class Commander:
         self._breached = False  # a breach whose GF_ACTION was taken, until back inside
         #: the last sticks (MANUAL_CONTROL, RC_CHANNELS_OVERRIDE), None before any came
         self.sticks: Sticks | None = None
+        self.rc = RcOverrides()  # RC_CHANNELS_OVERRIDE's channels (ArduPilot)
         self._sticks_lost = False
         #: injected failures (MAV_CMD_INJECT_FAILURE; fcu.vehicle.failures)
         self.failures = Failures()
@@ -605,8 +606,24 @@ class Commander:
             self._say(6, "sticks back")
         return None
 
+    def rc_override(self, raw: list[int]) -> str | None:
+        """RC_CHANNELS_OVERRIDE's channels (1..18): kept per channel; channels 1-4 (roll,
+        pitch, throttle, yaw) are the sticks while one of them is overridden. Why it is
+        refused (None: taken)."""
+        why = self.rc.apply(raw, self._now())
+        if why is not None:
+            return f"RC_CHANNELS_OVERRIDE refused: {why}"
+        if self.rc.sticks_overridden():
+            roll, pitch, throttle, yaw = self.rc.channels(self._now(), math.inf)[:4]
+            self.manual_control(Sticks.from_pwm(roll, pitch, throttle, yaw, self._now()), joystick=False)
+        return None
+
+    def _stick_timeout_s(self) -> float:
+        """How old sticks may be: COM_RC_LOSS_T, or ArduPilot's RC_OVERRIDE_TIME."""
+        return self.params["RC_OVERRIDE_TIME" if self.ardupilot else "COM_RC_LOSS_T"]
+
     def _sticks_fresh(self) -> bool:
-        return self.sticks is not None and self._now() - self.sticks.t_s <= self.params["COM_RC_LOSS_T"]
+        return self.sticks is not None and self._now() - self.sticks.t_s <= self._stick_timeout_s()
 
     def _stick_loss(self) -> None:
         """Sticks lost in a manual mode (or ArduPilot's throttle below FS_THR_VALUE): NAV_RCL_ACT."""

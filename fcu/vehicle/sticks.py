@@ -113,4 +113,54 @@ def attitude(sticks: Sticks, params: ParamSet, stabilized: bool) -> AttitudeSetp
     return AttitudeSetpoint(attitude_rad=(phi, theta, 0.0), yaw_rate_rad_s=yaw_rate, thrust=thrust)
 
 
-__all__ = ["Sticks", "attitude", "climb_m_s", "velocity_m_s", "yaw_rate_rad_s"]
+#: RC channels, and their values with nothing overridden (ArduPilot SITL's radio: sticks
+#: centred, the throttle down)
+RC_CHANNELS = 18
+RC_IDLE_US = (1500, 1500, 1000, 1500) + (1500,) * (RC_CHANNELS - 4)
+_IGNORE = 65535
+
+
+class RcOverrides:
+    """RC_CHANNELS_OVERRIDE, per channel, as MAVLink defines it: channels 1-8 UINT16_MAX
+    ignored (unchanged), 0 released; channels 9-18 0 or UINT16_MAX ignored, UINT16_MAX - 1
+    released; any other value (us) overrides the channel, kept as it came (as ArduPilot keeps
+    it; the sticks clip it to 1000..2000). Overrides older than the
+    timeout (ArduPilot's RC_OVERRIDE_TIME) lapse."""
+
+    def __init__(self) -> None:
+        self.values: dict[int, int] = {}  # channel (1-based) -> us
+        self.t_s = -math.inf
+
+    def apply(self, raw: list[int], now_s: float) -> str | None:
+        """One RC_CHANNELS_OVERRIDE's channels (1..n in order); why it is refused (None: taken)."""
+        changes: dict[int, int | None] = {}
+        for i, value in enumerate(raw, start=1):
+            if value == _IGNORE or (i > 8 and value == 0):
+                continue
+            if (i <= 8 and value == 0) or (i > 8 and value == _IGNORE - 1):
+                changes[i] = None
+            elif 0 < value < _IGNORE:
+                changes[i] = value  # (any value is kept, as ArduPilot keeps it; flying clips it)
+            else:
+                return f"channel {i} is {value} us (0 to release, 65535 to leave it)"
+        for i, value in changes.items():
+            if value is None:
+                self.values.pop(i, None)
+            else:
+                self.values[i] = value
+        self.t_s = now_s
+        return None
+
+    def active(self, now_s: float, timeout_s: float) -> bool:
+        return bool(self.values) and now_s - self.t_s <= timeout_s
+
+    def channels(self, now_s: float, timeout_s: float) -> list[int]:
+        """The 18 channels now: overridden ones while fresh, the rest as with nothing overridden."""
+        fresh = self.active(now_s, timeout_s)
+        return [self.values.get(i + 1, idle) if fresh else idle for i, idle in enumerate(RC_IDLE_US)]
+
+    def sticks_overridden(self) -> bool:
+        return any(i in self.values for i in range(1, 5))
+
+
+__all__ = ["RC_CHANNELS", "RcOverrides", "Sticks", "attitude", "climb_m_s", "velocity_m_s", "yaw_rate_rad_s"]
