@@ -7,9 +7,10 @@ connect to whatever ``DRONEKIT_TEST_CONNECTION`` names. Here that is ``quadfcu s
 setting home, ``commands.next`` by MISSION_SET_CURRENT, an empty upload), ``test_channels``
 (RC_CHANNELS read back, RC_CHANNELS_OVERRIDE per channel), ``test_parameters`` (get, set,
 iterate, an unknown name), ``test_simpledemo``, ``test_state``, ``test_mode_settings``,
-``test_earlyattrs`` and ``test_modeavailable``. Not yet passing: ``test_goto`` and
-``test_locations`` (GUIDED ``simple_goto``), ``test_capability_and_version`` (it asks for the
-MAVLink FTP capability). The rest checks ArduPilot internals: calibrations, reboot.
+``test_earlyattrs``, ``test_modeavailable``, ``test_goto`` (``is_armable`` from the GPS fix and
+EKF_STATUS_REPORT, GUIDED arm, ``simple_takeoff``, two ``simple_goto``, RTL) and
+``test_locations``. Not yet passing: ``test_capability_and_version`` (it asks for the MAVLink
+FTP capability). The rest checks ArduPilot internals: calibrations, reboot.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ pytest.importorskip("dronekit", reason="dronekit2 is a test extra (pip install -
 
 
 MODULES = ("test_waypoints", "test_channels", "test_parameters", "test_simpledemo", "test_state",
-           "test_mode_settings", "test_earlyattrs", "test_modeavailable")
-PASSING = 14  # their tests
+           "test_mode_settings", "test_earlyattrs", "test_modeavailable", "test_goto", "test_locations")
+PASSING = 17  # their tests
 
 
 def test_dronekits_own_sitl_tests_pass_unchanged(tmp_path):

@@ -209,6 +209,7 @@ SPECS: tuple[ParamSpec, ...] = tuple(
            "geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate (motors off), 5 land"),
         _i("GF_PREDICT", 1, "bool", 0, 1, "geofence: act on the predicted stop point (the braking distance ahead)"),
         # what QGroundControl reads on connect to call a PX4 vehicle ready (no effect here)
+        _f("FS_EKF_THRESH", 0.8, "-", 0.0, 100.0, "ArduPilot: EKF failsafe variance threshold; compatibility only"),
         _f("MOT_SPIN_MIN", 0.15, "-", 0.0, 0.3, "ArduPilot: lowest motor output in flight; compatibility only"),
         _f("MOT_SPIN_ARM", 0.10, "-", 0.0, 0.2, "ArduPilot: motor output when armed; compatibility only"),
         _i("SYS_AUTOSTART", 10016, "-", 0, 9999999, "airframe id (10016: a SITL quadrotor); compatibility only"),

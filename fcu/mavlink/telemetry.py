@@ -8,6 +8,7 @@ import struct
 import time
 from collections.abc import Callable
 
+from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.state import R
@@ -278,6 +279,22 @@ def attitude_target(ctx: Context) -> mavlink.MAVLink_message:
     return M.MAVLink_attitude_target_message(ctx.time_boot_ms, 0, q, p, q_rate, r, thrust)
 
 
+#: EKF_STATUS_REPORT's flags (ArduPilot's EKF_STATUS_FLAGS): attitude, velocities, relative and
+#: absolute positions, the predicted ones; without the position ones when the GPS is off
+_EKF_ALL = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512
+_EKF_POSITION = 8 | 16 | 256 | 512
+
+
+def ekf_status_report(ctx: Context) -> mavlink.MAVLink_message | None:
+    """EKF_STATUS_REPORT (ArduPilot's dialect; DroneKit's ``ekf_ok`` and ``is_armable`` read it):
+    every estimate healthy, or, with the position estimate invalid (an injected GPS loss),
+    none of the horizontal position ones."""
+    if not ctx.vehicle.commander.ardupilot:
+        return None
+    flags = _EKF_ALL if ctx.vehicle.commander.position_valid else _EKF_ALL & ~_EKF_POSITION
+    return ardupilotmega.MAVLink_ekf_status_report_message(flags, 0.02, 0.02, 0.02, 0.02, 0.0, 0.0)
+
+
 def rc_channels(ctx: Context) -> mavlink.MAVLink_message:
     """RC_CHANNELS: the last sticks as channels 1-4 (roll, pitch, throttle, yaw, us); none
     yet: no channels (count 0, every channel UINT16_MAX)."""
@@ -357,6 +374,7 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
     "ATTITUDE_TARGET": attitude_target,
     "RC_CHANNELS": rc_channels,
+    "EKF_STATUS_REPORT": ekf_status_report,
     "SYSTEM_TIME": system_time,
     "MISSION_CURRENT": mission_current,
     "ORBIT_EXECUTION_STATUS": orbit_execution_status,
@@ -364,7 +382,8 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
 }
 
 #: message id -> name of every message a builder makes
-BUILDER_IDS = {getattr(M, f"MAVLINK_MSG_ID_{name}"): name for name in BUILDERS}
+BUILDER_IDS = {getattr(M, f"MAVLINK_MSG_ID_{name}", None) or getattr(ardupilotmega, f"MAVLINK_MSG_ID_{name}"): name
+               for name in BUILDERS}
 
 #: the shortest stream interval (s of simulated time): no stream goes faster than 100 Hz
 STREAM_TICK_S = 0.01
@@ -379,14 +398,14 @@ RATES_NORMAL = {
     "GPS_RAW_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
-    "ATTITUDE_TARGET": 2.0, "RC_CHANNELS": 5.0,
+    "ATTITUDE_TARGET": 2.0, "RC_CHANNELS": 5.0, "EKF_STATUS_REPORT": 1.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
     "GPS_RAW_INT": UNLIMITED, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
-    "ATTITUDE_TARGET": 10.0, "RC_CHANNELS": 20.0,
+    "ATTITUDE_TARGET": 10.0, "RC_CHANNELS": 20.0, "EKF_STATUS_REPORT": 1.0,
 }
 
 def flavor_rates(rates_hz: dict[str, float], flavor: Flavor) -> dict[str, float]:

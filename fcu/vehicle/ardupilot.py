@@ -59,6 +59,8 @@ ALIASES = (
     Alias("PILOT_SPEED_DN", "MPC_Z_VEL_MAX_DN", 100.0, meaning="cm/s: descent at zero throttle"),
     Alias("FS_THR_ENABLE", "NAV_RCL_ACT", integer=True, values={0: 0, 2: 1, 3: 3},
           meaning="stick loss: 0 none, 1 RTL, 3 land (NAV_RCL_ACT 0, 2, 3)"),
+    Alias("FS_GCS_ENABLE", "NAV_DLL_ACT", integer=True, values={0: 0, 2: 1, 3: 5},
+          meaning="ground-link loss: 0 none, 1 RTL, 5 land (NAV_DLL_ACT 0, 2, 3)"),
     Alias("BATT_CAPACITY", "BAT1_CAPACITY", meaning="mAh: battery capacity"),
     Alias("MOT_THST_HOVER", "MPC_THR_HOVER", meaning="hover thrust, fraction of full scale"),
     Alias("FENCE_TYPE", "GF_TYPE", integer=True, meaning="1 ceiling, 2 circle about home, 4 the fence plan"),
