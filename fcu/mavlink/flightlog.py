@@ -117,7 +117,7 @@ class FlightLog:
         parsed: its ``get_msgbuf()``) or the raw packet bytes; ``t_wall`` UNIX seconds (now if None)."""
         if direction not in DIRECTIONS:
             raise ValueError(f"direction {direction!r}: expected 'in' or 'out'")
-        if isinstance(msg_or_bytes, mavlink.MAVLink_message):
+        if hasattr(msg_or_bytes, "get_msgbuf"):  # a message of any dialect (EKF_STATUS_REPORT is ArduPilot's)
             buf = msg_or_bytes.get_msgbuf()
             if not buf:
                 raise ValueError(f"{msg_or_bytes.get_type()}: never packed (send or parse it first)")
