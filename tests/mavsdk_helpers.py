@@ -31,6 +31,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -123,6 +124,17 @@ def _show(item: Any) -> str:
     return f"{type(item).__name__}({inner})"
 
 
+def run(coro, limit: float = 60.0):
+    """Run ``coro`` on a fresh event loop; a test failure after ``limit`` seconds of wall time (a hang guard,
+    not a measurement: what is measured is measured in simulated time)."""
+    async def bounded():
+        try:
+            return await asyncio.wait_for(coro, limit)
+        except TimeoutError:
+            pytest.fail(f"did not finish within {limit} s of wall time")
+    return asyncio.run(bounded())
+
+
 def healthy(health: Any) -> bool:
     return all(getattr(health, f) for f in HEALTH_FIELDS)
 
@@ -188,6 +200,21 @@ class ModeLog:
             await self._task
 
 
+def _value_types(package: str) -> SimpleNamespace:
+    """:attr:`Drone.types` from the package whose plugin modules (``<package>.mission`` ...) hold them."""
+    import importlib
+
+    m = {name: importlib.import_module(f"{package}.{name}")
+         for name in ("mission", "mission_raw", "geofence", "offboard", "follow_me", "failure")}
+    return SimpleNamespace(
+        MissionItem=m["mission"].MissionItem, MissionPlan=m["mission"].MissionPlan,
+        RawItem=m["mission_raw"].MissionItem, Point=m["geofence"].Point, Polygon=m["geofence"].Polygon,
+        Circle=m["geofence"].Circle, GeofenceData=m["geofence"].GeofenceData, FenceType=m["geofence"].FenceType,
+        Attitude=m["offboard"].Attitude, AttitudeRate=m["offboard"].AttitudeRate, FollowConfig=m["follow_me"].Config,
+        TargetLocation=m["follow_me"].TargetLocation, FailureUnit=m["failure"].FailureUnit,
+        FailureType=m["failure"].FailureType)
+
+
 @contextlib.asynccontextmanager
 async def grpc_drone(port: int, timeout: float = 20.0):
     """MAVSDK-Python (gRPC, ``mavsdk_grpc``) listening on UDP ``port``, with its own ``mavsdk_server``."""
@@ -200,13 +227,7 @@ async def grpc_drone(port: int, timeout: float = 20.0):
         except TimeoutError:
             raise AssertionError(f"mavsdk_server discovered no system within {timeout} s") from None
         await first(system.core.connection_state(), lambda s: s.is_connected, timeout, "gRPC connection_state")
-        from mavsdk_grpc import failure, follow_me, geofence, mission, mission_raw, offboard
-        types = SimpleNamespace(
-            MissionItem=mission.MissionItem, MissionPlan=mission.MissionPlan, RawItem=mission_raw.MissionItem,
-            Point=geofence.Point, Polygon=geofence.Polygon, Circle=geofence.Circle,
-            GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType, Attitude=offboard.Attitude,
-            AttitudeRate=offboard.AttitudeRate, FollowConfig=follow_me.Config, TargetLocation=follow_me.TargetLocation,
-            FailureUnit=failure.FailureUnit, FailureType=failure.FailureType)
+        types = _value_types("mavsdk_grpc")
         yield Drone("grpc", system.telemetry, system.action, system.offboard,
                     mavsdk_grpc.offboard.PositionNedYaw, "", system.mission_raw, system.mission, system.geofence,
                     types, system.follow_me, system.failure, system.calibration)
@@ -227,7 +248,6 @@ async def native_drone(port: int, timeout: float = 20.0):
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-    from mavsdk.plugins import failure, follow_me, geofence, mission, mission_raw, offboard
 
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as mavsdk:
@@ -237,12 +257,7 @@ async def native_drone(port: int, timeout: float = 20.0):
         plugins = (TelemetryAsync(system), ActionAsync(system), OffboardAsync(system), MissionRawAsync(system),
                    MissionAsync(system), GeofenceAsync(system), FollowMeAsync(system), FailureAsync(system),
                    CalibrationAsync(system))
-        types = SimpleNamespace(
-            MissionItem=mission.MissionItem, MissionPlan=mission.MissionPlan, RawItem=mission_raw.MissionItem,
-            Point=geofence.Point, Polygon=geofence.Polygon, Circle=geofence.Circle,
-            GeofenceData=geofence.GeofenceData, FenceType=geofence.FenceType, Attitude=offboard.Attitude,
-            AttitudeRate=offboard.AttitudeRate, FollowConfig=follow_me.Config, TargetLocation=follow_me.TargetLocation,
-            FailureUnit=failure.FailureUnit, FailureType=failure.FailureType)
+        types = _value_types("mavsdk.plugins")
         try:
             yield Drone("native", *plugins[:3], PositionNedYaw, "subscribe_", *plugins[3:6], types, *plugins[6:])
         finally:

@@ -18,7 +18,7 @@ import pytest
 from fcu.control.params import hover_thrust_fraction
 from sim.vehicle import PAPER_VEHICLE
 
-from .mavsdk_helpers import DRONES, HEALTH_FIELDS, ModeLog, first, healthy, quadfcu
+from .mavsdk_helpers import DRONES, HEALTH_FIELDS, ModeLog, first, healthy, quadfcu, run
 
 SPEED = 3.0
 MODULES = {"grpc": "mavsdk_grpc", "native": "mavsdk.asyncio"}
@@ -33,16 +33,6 @@ pytestmark = pytest.mark.filterwarnings("ignore:path is deprecated:DeprecationWa
 def api(request) -> str:
     pytest.importorskip(MODULES[request.param])
     return request.param
-
-
-def run(coro, limit: float = 60.0):
-    """Run ``coro`` on a fresh event loop; a test failure after ``limit`` seconds of wall time."""
-    async def bounded():
-        try:
-            return await asyncio.wait_for(coro, limit)
-        except TimeoutError:
-            pytest.fail(f"did not finish within {limit} s of wall time")
-    return asyncio.run(bounded())
 
 
 def angle_error(a_deg: float, b_deg: float) -> float:

@@ -46,6 +46,7 @@ from .mavsdk_helpers import (
     private_net_available,
     quadfcu,
     quadfcu_observed,
+    run,
     run_example_in_private_net,
     tlog_messages,
 )
@@ -72,17 +73,6 @@ class VehicleSilent(AssertionError):
 def api(request) -> str:
     pytest.importorskip(MODULES[request.param])
     return request.param
-
-
-def run(coro, limit: float):
-    """Run ``coro`` on a fresh event loop; a test failure after ``limit`` seconds of wall time (a hang guard,
-    not a measurement: what is measured is measured in simulated time)."""
-    async def bounded():
-        try:
-            return await asyncio.wait_for(coro, limit)
-        except TimeoutError:
-            pytest.fail(f"did not finish within {limit} s of wall time")
-    return asyncio.run(bounded())
 
 
 async def ready(drone) -> None:

@@ -334,7 +334,7 @@ def test_ardupilot_spline_waypoints_are_flown_as_a_smooth_curve_through_them():
         speed = np.hypot(*np.gradient(through[:, 1:3], through[:, 0], axis=0).T)
         assert speed.min() > 2.0, speed.min()
         # (where two splines meet, the tangent is shared but the curvature jumps, and the
-        # reference takes that up with a moment above the cruise speed: 0.55 m/s measured)
+        # reference takes that up with a moment above the cruise speed: 0.65 m/s measured)
         assert speed.max() < rig.vehicle.params["MPC_XY_CRUISE"] + 0.75
         # ... and at the last one (nothing follows) it stops there
         assert np.linalg.norm(np.array(rig.vehicle.position_m[:2]) - p[5]) < 0.3

@@ -72,8 +72,13 @@ def guided_thrust(thrust: float, params: ParamSet) -> tuple[float | None, float 
     descent speeds."""
     if int(params["GUID_OPTIONS"]) & GUIDED_THRUST_BIT:
         return thrust, None
-    demand = 2.0 * (thrust - 0.5)
-    return None, demand * (params["MPC_Z_VEL_MAX_UP"] if demand > 0 else params["MPC_Z_VEL_MAX_DN"])
+    return None, climb_rate_m_s(2.0 * (thrust - 0.5), params)
+
+
+def climb_rate_m_s(demand: float, params: ParamSet) -> float:
+    """A climb demand in -1..1 (up +) as a vertical speed: full up ``MPC_Z_VEL_MAX_UP``, full
+    down ``MPC_Z_VEL_MAX_DN`` (ArduPilot's guided thrust and every throttle stick read it so)."""
+    return demand * (params["MPC_Z_VEL_MAX_UP"] if demand > 0 else params["MPC_Z_VEL_MAX_DN"])
 
 
 def command(sp: AttitudeSetpoint, params: ParamSet, flown_rad: tuple[float, float, float]) -> AttitudeCommand:
@@ -98,4 +103,5 @@ def command(sp: AttitudeSetpoint, params: ParamSet, flown_rad: tuple[float, floa
     return AttitudeCommand(mode, phi, theta, dphi, dtheta, u1, yaw, yaw_rate, sp.climb_m_s)
 
 
-__all__ = ["GUIDED_THRUST_BIT", "AttitudeCommand", "AttitudeSetpoint", "command", "full_thrust_n", "guided_thrust"]
+__all__ = ["GUIDED_THRUST_BIT", "AttitudeCommand", "AttitudeSetpoint", "climb_rate_m_s", "command", "full_thrust_n",
+           "guided_thrust"]

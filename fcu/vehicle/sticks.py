@@ -26,7 +26,7 @@ import dataclasses
 import math
 
 from ..control.params import ParamSet
-from .attitude_input import AttitudeSetpoint
+from .attitude_input import AttitudeSetpoint, climb_rate_m_s
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,8 +77,7 @@ def _dead(v: float, dz: float) -> float:
 
 
 def climb_m_s(sticks: Sticks, params: ParamSet) -> float:
-    demand = _dead(2.0 * (sticks.throttle - 0.5), params["MPC_HOLD_DZ"])
-    return demand * (params["MPC_Z_VEL_MAX_UP"] if demand > 0 else params["MPC_Z_VEL_MAX_DN"])
+    return climb_rate_m_s(_dead(2.0 * (sticks.throttle - 0.5), params["MPC_HOLD_DZ"]), params)
 
 
 def yaw_rate_rad_s(sticks: Sticks, params: ParamSet) -> float:
