@@ -9,8 +9,12 @@ setting home, ``commands.next`` by MISSION_SET_CURRENT, an empty upload), ``test
 iterate, an unknown name), ``test_simpledemo``, ``test_state``, ``test_mode_settings``,
 ``test_earlyattrs``, ``test_modeavailable``, ``test_goto`` (``is_armable`` from the GPS fix and
 EKF_STATUS_REPORT, GUIDED arm, ``simple_takeoff``, two ``simple_goto``, RTL) and
-``test_locations``. Not yet passing: ``test_capability_and_version`` (it asks for the MAVLink
-FTP capability). The rest checks ArduPilot internals: calibrations, reboot.
+``test_locations``; and the connection's: ``test_capability_and_version`` (MAVLink FTP and the
+float mission protocol advertised, the version word), ``test_errprinter`` (the banner on
+MAV_CMD_DO_SEND_BANNER), ``test_110`` and ``test_115`` (attribute and message listeners),
+``test_12`` (a parameter set within a second), ``test_mavlink`` (a second DroneKit through
+DroneKit's own MAVLink pipe), ``test_timeout`` and ``test_vehicleclass``. The two left out
+check ArduPilot internals: ``test_zz_sensor_calibration`` and ``test_reboot``.
 """
 
 from __future__ import annotations
@@ -26,23 +30,30 @@ from .mavclient import free_udp_port, stop
 pytest.importorskip("dronekit", reason="dronekit2 is a test extra (pip install -e '.[test]')")
 
 
-MODULES = ("test_waypoints", "test_channels", "test_parameters", "test_simpledemo", "test_state",
-           "test_mode_settings", "test_earlyattrs", "test_modeavailable", "test_goto", "test_locations")
-PASSING = 17  # their tests
+#: DroneKit's SITL test modules in two groups, each against a vehicle of its own, side by side
+#: under pytest-xdist; and how many tests each group has
+GROUPS = {
+    "flight": (("test_waypoints", "test_channels", "test_parameters", "test_simpledemo", "test_state",
+                "test_mode_settings", "test_earlyattrs", "test_modeavailable", "test_goto", "test_locations"), 17),
+    "connection": (("test_capability_and_version", "test_errprinter", "test_110", "test_115", "test_12",
+                    "test_mavlink", "test_timeout", "test_vehicleclass"), 9),
+}
 
 
-def test_dronekits_own_sitl_tests_pass_unchanged(tmp_path):
+@pytest.mark.parametrize("group", GROUPS)
+def test_dronekits_own_sitl_tests_pass_unchanged(tmp_path, group):
+    modules, passing = GROUPS[group]
     port = free_udp_port()
     serve = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--flavor", "ardupilot", "--speed", "2",
                               "--no-default-links", "--link", f"udpout:127.0.0.1:{port}"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     try:
         run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:quadfcu",
-                              "--pyargs", *(f"dronekit.test.sitl.{m}" for m in MODULES)],
+                              "--pyargs", *(f"dronekit.test.sitl.{m}" for m in modules)],
                              env={**os.environ, "DRONEKIT_TEST_CONNECTION": f"udpin:127.0.0.1:{port}"},
                              capture_output=True, text=True, timeout=300, cwd=tmp_path)
     finally:
         stop(serve)
     summary = run.stdout.strip().splitlines()[-1] if run.stdout.strip() else ""
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert f"{PASSING} passed" in summary and "skipped" not in summary, summary
+    assert f"{passing} passed" in summary and "skipped" not in summary, summary

@@ -859,7 +859,9 @@ def test_autopilot_capabilities(flavor):
         assert (bool(caps & bytewise), bool(caps & c_cast)) == ((True, False) if flavor is Flavor.PX4
                                                                  else (False, True))
         sw = ver.flight_sw_version
-        assert sw & 0xFF == M.FIRMWARE_VERSION_TYPE_DEV and (sw >> 24, (sw >> 16) & 0xFF) == (1, 15)
+        assert (sw >> 24, (sw >> 16) & 0xFF, sw & 0xFF) == ((1, 15, M.FIRMWARE_VERSION_TYPE_DEV) if flavor is Flavor.PX4
+                                                             else (4, 5, M.FIRMWARE_VERSION_TYPE_OFFICIAL))
+        assert caps & M.MAV_PROTOCOL_CAPABILITY_FTP == (0 if flavor is Flavor.PX4 else M.MAV_PROTOCOL_CAPABILITY_FTP)
     finally:
         rig.close()
 

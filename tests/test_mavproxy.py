@@ -43,6 +43,9 @@ pytest.importorskip("MAVProxy", reason="MAVProxy is not installed (pip install -
 
 N_PARAMS = {"px4": len(SPECS), "ardupilot": len(SPECS) + len(ALIASES)}  # ArduPilot: with Copter's names
 MODULES = "param,arm,mode,cmdlong,misc"  # no console, map, ftp, terrain, adsb ...
+#: MAVProxy 1.8.75's default modules, less terrain and adsb (numpy / Pillow)
+MAVPROXY_DEFAULT_MODULES = ("log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,rc,auxopt,misc,"
+                            "cmdlong,battery,output,layout")
 PX4_AUTO_FLAGS = 29  # pymavlink's px4_map base mode for AUTO modes: CUSTOM | AUTO | GUIDED | STABILIZE
 AUTO, LOITER, TAKEOFF, LAND, RTL = 4, 3, 2, 6, 5
 POSCTL, OFFBOARD = 3, 6
@@ -321,12 +324,10 @@ def test_px4_parameters(tmp_path):
 
 
 def test_px4_parameters_with_mavproxy_default_modules(tmp_path):
-    """MAVProxy's default module list: `param` first tries MAVLink FTP (@PARAM/param.pck); the emulator serves
-    no files and answers every FTP request at once with a NAK (UnknownCommand), so MAVProxy falls back to
+    """MAVProxy's default module list: `param` first tries MAVLink FTP (@PARAM/param.pck); the PX4 flavor
+    serves no such file and answers the open at once with a NAK (FileNotFound), so MAVProxy falls back to
     PARAM_REQUEST_LIST without waiting for its FTP timeout (about 12 s)."""
-    defaults = ("log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,rc,auxopt,misc,cmdlong,"
-                "battery,output,layout")  # MAVProxy 1.8.75's, less terrain and adsb (numpy / Pillow)
-    with mavproxy_session(tmp_path, speed=5.0, modules=defaults) as (mp, _obs):
+    with mavproxy_session(tmp_path, speed=5.0, modules=MAVPROXY_DEFAULT_MODULES) as (mp, _obs):
         at = mp.send("param show MPC_XY_CRUISE")
         mp.expect(r"MPC_XY_CRUISE\s+5\.0\b", at)
         assert not mp.find(r"Failed to load module")

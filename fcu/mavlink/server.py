@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 
+from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.errors import ConfigError
@@ -28,7 +29,7 @@ from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
 from ..vehicle.plans import PlanItem, height_m
 from ..vehicle.simvehicle import DT_S, SimVehicle
 from ..vehicle.sticks import Sticks
-from . import telemetry
+from . import ftp, telemetry
 from .attitude import Refused, attitude_setpoint
 from .flightlog import FlightLog
 from .links import Link
@@ -160,6 +161,9 @@ class MavlinkServer:
         # Copter's names for some of them (fcu.vehicle.ardupilot)
         self._params: list[ParamSpec | Alias] = [*SPECS, *(ALIASES if flavor is Flavor.ARDUPILOT else ())]
         self._param_indices = {entry.name: i for i, entry in enumerate(self._params)}
+        self._param_defaults = {entry.name: self._shown(entry)[0] for entry in self._params}
+        files: ftp.Files = {"@PARAM/param.pck": self._param_pack} if flavor is Flavor.ARDUPILOT else {}
+        self._ftp_server = ftp.FtpServer(lambda: files)
         self.missions = MissionService(
             vehicle.commander.plans, self._protocol_clock_s, flavor,
             lambda severity, text, link: self.statustext(severity, text, link),
@@ -349,11 +353,6 @@ class MavlinkServer:
             self.statustext(M.MAV_SEVERITY_WARNING, f"refused {msg.get_type()}: {exc}", link)
 
     # -- parameters ----------------------------------------------------------------------
-    def _encode(self, name: str, value: float) -> tuple[float, int]:
-        if SPEC_BY_NAME[name].integer:
-            return self._encode_int(int(round(value)))
-        return float(value), M.MAV_PARAM_TYPE_REAL32
-
     def _encode_int(self, iv: int) -> tuple[float, int]:
         """An INT32 parameter value in the flavor's encoding (PX4 bytewise, ArduPilot C cast)."""
         if self.flavor is Flavor.PX4:
@@ -370,18 +369,27 @@ class MavlinkServer:
             return float(value)
         return float(value)
 
+    def _shown(self, entry: ParamSpec | Alias) -> tuple[float, bool]:
+        """A table entry's value as the flavor shows it, and whether it is an integer."""
+        if isinstance(entry, Alias):
+            return entry.shown(self.vehicle.params[entry.base]), entry.integer
+        return self.vehicle.params[entry.name], entry.integer
+
     def _param_value(self, link: Link, index: int) -> None:
         entry = self._params[index]
-        base_value = self.vehicle.params[entry.base if isinstance(entry, Alias) else entry.name]
-        if isinstance(entry, Alias):
-            shown = entry.shown(base_value)
-            if entry.integer:
-                value, ptype = self._encode_int(int(round(shown)))
-            else:
-                value, ptype = float(shown), M.MAV_PARAM_TYPE_REAL32
-        else:
-            value, ptype = self._encode(entry.name, base_value)
+        shown, integer = self._shown(entry)
+        value, ptype = self._encode_int(int(round(shown))) if integer else (float(shown), M.MAV_PARAM_TYPE_REAL32)
         link.send(M.MAVLink_param_value_message(entry.name.encode(), value, ptype, len(self._params), index))
+
+    def _param_pack(self, query: str) -> bytes:
+        """``@PARAM/param.pck`` (ArduPilot's packed table, in the PARAM_VALUE order); with
+        ``withdefaults=1`` in the query, each parameter's default beside it: the value it
+        had when the vehicle started (ArduPilot SITL's defaults file is its defaults too)."""
+        with_defaults = "withdefaults=1" in query.split("&")
+        return ftp.param_pack([ftp.PackedParam(entry.name, "int32" if integer else "float", value,
+                                               self._param_defaults[entry.name])
+                               for entry in self._params for value, integer in (self._shown(entry),)],
+                              with_defaults)
 
     def _param_request_list(self, link: Link, msg) -> None:
         for i in range(len(self._params)):
@@ -525,6 +533,11 @@ class MavlinkServer:
             return self._outcome(link, cmd.set_mission_current(seq, reset_jumps=p[1] == 1))
         if command == M.MAV_CMD_DO_PAUSE_CONTINUE:
             return self._outcome(link, cmd.pause_continue(p[0] == 1))
+        if command == ardupilotmega.MAV_CMD_DO_SEND_BANNER and self.flavor is Flavor.ARDUPILOT:
+            # ArduCopter's banner: the firmware and version, then the frame (the paper's "+")
+            for text in (f"{telemetry.version_text(self.flavor)} (quadfcu)", "Frame: QUAD/PLUS"):
+                self.statustext(M.MAV_SEVERITY_INFO, text, link)
+            return M.MAV_RESULT_ACCEPTED
         if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._after_ack.append(telemetry.autopilot_version(self.ctx))
             return M.MAV_RESULT_ACCEPTED
@@ -838,10 +851,10 @@ class MavlinkServer:
         return home_plan_item(lat, lon, alt)
 
     def _ftp(self, link: Link, msg) -> None:
-        """MAVLink FTP is not served: every request gets a NAK at once, so that ground tools
-        (MAVProxy, QGroundControl) fall back to the parameter protocol without waiting."""
-        link.send(M.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                                           _ftp_nak(msg.payload)))
+        """MAVLink FTP (fcu.mavlink.ftp): ArduPilot's packed parameter file, read-only."""
+        client = (msg.get_srcSystem(), msg.get_srcComponent())
+        for payload in self._ftp_server.handle(msg.payload, client):
+            link.send(M.MAVLink_file_transfer_protocol_message(0, client[0], client[1], payload))
 
     # -- time ----------------------------------------------------------------------------------
     def _timesync(self, link: Link, msg) -> None:
@@ -851,25 +864,6 @@ class MavlinkServer:
     def _ping(self, link: Link, msg) -> None:
         if msg.target_system == 0:
             link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
-
-
-FTP_NAK = 129
-FTP_ERR_UNKNOWN_COMMAND = 7
-
-
-def _ftp_nak(request: bytes | list[int]) -> list[int]:
-    """A MAVLink FTP NAK answering ``request`` (this emulator serves no files): the
-    sequence number + 1, the same session, opcode NAK, one data byte with the error."""
-    req = bytes(request)
-    seq = (int.from_bytes(req[0:2], "little") + 1) & 0xFFFF
-    payload = bytearray(251)
-    payload[0:2] = seq.to_bytes(2, "little")
-    payload[2] = req[2]  # session
-    payload[3] = FTP_NAK
-    payload[4] = 1  # size
-    payload[5] = req[3]  # the request's opcode
-    payload[12] = FTP_ERR_UNKNOWN_COMMAND
-    return list(payload)
 
 
 def _param_id(raw) -> str:

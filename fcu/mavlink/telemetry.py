@@ -45,8 +45,18 @@ SENSORS = (
     | M.MAV_SYS_STATUS_GEOFENCE  # healthy: nothing is breached (MAVProxy warns otherwise)
 )
 
-#: PX4-like version word of a development build: major 1, minor 15, patch 0, type dev (0)
-FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0
+#: The version word (major, minor, patch, FIRMWARE_VERSION_TYPE) each flavor reports: PX4's
+#: of a development build of 1.15.0, ArduPilot's of the ArduCopter release it follows
+#: (tools such as MAVProxy and DroneKit pick behaviour by it)
+FLIGHT_SW_VERSION = {Flavor.PX4: (1 << 24) | (15 << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_DEV,
+                     Flavor.ARDUPILOT: (4 << 24) | (5 << 16) | (7 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL}
+
+
+def version_text(flavor: Flavor) -> str:
+    """The firmware's name and version as its banner says it ("ArduCopter V4.5.7")."""
+    sw = FLIGHT_SW_VERSION[flavor]
+    name = "PX4" if flavor is Flavor.PX4 else "ArduCopter"
+    return f"{name} V{sw >> 24}.{(sw >> 16) & 0xFF}.{(sw >> 8) & 0xFF}"
 
 
 class Context:
@@ -347,12 +357,16 @@ def autopilot_version(ctx: Context) -> mavlink.MAVLink_message:
         | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY  # these two
         | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
         | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+        | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
         | (M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if ctx.flavor is Flavor.PX4
-           else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+           # ArduPilot's: C-cast integers, the float mission protocol (MISSION_ITEM) and
+           # parameters, MAVLink FTP (its packed parameter file, fcu.mavlink.ftp)
+           else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+           | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_FTP)
     )
     uid = struct.unpack("<Q", b"quadfcu1")[0]
     return M.MAVLink_autopilot_version_message(
-        caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+        caps, FLIGHT_SW_VERSION[ctx.flavor], 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
     )
 
 
