@@ -19,13 +19,18 @@ check ArduPilot internals: ``test_zz_sensor_calibration`` and ``test_reboot``.
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
-from .mavclient import free_udp_port, stop
+from fcu.frames import EARTH_RADIUS_M
+
+from .mavclient import Client, free_udp_port, stop
 
 pytest.importorskip("dronekit", reason="dronekit2 is a test extra (pip install -e '.[test]')")
 
@@ -57,3 +62,41 @@ def test_dronekits_own_sitl_tests_pass_unchanged(tmp_path, group):
     summary = run.stdout.strip().splitlines()[-1] if run.stdout.strip() else ""
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
     assert f"{passing} passed" in summary and "skipped" not in summary, summary
+
+
+def guide_example() -> str:
+    """The DroneKit script of docs/guide.md ("The ArduPilot flavor with DroneKit and MAVProxy")."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "guide.md").read_text()
+    section = text.split("### The ArduPilot flavor with DroneKit and MAVProxy", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_guides_dronekit_script_takes_off_and_goes_north_at_its_groundspeed(tmp_path):
+    """The guide's script, its port the only change: armable, GUIDED, takeoff to 10 m, then
+    ``simple_goto`` 33 m north at groundspeed 3; an observer sees the vehicle on its way."""
+    script = guide_example()
+    port, watch = free_udp_port(), free_udp_port()
+    assert "udpin:0.0.0.0:14550" in script
+    (tmp_path / "example.py").write_text(script.replace("udpin:0.0.0.0:14550", f"udpin:127.0.0.1:{port}"))
+    serve = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--flavor", "ardupilot", "--speed", "2",
+                              "--no-default-links", "--link", f"udpout:127.0.0.1:{port}",
+                              "--link", f"udpout:127.0.0.1:{watch}"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    observer = Client(watch)
+    try:
+        run = subprocess.run([sys.executable, str(tmp_path / "example.py")], capture_output=True, text=True,
+                             timeout=120, cwd=tmp_path)
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+        while observer.conn.recv_match(blocking=False) is not None:
+            pass  # what queued up while the script ran
+        start = observer.recv("GLOBAL_POSITION_INT", 10.0)
+        assert start is not None and start.relative_alt == pytest.approx(10000, abs=500)
+        time.sleep(2.0)  # 4 s of the vehicle's time at --speed 2
+        later = observer.recv("GLOBAL_POSITION_INT", 10.0, lambda m: m.time_boot_ms > start.time_boot_ms + 3000)
+        assert later is not None
+        dt_s = (later.time_boot_ms - start.time_boot_ms) / 1000.0
+        north_m_s = math.radians((later.lat - start.lat) * 1e-7) * EARTH_RADIUS_M / dt_s
+        assert 1.5 < north_m_s <= 3.2, north_m_s  # on its way north, at most the groundspeed asked for
+    finally:
+        observer.close()
+        stop(serve)

@@ -3,7 +3,8 @@ UDP with pymavlink's codec, each failure with the vehicle's reaction and its tim
 without SYS_FAILURE_EN and for what is not simulated; GPS off -> no fix at once, the position
 estimate invalid after EKF2_NOAID_TOUT, then a level descent (autonomous modes) or altitude
 mode (POSCTL); a motor off -> the vehicle falls, the attitude failure is detected and the
-crash reported; baro and magnetometer off reported unhealthy; the RC and MAVLink signals off
+crash reported; the gyro or accelerometer off -> no attitude estimate, the flight terminated;
+baro and magnetometer off reported unhealthy; the RC and MAVLink signals off
 -> the stick-loss and offboard-loss failsafes; type OK clears each."""
 
 from __future__ import annotations
@@ -109,6 +110,43 @@ def test_a_motor_off_makes_the_vehicle_fall_the_failure_detected_and_the_crash_r
     assert speed > 5.0  # fell from 10 m
 
 
+@pytest.mark.parametrize("unit, name, bit", [
+    (FailureUnit.SENSOR_GYRO, "gyro", M.MAV_SYS_STATUS_SENSOR_3D_GYRO),
+    (FailureUnit.SENSOR_ACCEL, "accelerometer", M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+], ids=["gyro", "accel"])
+def test_the_imu_off_terminates_the_flight_the_vehicle_falls_and_cannot_arm(rig, unit, name, bit):
+    """One IMU, as PX4 SITL's: without its gyro or accelerometer there is no attitude estimate,
+    no mode can fly (not even Descend) and PX4's failsafe terminates: motors off at once."""
+    rig.gcs.take("HEARTBEAT")
+    assert inject(rig, unit, FailureType.OFF) == M.MAV_RESULT_ACCEPTED
+    t0 = rig.vehicle.t_s
+    assert rig.until(lambda: not rig.vehicle.armed, 1.0, dt=0.01)
+    assert rig.vehicle.t_s - t0 <= 0.02  # at the next commander update
+    said = "".join(rig.gcs.texts())
+    assert f"attitude estimate invalid ({name} off): flight terminated, motors off" in said
+    rig.step(0.3)
+    assert max(rig.vehicle.rotor_speeds_rad_s) <= rig.vehicle.params["MIX_W_MIN"] + 1.0  # spun down to idle
+    hb = rig.gcs.last("HEARTBEAT")
+    assert hb.system_status == M.MAV_STATE_FLIGHT_TERMINATION
+    health = rig.gcs.last("SYS_STATUS").onboard_control_sensors_health
+    assert not health & bit and not health & M.MAV_SYS_STATUS_AHRS
+    for _ in range(500):  # 5 s: the fall
+        rig.step(0.01)
+        said += "".join(rig.gcs.texts())
+        if "crash: hit the ground" in said:
+            break
+    assert "crash: hit the ground at" in said
+    speed = float(said.split("hit the ground at ")[1].split(" m/s")[0])
+    assert speed > 8.0  # a free fall from 10 m: 14 m/s less the drag
+    rig.step(1.0)
+    assert rig.gcs.last("HEARTBEAT").system_status == M.MAV_STATE_STANDBY  # on the ground: no longer terminated
+    ack = rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == M.MAV_RESULT_DENIED
+    assert f"arming refused: no attitude estimate ({name} off)" in "".join(rig.gcs.texts())
+    assert inject(rig, unit, FailureType.OK) == M.MAV_RESULT_ACCEPTED
+    assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+
+
 def test_baro_and_mag_off_are_reported_and_flown_through(rig):
     inject(rig, FailureUnit.SENSOR_BARO, FailureType.OFF)
     inject(rig, FailureUnit.SENSOR_MAG, FailureType.OFF)
@@ -201,3 +239,53 @@ def test_gps_stuck_freezes_the_estimate_and_the_vehicle_flies_blind(rig):
     assert rig.vehicle.estimated_position_m[0] == pytest.approx(stuck[0], abs=1e-6)
     fix = rig.gcs.last("GPS_RAW_INT")
     assert (fix.lat, fix.lon) == (fix0.lat, fix0.lon)
+
+
+def set_param(rig, name: str, value: float, kind: int = M.MAV_PARAM_TYPE_INT8):
+    rig.gcs.mav.param_set_send(1, 1, name.encode(), value, kind)
+    rig.step(0.05)
+    echo = [m for m in rig.gcs.take("PARAM_VALUE") if m.param_id == name]
+    return echo[-1] if echo else None
+
+
+def test_ardupilot_sitl_sim_parameters_inject_the_same_failures():
+    """The ArduPilot flavor's SIM_ parameters, as ArduPilot SITL tests set them (no
+    SYS_FAILURE_EN): each reads back, makes the failure and its reaction, and 0 clears it."""
+    from fcu.vehicle.modes import Flavor
+
+    rig = Rig(Flavor.ARDUPILOT, rates=RATES)
+    try:
+        rig.take_off(10.0)
+        rig.step(3.0)
+        assert set_param(rig, "SIM_GPS_DISABLE", 1).param_value == 1
+        rig.step(0.3)
+        assert rig.gcs.last("GPS_RAW_INT").fix_type == M.GPS_FIX_TYPE_NO_FIX
+        assert "failure injected: SENSOR_GPS OFF" in "".join(rig.gcs.texts())
+        assert set_param(rig, "SIM_GPS_DISABLE", 0).param_value == 0
+        rig.step(0.3)
+        assert rig.gcs.last("GPS_RAW_INT").fix_type == M.GPS_FIX_TYPE_3D_FIX
+        # a motor: ArduPilot's mask and multiplier, the failure when both say so
+        assert set_param(rig, "SIM_ENGINE_FAIL", 0b0100, M.MAV_PARAM_TYPE_INT8).param_value == 4
+        rig.step(0.5)
+        assert rig.vehicle.commander.failures.motors_off() == []  # SIM_ENGINE_MUL still 1: no failure
+        mul = set_param(rig, "SIM_ENGINE_MUL", 0.0, M.MAV_PARAM_TYPE_REAL32)
+        assert mul.param_value == 0.0 and mul.param_type == M.MAV_PARAM_TYPE_REAL32
+        rig.step(0.3)
+        assert rig.vehicle.commander.failures.motors_off() == [3]
+        assert rig.vehicle.rotor_speeds_rad_s[2] < 50.0
+        assert set_param(rig, "SIM_ENGINE_MUL", 1.0, M.MAV_PARAM_TYPE_REAL32).param_value == 1.0
+        assert rig.vehicle.commander.failures.motors_off() == []
+        # not simulated: refused, named, the value kept
+        rig.gcs.texts()
+        assert set_param(rig, "SIM_ENGINE_MUL", 0.5, M.MAV_PARAM_TYPE_REAL32).param_value == 1.0
+        assert set_param(rig, "SIM_RC_FAIL", 2).param_value == 0
+        assert set_param(rig, "SIM_GYR_FAIL_MSK", 2).param_value == 0
+        said = "".join(rig.gcs.texts())
+        assert "SIM_ENGINE_MUL 0.5 is not simulated" in said and "SIM_RC_FAIL 2 is not simulated" in said
+        assert "SIM_GYR_FAIL_MSK 2 is not simulated: 0 or 1 (bit 0, the one IMU)" in said
+        # the gyro: the flight terminated, as by MAV_CMD_INJECT_FAILURE
+        assert set_param(rig, "SIM_GYR_FAIL_MSK", 1).param_value == 1
+        assert rig.until(lambda: not rig.vehicle.armed, 1.0, dt=0.01)
+        assert "flight terminated" in "".join(rig.gcs.texts())
+    finally:
+        rig.close()

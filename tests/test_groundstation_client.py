@@ -8,7 +8,9 @@ import socket
 import pytest
 
 from fcu.control.params import SPECS
+from fcu.mavlink.telemetry import ARDUPILOT_GROUPS
 from fcu.vehicle.ardupilot import ALIASES
+from fcu.vehicle.failures import SIM_PARAMS
 from groundstation.client import Client, CommandRefused, ConnectError, LinkTimeout, ParamError, Setpoint
 from groundstation.record import Recorder
 from groundstation.sitl import Sitl, fleet
@@ -58,7 +60,9 @@ def test_parameters_get_set_list_and_refusal(flavor):
         with pytest.raises(ParamError, match="range"):
             c.set_param("MPC_XY_CRUISE", -5.0)
         everything = c.params()
-        copter = [alias.name for alias in ALIASES] if flavor == "ardupilot" else []  # Copter's names
+        # Copter's names, SITL's failure parameters and the stream rates of the one link (SR0_)
+        copter = ([alias.name for alias in ALIASES] + [p.name for p in SIM_PARAMS]
+                  + [f"SR0_{group.name}" for group in ARDUPILOT_GROUPS] if flavor == "ardupilot" else [])
         assert sorted(everything) == sorted([spec.name for spec in SPECS] + copter)
         assert everything["MPC_XY_CRUISE"] == pytest.approx(3.0)
         assert everything["COM_RC_IN_MODE"] == 4

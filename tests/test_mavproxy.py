@@ -23,6 +23,8 @@ MAVProxy prints against what the vehicle really sends.
 from __future__ import annotations
 
 import contextlib
+import itertools
+import math
 import os
 import re
 import struct
@@ -35,13 +37,18 @@ from pathlib import Path
 import pytest
 
 from fcu.control.params import SPECS
+from fcu.frames import EARTH_RADIUS_M
+from fcu.mavlink.telemetry import ARDUPILOT_GROUPS
 from fcu.vehicle.ardupilot import ALIASES
+from fcu.vehicle.failures import SIM_PARAMS
 
 from .mavclient import Client, M, free_udp_port, px4_mode
 
 pytest.importorskip("MAVProxy", reason="MAVProxy is not installed (pip install --no-deps MAVProxy)")
 
-N_PARAMS = {"px4": len(SPECS), "ardupilot": len(SPECS) + len(ALIASES)}  # ArduPilot: with Copter's names
+#: ArduPilot: with Copter's names, SITL's failure parameters (SIM_) and the stream rates (SRn_) of
+#: mavproxy_session's two links
+N_PARAMS = {"px4": len(SPECS), "ardupilot": len(SPECS) + len(ALIASES) + len(SIM_PARAMS) + 2 * len(ARDUPILOT_GROUPS)}
 MODULES = "param,arm,mode,cmdlong,misc"  # no console, map, ftp, terrain, adsb ...
 #: MAVProxy 1.8.75's default modules, less terrain and adsb (numpy / Pillow)
 MAVPROXY_DEFAULT_MODULES = ("log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,rc,auxopt,misc,"
@@ -441,3 +448,208 @@ def test_ardupilot_parameters_c_cast(tmp_path):
         at = mp.send("param set MPC_XY_CRUISE 500")
         mp.expect(r"Failed to set MPC_XY_CRUISE to 500 \(invalid returned value 5\.0\)", at, timeout=15)
         assert not mp.find(r"Failed to set SYS_AUTOSTART")
+
+
+# --- ArduPilot: the manual modes flown by MAVProxy's `rc` -----------------------------------------
+#
+# MAVProxy's rc module (MAVProxy/modules/mavproxy_rc.py, 1.8.75) keeps the 18 channels of
+# `rc N PWM` and, besides sending RC_CHANNELS_OVERRIDE at once, re-sends them from its idle task
+# every 1/override_hz s of wall time (`rc set override_hz`, default 10 Hz) for as long as any
+# channel is non-zero (and 10 times more after the last change), so a MAVProxy user's
+# override never lapses by itself. `rc N 0` releases channel N (0 is "release" on channels
+# 1-8). The rc module is not in MODULES: these tests load it. The figures are measured on the
+# vehicle's clock (GLOBAL_POSITION_INT's time_boot_ms), so they do not depend on --speed.
+
+RC_MODULES = MODULES + ",rc"
+AP_ALT_HOLD = 2
+RC_SPEED = 5.0  # --speed of these tests, as the other ArduPilot ones (their figures are the same at 2 and 10)
+
+
+def drain(observer: Client) -> None:
+    """Forget what the observer's socket had queued (its STATUSTEXTs kept)."""
+    while (msg := observer.conn.recv_match(blocking=False)) is not None:
+        if msg.get_type() == "STATUSTEXT":
+            observer.texts.append(msg.text)
+
+
+def flown(observer: Client, span_s: float, speed: float = RC_SPEED) -> list[tuple[float, float, float, float]]:
+    """The vehicle's path over the next ``span_s`` of its own time (GLOBAL_POSITION_INT's
+    time_boot_ms): (t s, north m, east m, up m), north and east from the first sample's latitude
+    and longitude, up the relative altitude."""
+    drain(observer)
+    rows: list[tuple[float, float, float, float]] = []
+    end = time.monotonic() + span_s / speed + 10.0
+    origin = None
+    while not rows or rows[-1][0] - rows[0][0] < span_s - 1e-6:
+        msg = observer.recv("GLOBAL_POSITION_INT", max(0.1, end - time.monotonic()),
+                            lambda m: m.get_srcSystem() == 1)
+        assert msg is not None, f"GLOBAL_POSITION_INT stopped after {len(rows)} samples"
+        lat, lon = math.radians(msg.lat * 1e-7), math.radians(msg.lon * 1e-7)
+        origin = origin or (lat, lon)
+        rows.append((msg.time_boot_ms / 1000.0, (lat - origin[0]) * EARTH_RADIUS_M,
+                     (lon - origin[1]) * math.cos(origin[0]) * EARTH_RADIUS_M, msg.relative_alt / 1000.0))
+    return rows
+
+
+def rate(rows, axis: int) -> float:
+    """Mean speed (m/s) along ``axis`` (1 north, 2 east, 3 up) over ``rows``."""
+    return (rows[-1][axis] - rows[0][axis]) / (rows[-1][0] - rows[0][0])
+
+
+def share(pwm_offset_us: float, dead_zone: float) -> float:
+    """The part of full stick that a stick ``pwm_offset_us`` (of 500) from centre gives past the
+    dead zone (fcu.vehicle.sticks: MPC_HOLD_DZ of the half travel, rescaled)."""
+    v = abs(pwm_offset_us) / 500.0
+    return 0.0 if v <= dead_zone else (v - dead_zone) / (1.0 - dead_zone)
+
+
+def param_value(mp: MavProxy, name: str) -> float:
+    """``param show NAME`` as MAVProxy prints it."""
+    at = mp.send(f"param show {name}")
+    return float(mp.expect(rf"\b{name}\s+(-?[\d.]+)", at).group(1))
+
+
+def guided_takeoff(mp: MavProxy, obs: Client, alt_m: float = 3.0) -> None:
+    at = mp.send("mode GUIDED")
+    assert vehicle_hb(obs, lambda m: m.custom_mode == AP_GUIDED) is not None
+    expect_mode(mp, "GUIDED", at)
+    at = mp.send("arm throttle")
+    mp.expect(r"\bARMED\b", at)
+    at = mp.send(f"takeoff {alt_m:g}")
+    mp.expect(r"Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED", at)
+    mp.expect(r"AP: takeoff complete", at, timeout=15)  # (hovering in GUIDED, no longer climbing)
+    drain(obs)
+    glob = obs.recv("GLOBAL_POSITION_INT", 5)
+    assert glob.relative_alt == pytest.approx(alt_m * 1000, abs=150)
+
+
+def set_mode(mp: MavProxy, obs: Client, name: str, number: int) -> None:
+    at = mp.send(f"mode {name}")
+    mp.expect(r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", at)
+    assert vehicle_hb(obs, lambda m: m.custom_mode == number) is not None, name
+    expect_mode(mp, name, at)
+
+
+def test_ardupilot_rc_alt_hold_climbs_at_pilot_speed_up_then_loiter_flies_at_loit_speed(tmp_path):
+    """`rc 3 1900` in ALT_HOLD climbs at its share of PILOT_SPEED_UP, `rc 3 1500` holds the height;
+    `rc 2 1100` in LOITER flies north at its share of LOIT_SPEED, `rc 2 0` brakes to a stop."""
+    with mavproxy_session(tmp_path, flavor="ardupilot", speed=RC_SPEED, modules=RC_MODULES) as (mp, obs):
+        speed_up = param_value(mp, "PILOT_SPEED_UP") / 100.0  # cm/s
+        loit_speed = param_value(mp, "LOIT_SPEED") / 100.0  # cm/s
+        dz = param_read(obs, "MPC_HOLD_DZ").param_value
+        guided_takeoff(mp, obs)
+        mp.send("rc 3 1500")  # the throttle centred before the mode that flies it
+        set_mode(mp, obs, "ALT_HOLD", AP_ALT_HOLD)
+        mp.send("rc 3 1900")
+        flown(obs, 1.0)  # (the climb rate reached)
+        climb = rate(flown(obs, 2.0), 3)  # 2.33 m/s: 0.78 of 300 cm/s
+        assert climb == pytest.approx(share(400, dz) * speed_up, rel=0.1), f"PILOT_SPEED_UP {speed_up} m/s"
+        mp.send("rc 3 1500")
+        flown(obs, 1.0)
+        held = flown(obs, 2.0)
+        assert abs(rate(held, 3)) < 0.1 and max(r[3] for r in held) - min(r[3] for r in held) < 0.2
+        set_mode(mp, obs, "LOITER", AP_LOITER)
+        drain(obs)
+        glob = obs.recv("GLOBAL_POSITION_INT", 5)
+        assert min(glob.hdg, 36000 - glob.hdg) < 300, f"heading {glob.hdg / 100} deg, not north"
+        mp.send("rc 2 1100")  # pitch low: forward
+        flown(obs, 3.0)  # (the speed reached)
+        cruise = flown(obs, 1.5)
+        north, east, up = rate(cruise, 1), rate(cruise, 2), rate(cruise, 3)  # 7.77 m/s: 0.78 of 1000 cm/s
+        assert north == pytest.approx(share(400, dz) * loit_speed, rel=0.1), f"LOIT_SPEED {loit_speed} m/s"
+        assert abs(east) < 0.3 and abs(up) < 0.3, (east, up)
+        # released while the throttle is still overridden: the pitch back to the idle radio's 1500, centred
+        mp.send("rc 2 0")
+        braking = flown(obs, 4.0)
+        speeds = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in itertools.pairwise(braking)]
+        stopped = next((b[0] - braking[0][0] for b, v in zip(braking[1:], speeds) if abs(v) < 0.5), None)
+        run_on = max(r[1] for r in braking) - braking[0][1]  # 11.5 m from 7.6 m/s, under 0.5 m/s after 2.6 s
+        assert speeds[0] > 5.0 and stopped is not None and run_on < 20.0, (speeds, run_on)
+
+
+def test_ardupilot_rc_loiter_holds_where_it_stops_after_the_sticks_centre(tmp_path):
+    """LOITER flown north by `rc 2 1100`, then centred: it brakes (its braking distance on) and holds
+    where it stopped, as ArduCopter's loiter does, not flying back to where the sticks centred."""
+    with mavproxy_session(tmp_path, flavor="ardupilot", speed=RC_SPEED, modules=RC_MODULES) as (mp, obs):
+        guided_takeoff(mp, obs)
+        mp.send("rc 3 1500")
+        set_mode(mp, obs, "LOITER", AP_LOITER)
+        mp.send("rc 2 1100")
+        assert rate(flown(obs, 2.5)[-4:], 1) > 3.0  # flying north
+        mp.send("rc 2 1500")  # centred (not released)
+        path = flown(obs, 6.0)
+        farthest = max(r[1] for r in path)
+        assert farthest - path[0][1] > 1.0, "no run-on after centring"
+        back = farthest - path[-1][1]  # (before the fix: 16 m on from 7.5 m/s, then 8.5-9 m back)
+        assert back < 1.0, (f"after stopping {farthest - path[0][1]:.1f} m on, LOITER flew {back:.1f} m back "
+                            "towards where the sticks were centred")
+        assert abs(rate(path[-5:], 1)) < 0.1, "not stopped 6 s after centring"
+
+
+def test_ardupilot_param_set_pilot_speed_up_changes_the_climb_of_the_throttle_stick(tmp_path):
+    """`param set PILOT_SPEED_UP 100` in flight: the same `rc 3 1900` in ALT_HOLD climbs at a third of
+    the rate of the default 300 cm/s."""
+    with mavproxy_session(tmp_path, flavor="ardupilot", speed=RC_SPEED, modules=RC_MODULES) as (mp, obs):
+        dz = param_read(obs, "MPC_HOLD_DZ").param_value
+        default = param_value(mp, "PILOT_SPEED_UP") / 100.0
+        guided_takeoff(mp, obs)
+        mp.send("rc 3 1500")
+        set_mode(mp, obs, "ALT_HOLD", AP_ALT_HOLD)
+        mp.send("rc 3 1900")
+        flown(obs, 1.0)
+        before = rate(flown(obs, 1.5), 3)
+        mp.send("param set PILOT_SPEED_UP 100")
+        assert obs.recv("PARAM_VALUE", 5, lambda m: m.param_id == "PILOT_SPEED_UP" and m.param_value == 100.0) \
+            or param_read(obs, "PILOT_SPEED_UP").param_value == 100.0
+        show_until(mp, "PILOT_SPEED_UP", r"PILOT_SPEED_UP\s+100\.0\b")
+        assert param_read(obs, "MPC_Z_VEL_MAX_UP").param_value == pytest.approx(1.0)  # its PX4 name
+        flown(obs, 1.0)
+        after = rate(flown(obs, 2.0), 3)  # 2.33 m/s before, 0.78 m/s after
+        assert before == pytest.approx(share(400, dz) * default, rel=0.1)
+        assert after == pytest.approx(share(400, dz) * 1.0, rel=0.1)
+
+
+def test_ardupilot_rc_overrides_no_longer_refreshed_lapse_after_rc_override_time_into_the_radio_failsafe(tmp_path):
+    """ALT_HOLD on `rc 3 1500`. While MAVProxy re-sends the override by itself (override_hz, 10 Hz of
+    wall time) nothing lapses, however long after the last `rc` typed; with `rc set override_hz 0.01`
+    (one re-send per 100 s: `rc` then sends only when typed) the last override lapses after
+    RC_OVERRIDE_TIME and the radio failsafe takes FS_THR_ENABLE (1: RTL, here at home: a landing).
+    (`rc set override_hz 0` would stop the re-sends too, but only because mavutil.periodic_event then
+    divides by zero in the rc module's idle task on every loop, an exception MAVProxy swallows.)"""
+    with mavproxy_session(tmp_path, flavor="ardupilot", speed=RC_SPEED, modules=RC_MODULES) as (mp, obs):
+        timeout_s = param_value(mp, "RC_OVERRIDE_TIME")
+        assert param_value(mp, "FS_THR_ENABLE") == 1.0
+        land_speed = param_value(mp, "LAND_SPEED") / 100.0
+        guided_takeoff(mp, obs)
+        mp.send("rc 3 1500")
+        set_mode(mp, obs, "ALT_HOLD", AP_ALT_HOLD)
+        at = mp.mark()
+        held = flown(obs, timeout_s + 2.0)  # MAVProxy's own re-sends keep the override fresh
+        assert fresh_hb(obs).custom_mode == AP_ALT_HOLD and not mp.find(r"failsafe", at)
+        assert max(r[3] for r in held) - min(r[3] for r in held) < 0.2
+        at = mp.send("rc set override_hz 0.01")
+        mp.expect(r"override_hz\s+0\.01\b", mp.send("rc set override_hz"))
+        ack = obs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50_000)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED  # 20 Hz to the observer: the timing
+        drain(obs)
+        mp.send("rc 3 1500")  # the last override: sent once, at once
+        t_sent = t_seen = None
+        while True:
+            msg = obs.recv(["GLOBAL_POSITION_INT", "STATUSTEXT"], 10)
+            assert msg is not None, f"no failsafe; MAVProxy printed:\n{mp.output[at:][-1500:]}"
+            if msg.get_type() == "GLOBAL_POSITION_INT":
+                t_seen = msg.time_boot_ms / 1000.0
+                t_sent = t_sent if t_sent is not None else t_seen
+            elif "failsafe" in msg.text:
+                break
+        assert msg.text == "failsafe: sticks lost, returning"
+        assert t_seen - t_sent == pytest.approx(timeout_s, abs=0.3)  # 2.95-3.0 s
+        mp.expect(r"AP: failsafe: sticks lost, returning", at)
+        assert vehicle_hb(obs, lambda m: m.custom_mode == AP_RTL) is not None
+        expect_mode(mp, "RTL", at)
+        flown(obs, 1.0)
+        descent = flown(obs, 2.0)  # RTL within a metre of home: the landing straight away
+        assert -rate(descent, 3) == pytest.approx(land_speed, rel=0.15)  # 0.70 m/s
+        assert math.hypot(descent[-1][1] - descent[0][1], descent[-1][2] - descent[0][2]) < 0.2
+        mp.expect(r"\bDISARMED\b", at, timeout=20)
+        assert obs.recv("GLOBAL_POSITION_INT", 10, lambda m: abs(m.relative_alt) < 150) is not None

@@ -219,6 +219,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _i("CAL_MAG0_ID", 197388, "-", 0, 16777215, "magnetometer calibration id; compatibility only"),
         _i("SENS_BOARD_ROT", 0, "-", 0, 0, "board rotation: none; compatibility only"),
         _i("COM_ARM_WO_GPS", 1, "-", 0, 1, "arming without GPS allowed; compatibility only"),
+        _f("GUID_TIMEOUT", 3.0, "s", 0.1, 5.0, "ArduPilot guided: velocity, acceleration and attitude targets "
+           "older than this: stop (zero velocity; level, no climb)"),
     ]
 )
 

@@ -127,20 +127,28 @@ def item_from_legacy(msg) -> PlanItem:
                     float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4), xi, yi, float(msg.z))
 
 
+#: MISSION_ITEM(_INT).current of ArduPilot's guided goto: fly there in GUIDED, outside the mission
+GUIDED_GOTO = 2
+
+
 class MissionService:
     """The mission protocol of one vehicle, over all its links."""
 
     def __init__(self, plans: Plans, clock: Callable[[], float], flavor: Flavor,
                  statustext: Callable[[int, str, Link], None],
-                 home_item: Callable[[], PlanItem], current_seq: Callable[[], int]) -> None:
+                 home_item: Callable[[], PlanItem], current_seq: Callable[[], int],
+                 guided_goto: Callable[[PlanItem, Link], int] | None = None) -> None:
         """``home_item``: the ArduPilot flavor's item 0 (home, where it is now); ``current_seq``:
-        the mission item the navigator flies (marked ``current`` in downloads)."""
+        the mission item the navigator flies (marked ``current`` in downloads); ``guided_goto``:
+        what the ArduPilot flavor does with an item of ``current`` 2, returning the
+        MAV_MISSION_RESULT to acknowledge."""
         self.plans = plans
         self.clock = clock
         self.flavor = flavor
         self.say = statustext
         self.home_item = home_item
         self.current_seq = current_seq
+        self.guided_goto = guided_goto
         self.upload: Upload | None = None
         #: the last upload that ended, (partner, type, last seq, result), so that a repeated last
         #: item (its MISSION_ACK was lost) is answered with the same ACK again, as PX4 does
@@ -225,6 +233,12 @@ class MissionService:
     def _item(self, link: Link, msg, item: PlanItem, legacy: bool) -> None:
         upload = self.upload
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        kind = int(getattr(msg, "mission_type", 0))
+        if (item.current == GUIDED_GOTO and kind == PlanType.MISSION and self.flavor is Flavor.ARDUPILOT
+                and self.guided_goto is not None):
+            # ArduPilot's guided goto (DroneKit's simple_goto): not part of any upload
+            self._ack(link, partner, PlanType.MISSION, self.guided_goto(item, link))
+            return
         if upload is None or upload.partner != partner:
             ended = self._ended
             if ended is not None and ended[:3] == (partner, int(getattr(msg, "mission_type", 0)), item.seq):
@@ -233,7 +247,6 @@ class MissionService:
         upload.last_heard_s = self.clock()
         if legacy:
             upload.legacy = True
-        kind = int(getattr(msg, "mission_type", 0))
         if kind != upload.kind:
             self.upload = None
             self._refuse(link, partner, upload.kind, PlanError(

@@ -8,6 +8,7 @@ vehicle's simulated time: streams, timeouts and ``time_boot_ms`` all run on it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import struct
@@ -24,8 +25,9 @@ from .. import frames
 from ..control.params import SPEC_BY_NAME, SPECS, ParamSpec
 from ..vehicle.ardupilot import ALIASES, Alias
 from ..vehicle.commander import Outcome, Refusal, Setpoint
+from ..vehicle.failures import SIM_PARAMS, SimParam
 from ..vehicle.follow import Report
-from ..vehicle.modes import Flavor, mode_from_custom, px4_mode
+from ..vehicle.modes import Flavor, Mode, mode_from_custom, mode_name, px4_mode
 from ..vehicle.plans import PlanItem, height_m
 from ..vehicle.simvehicle import DT_S, SimVehicle
 from ..vehicle.sticks import Sticks
@@ -101,6 +103,43 @@ class LinkStreams:
         self.set_interval(name, telemetry.interval_s(self.default_hz.get(name, 0.0)))
 
 
+#: ArduPilot's range of an SRn_ parameter (Hz)
+STREAM_RATE_MAX_HZ = 50
+
+
+@dataclasses.dataclass(frozen=True)
+class StreamRate:
+    """SRn_GROUP, an ArduPilot flavor parameter of a link, not of the vehicle: link n's rate
+    (Hz, a whole number) of one stream group. It reads as the rate of the group's first
+    message (SET_MESSAGE_INTERVAL can set one message apart); setting it sets the whole group."""
+
+    name: str
+    link_index: int
+    group: telemetry.StreamGroup
+    integer: bool = True
+
+    def rate_hz(self, streams: LinkStreams) -> float:
+        interval = streams.interval_s.get(self.group.messages[0])
+        return 0.0 if interval is None else float(round(1.0 / interval))
+
+    def set_rate(self, streams: LinkStreams, hz: float) -> None:
+        if not (math.isfinite(hz) and hz == int(hz) and 0 <= hz <= STREAM_RATE_MAX_HZ):
+            raise ValueError(f"{self.name} must be a whole number of Hz from 0 to {STREAM_RATE_MAX_HZ}, got {hz:g}")
+        self.set_group(streams, self.group, hz)
+
+    @staticmethod
+    def set_group(streams: LinkStreams, group: telemetry.StreamGroup, hz: float) -> None:
+        for name in group.messages:
+            streams.set_interval(name, telemetry.interval_s(hz))
+
+
+#: what the parameter table holds: the declared parameters, Copter's names for some, SITL's
+#: SIM_ failures, SRn_
+TableEntry = ParamSpec | Alias | SimParam | StreamRate
+#: MAV_PARAM_TYPE of an integer entry's kind (fcu.mavlink.ftp.PACKED_TYPES)
+_PARAM_TYPE = {"int8": M.MAV_PARAM_TYPE_INT8, "int16": M.MAV_PARAM_TYPE_INT16, "int32": M.MAV_PARAM_TYPE_INT32}
+
+
 class MavlinkServer:
     def __init__(
         self,
@@ -159,7 +198,11 @@ class MavlinkServer:
         self._speed = 1.0  # of the simulated clock against the wall clock (1 in lock-step)
         # the parameter table of the flavor: the declared set, and in the ArduPilot flavor
         # Copter's names for some of them (fcu.vehicle.ardupilot)
-        self._params: list[ParamSpec | Alias] = [*SPECS, *(ALIASES if flavor is Flavor.ARDUPILOT else ())]
+        self._params: list[TableEntry] = [*SPECS]
+        if flavor is Flavor.ARDUPILOT:  # Copter's names, and each link's stream rates (SRn_)
+            self._params += [*ALIASES, *SIM_PARAMS, *(StreamRate(f"SR{n}_{group.name}", n, group)
+                                                      for n in range(len(self.streams))
+                                                      for group in telemetry.ARDUPILOT_GROUPS)]
         self._param_indices = {entry.name: i for i, entry in enumerate(self._params)}
         self._param_defaults = {entry.name: self._shown(entry)[0] for entry in self._params}
         files: ftp.Files = {"@PARAM/param.pck": self._param_pack} if flavor is Flavor.ARDUPILOT else {}
@@ -167,7 +210,7 @@ class MavlinkServer:
         self.missions = MissionService(
             vehicle.commander.plans, self._protocol_clock_s, flavor,
             lambda severity, text, link: self.statustext(severity, text, link),
-            self._home_item, lambda: vehicle.commander.navigator.current)
+            self._home_item, lambda: vehicle.commander.navigator.current, self._guided_goto)
         self._handlers.update(self.missions.handlers)
         self._handlers["MISSION_SET_CURRENT"] = self._mission_set_current
 
@@ -369,16 +412,32 @@ class MavlinkServer:
             return float(value)
         return float(value)
 
-    def _shown(self, entry: ParamSpec | Alias) -> tuple[float, bool]:
+    def _shown(self, entry: TableEntry) -> tuple[float, bool]:
         """A table entry's value as the flavor shows it, and whether it is an integer."""
+        if isinstance(entry, SimParam):
+            return self.vehicle.sim_failures.value(entry.name), entry.unit is not None
+        if isinstance(entry, StreamRate):
+            return entry.rate_hz(self.streams[entry.link_index]), True
         if isinstance(entry, Alias):
             return entry.shown(self.vehicle.params[entry.base]), entry.integer
         return self.vehicle.params[entry.name], entry.integer
+
+    @staticmethod
+    def _kind(entry: TableEntry, integer: bool) -> str:
+        """The entry's type (an fcu.mavlink.ftp.PACKED_TYPES key): as ArduPilot's, SRn_ are
+        16-bit and the SIM_ integers (flags and small masks) 8-bit."""
+        if isinstance(entry, StreamRate):
+            return "int16"
+        if isinstance(entry, SimParam) and integer:
+            return "int8"
+        return "int32" if integer else "float"
 
     def _param_value(self, link: Link, index: int) -> None:
         entry = self._params[index]
         shown, integer = self._shown(entry)
         value, ptype = self._encode_int(int(round(shown))) if integer else (float(shown), M.MAV_PARAM_TYPE_REAL32)
+        if integer:
+            ptype = _PARAM_TYPE[self._kind(entry, integer)]
         link.send(M.MAVLink_param_value_message(entry.name.encode(), value, ptype, len(self._params), index))
 
     def _param_pack(self, query: str) -> bytes:
@@ -386,7 +445,7 @@ class MavlinkServer:
         ``withdefaults=1`` in the query, each parameter's default beside it: the value it
         had when the vehicle started (ArduPilot SITL's defaults file is its defaults too)."""
         with_defaults = "withdefaults=1" in query.split("&")
-        return ftp.param_pack([ftp.PackedParam(entry.name, "int32" if integer else "float", value,
+        return ftp.param_pack([ftp.PackedParam(entry.name, self._kind(entry, integer), value,
                                                self._param_defaults[entry.name])
                                for entry in self._params for value, integer in (self._shown(entry),)],
                               with_defaults)
@@ -415,7 +474,11 @@ class MavlinkServer:
             return
         entry = self._params[index]
         try:
-            if isinstance(entry, Alias):  # (the ArduPilot flavor only: integers travel C-cast)
+            if isinstance(entry, StreamRate):
+                entry.set_rate(self.streams[entry.link_index], float(msg.param_value))
+            elif isinstance(entry, SimParam):
+                self.vehicle.set_sim_failure(name, float(msg.param_value))
+            elif isinstance(entry, Alias):  # (the ArduPilot flavor only: integers travel C-cast)
                 self.vehicle.set_param(entry.base, entry.declared(float(msg.param_value)))
             else:
                 self.vehicle.set_param(name, self._decode(name, float(msg.param_value), int(msg.param_type)))
@@ -533,6 +596,8 @@ class MavlinkServer:
             return self._outcome(link, cmd.set_mission_current(seq, reset_jumps=p[1] == 1))
         if command == M.MAV_CMD_DO_PAUSE_CONTINUE:
             return self._outcome(link, cmd.pause_continue(p[0] == 1))
+        if command == M.MAV_CMD_DO_CHANGE_SPEED:
+            return self._outcome(link, cmd.change_speed(p[0], p[1]))
         if command == ardupilotmega.MAV_CMD_DO_SEND_BANNER and self.flavor is Flavor.ARDUPILOT:
             # ArduCopter's banner: the firmware and version, then the frame (the paper's "+")
             for text in (f"{telemetry.version_text(self.flavor)} (quadfcu)", "Frame: QUAD/PLUS"):
@@ -644,22 +709,17 @@ class MavlinkServer:
         return M.MAV_RESULT_ACCEPTED
 
     def _request_data_stream(self, link: Link, msg) -> None:
+        """REQUEST_DATA_STREAM (ArduPilot): a stream group's rate on this link, or every
+        group's (MAV_DATA_STREAM_ALL), as setting the link's SRn_ parameters does; start_stop
+        0 stops them."""
         if self.flavor is not Flavor.ARDUPILOT:
             return
-        groups = {
-            M.MAV_DATA_STREAM_ALL: list(telemetry.flavor_rates(telemetry.RATES_NORMAL, self.flavor)),
-            M.MAV_DATA_STREAM_EXTENDED_STATUS: ["SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE", "BATTERY_STATUS"],
-            M.MAV_DATA_STREAM_POSITION: ["GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"],
-            M.MAV_DATA_STREAM_EXTRA1: ["ATTITUDE"],
-            M.MAV_DATA_STREAM_EXTRA2: ["VFR_HUD"],
-            M.MAV_DATA_STREAM_RAW_SENSORS: ["HIGHRES_IMU"],
-            M.MAV_DATA_STREAM_RAW_CONTROLLER: ["SERVO_OUTPUT_RAW"],
-        }
-        names = groups.get(int(msg.req_stream_id), [])
+        stream_id = int(msg.req_stream_id)
         streams = next(s for s in self.streams if s.link is link)
-        rate = float(msg.req_message_rate)
-        for name in names:
-            streams.set_interval(name, telemetry.interval_s(rate) if msg.start_stop else None)
+        rate = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for group in telemetry.ARDUPILOT_GROUPS:
+            if stream_id in (M.MAV_DATA_STREAM_ALL, group.stream_id):
+                StreamRate.set_group(streams, group, min(rate, STREAM_RATE_MAX_HZ))
 
     # -- setpoints --------------------------------------------------------------------------
     def _setpoint_local(self, link: Link, msg) -> None:
@@ -822,6 +882,33 @@ class MavlinkServer:
         (None: not a global frame), by the vehicle's one conversion (:func:`plans.height_m`)."""
         z = height_m(alt_m, frame, self.vehicle.commander.home_m[2], self.ctx.geo)
         return None if z is None else self.ctx.geo.amsl_from_z(z)
+
+    def _guided_goto(self, item: PlanItem, link: Link) -> int:
+        """ArduPilot's guided goto, a MISSION_ITEM(_INT) with current = 2 (DroneKit's
+        ``simple_goto``): in GUIDED, a NAV_WAYPOINT's point in a global frame becomes the
+        position target, the heading kept; else MAV_MISSION_ERROR, with a STATUSTEXT."""
+        def refused(why: str, result: int = M.MAV_MISSION_ERROR) -> int:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"guided goto refused: {why}", link)
+            return result
+
+        cmd = self.vehicle.commander
+        if cmd.mode is not Mode.OFFBOARD:
+            return refused(f"not in GUIDED (in {mode_name(self.flavor, cmd.mode)})")
+        if item.command != M.MAV_CMD_NAV_WAYPOINT:
+            return refused(f"command {item.command} is not NAV_WAYPOINT (16)", M.MAV_MISSION_UNSUPPORTED)
+        amsl = self._amsl_m(item.z, item.frame) if math.isfinite(item.z) else None
+        if amsl is None:
+            return refused(f"frame {item.frame} is not a global frame, or the altitude is not a number",
+                           M.MAV_MISSION_UNSUPPORTED_FRAME)
+        if not (-90.0 <= item.lat_deg <= 90.0 and -180.0 <= item.lon_deg <= 180.0):
+            return refused("latitude or longitude out of range", M.MAV_MISSION_INVALID_PARAM5_X)
+        sp = Setpoint(position_m=self.ctx.nwu_from_lla(item.lat_deg, item.lon_deg, amsl),
+                      yaw_rad=self.vehicle.attitude_rad[2])
+        where = cmd.fence_violation(sp.position_m)
+        if where is not None:
+            return refused(where)
+        cmd.offboard_setpoint(sp)
+        return M.MAV_MISSION_ACCEPTED
 
     def _geofence_or(self, link: Link, sp: Setpoint) -> None:
         """Hand ``sp`` to the commander unless its position lies outside the geofence."""

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 import time
@@ -103,7 +104,7 @@ def base_mode(ctx: Context) -> int:
     bits = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
     if mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL, Mode.MISSION):
         bits |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
-    elif mode is Mode.OFFBOARD:
+    elif mode is Mode.OFFBOARD or mode is Mode.GUIDED_NOGPS:
         bits |= M.MAV_MODE_FLAG_GUIDED_ENABLED
     else:
         bits |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
@@ -115,7 +116,9 @@ def base_mode(ctx: Context) -> int:
 def heartbeat(ctx: Context) -> mavlink.MAVLink_message:
     v = ctx.vehicle
     autopilot = M.MAV_AUTOPILOT_PX4 if ctx.flavor is Flavor.PX4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
-    if v.failsafe:
+    if v.commander.terminated:
+        status = M.MAV_STATE_FLIGHT_TERMINATION
+    elif v.failsafe:
         status = M.MAV_STATE_CRITICAL
     elif v.commander.armed:
         status = M.MAV_STATE_ACTIVE
@@ -190,7 +193,11 @@ def sys_status(ctx: Context) -> mavlink.MAVLink_message:
     b = ctx.vehicle.battery
     health = SENSORS if not ctx.vehicle.failsafe else SENSORS & ~M.MAV_SYS_STATUS_AHRS
     failures = ctx.vehicle.commander.failures
-    for unit, bit in ((FailureUnit.SENSOR_GPS, M.MAV_SYS_STATUS_SENSOR_GPS),
+    if failures.imu_off() is not None:
+        health &= ~M.MAV_SYS_STATUS_AHRS
+    for unit, bit in ((FailureUnit.SENSOR_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO),
+                      (FailureUnit.SENSOR_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+                      (FailureUnit.SENSOR_GPS, M.MAV_SYS_STATUS_SENSOR_GPS),
                       (FailureUnit.SENSOR_BARO, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE),
                       (FailureUnit.SENSOR_MAG, M.MAV_SYS_STATUS_SENSOR_3D_MAG)):
         if failures.off(unit):
@@ -295,6 +302,25 @@ _EKF_ALL = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512
 _EKF_POSITION = 8 | 16 | 256 | 512
 
 
+def ahrs(ctx: Context) -> mavlink.MAVLink_message | None:
+    """AHRS (ArduPilot's dialect): the DCM estimator's state. The simulated vehicle's
+    attitude is known exactly: no gyro drift estimate, full accelerometer weight, no
+    renormalisation and no error."""
+    if not ctx.vehicle.commander.ardupilot:
+        return None
+    return ardupilotmega.MAVLink_ahrs_message(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+
+def ahrs2(ctx: Context) -> mavlink.MAVLink_message | None:
+    """AHRS2 (ArduPilot's dialect): the second estimator's attitude (rad, FRD/NED) and
+    position (m AMSL; degE7), here the same estimate as ATTITUDE and GLOBAL_POSITION_INT."""
+    if not ctx.vehicle.commander.ardupilot:
+        return None
+    roll, pitch, yaw, _p, _q, _r = _attitude_frd(ctx.vehicle)
+    lat, lon, alt = ctx.lla(ctx.vehicle.estimated_position_m)
+    return ardupilotmega.MAVLink_ahrs2_message(roll, pitch, yaw, alt, _cdeg(lat), _cdeg(lon))
+
+
 def ekf_status_report(ctx: Context) -> mavlink.MAVLink_message | None:
     """EKF_STATUS_REPORT (ArduPilot's dialect; DroneKit's ``ekf_ok`` and ``is_armable`` read it):
     every estimate healthy, or, with the position estimate invalid (an injected GPS loss),
@@ -389,6 +415,8 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
     "ATTITUDE_TARGET": attitude_target,
     "RC_CHANNELS": rc_channels,
     "EKF_STATUS_REPORT": ekf_status_report,
+    "AHRS": ahrs,
+    "AHRS2": ahrs2,
     "SYSTEM_TIME": system_time,
     "MISSION_CURRENT": mission_current,
     "ORBIT_EXECUTION_STATUS": orbit_execution_status,
@@ -412,22 +440,54 @@ RATES_NORMAL = {
     "GPS_RAW_INT": 5.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
-    "ATTITUDE_TARGET": 2.0, "RC_CHANNELS": 5.0, "EKF_STATUS_REPORT": 1.0,
+    "ATTITUDE_TARGET": 2.0, "RC_CHANNELS": 5.0, "EKF_STATUS_REPORT": 1.0, "AHRS": 0.0, "AHRS2": 0.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
     "GPS_RAW_INT": UNLIMITED, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
-    "ATTITUDE_TARGET": 10.0, "RC_CHANNELS": 20.0, "EKF_STATUS_REPORT": 1.0,
+    "ATTITUDE_TARGET": 10.0, "RC_CHANNELS": 20.0, "EKF_STATUS_REPORT": 1.0, "AHRS": 0.0, "AHRS2": 0.0,
 }
 
+
+@dataclasses.dataclass(frozen=True)
+class StreamGroup:
+    """One of ArduPilot's stream groups: the messages its SRn_ parameter (and
+    REQUEST_DATA_STREAM's stream id) sets the rate of, together."""
+
+    name: str  # the SRn_ parameter's suffix
+    stream_id: int  # MAV_DATA_STREAM_*
+    default_hz: float
+    messages: tuple[str, ...]
+
+
+#: ArduCopter's stream groups (GCS_Mavlink.cpp), with the messages of them this emulator
+#: makes. One departure: ArduCopter's SRn_ defaults are all 0, so that a listener hears
+#: only HEARTBEAT until it asks (MAVProxy, Mission Planner and DroneKit ask with
+#: REQUEST_DATA_STREAM at once); here every group starts at a rate, so a pymavlink script
+#: that only listens sees the vehicle. SRn_ 0 gives ArduPilot's silence.
+ARDUPILOT_GROUPS = (
+    StreamGroup("RAW_SENS", M.MAV_DATA_STREAM_RAW_SENSORS, 1.0, ("HIGHRES_IMU",)),
+    StreamGroup("EXT_STAT", M.MAV_DATA_STREAM_EXTENDED_STATUS, 2.0,
+                ("SYS_STATUS", "EXTENDED_SYS_STATE", "GPS_RAW_INT", "MISSION_CURRENT", "POSITION_TARGET_LOCAL_NED")),
+    StreamGroup("RC_CHAN", M.MAV_DATA_STREAM_RC_CHANNELS, 4.0, ("SERVO_OUTPUT_RAW", "RC_CHANNELS")),
+    StreamGroup("POSITION", M.MAV_DATA_STREAM_POSITION, 5.0, ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")),
+    StreamGroup("EXTRA1", M.MAV_DATA_STREAM_EXTRA1, 10.0, ("ATTITUDE", "AHRS2")),
+    StreamGroup("EXTRA2", M.MAV_DATA_STREAM_EXTRA2, 4.0, ("VFR_HUD",)),
+    StreamGroup("EXTRA3", M.MAV_DATA_STREAM_EXTRA3, 2.0,
+                ("AHRS", "SYSTEM_TIME", "BATTERY_STATUS", "EKF_STATUS_REPORT")),
+)
+
 def flavor_rates(rates_hz: dict[str, float], flavor: Flavor) -> dict[str, float]:
-    """A default stream table as the flavor's autopilot has it: ArduPilot does not stream
-    HOME_POSITION (it sends it when home changes and on request; DroneKit's tests count on
-    knowing no home before they ask)."""
+    """A link's default stream table as the flavor's autopilot has it: PX4's ``rates_hz``
+    (its link mode's table); ArduPilot's by its stream groups, whatever the link (it has no
+    link modes), every other message off: HOME_POSITION among them (ArduPilot sends it when
+    home changes and on request; DroneKit's tests count on knowing no home before they ask)."""
     if flavor is Flavor.ARDUPILOT:
-        return {name: hz for name, hz in rates_hz.items() if name != "HOME_POSITION"}
+        table = dict.fromkeys(rates_hz, 0.0)
+        table.update({name: group.default_hz for group in ARDUPILOT_GROUPS for name in group.messages})
+        return table
     return dict(rates_hz)
 
 
@@ -435,6 +495,7 @@ def flavor_rates(rates_hz: dict[str, float], flavor: Flavor) -> dict[str, float]
 #: on request only (AUTOPILOT_VERSION) or at a fixed rate (HEARTBEAT)
 STREAMS = frozenset(RATES_NORMAL)
 assert STREAMS == frozenset(RATES_ONBOARD) and STREAMS <= frozenset(BUILDERS)
+assert all(name in STREAMS for group in ARDUPILOT_GROUPS for name in group.messages)
 
 
 def interval_s(rate_hz: float) -> float | None:

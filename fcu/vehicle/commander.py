@@ -160,6 +160,9 @@ class Commander:
         self.mode = Mode.HOLD
         self.armed = False
         self.landed = Landed.ON_GROUND
+        #: DO_CHANGE_SPEED's limits (m/s; None: the parameters'): horizontal, climb, descent,
+        #: for the mode it was given in (a mode change ends them, as ArduCopter's and PX4's do)
+        self.speed_limits: list[float | None] = [None, None, None]
         #: incremented whenever home is set (arming, DO_SET_HOME): the edge sends HOME_POSITION
         self.home_revision = 0
         self._events: list[Event] = []
@@ -200,6 +203,9 @@ class Commander:
         self.position_valid = True  # the position estimate (invalid after EKF2_NOAID_TOUT without GPS)
         self._tilted_since: float | None = None
         self._attitude_failure = False
+        #: flight terminated (PX4's last failsafe, when no mode can fly: the attitude estimate
+        #: lost): the motors off until the vehicle is on the ground
+        self.terminated = False
         self._last_vz = 0.0
         self._battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency (each said once)
         #: the sensor calibration in progress (MAV_CMD_PREFLIGHT_CALIBRATION; fcu.vehicle.calibration)
@@ -263,6 +269,7 @@ class Commander:
         self.mode = mode
         self._acc_velocity = None
         self._braking = False
+        self.speed_limits = [None, None, None]
         if mode is Mode.MISSION:
             self.navigator.start()
         if mode is Mode.FOLLOW:  # the follow point starts afresh from the next report
@@ -389,6 +396,9 @@ class Commander:
                 return Outcome.denied(f"arming refused in {self.mode.value} mode")
             if self.calibration.running:
                 return Outcome.denied("arming refused: calibrating")
+            imu = self.failures.imu_off()
+            if imu is not None:
+                return Outcome.denied(f"arming refused: no attitude estimate ({imu} off)")
         self.armed = True
         self._armed_at = self._now()
         self._has_flown = False
@@ -416,6 +426,13 @@ class Commander:
         return Outcome.ok()
 
     def set_mode(self, mode: Mode) -> Outcome:
+        if mode is Mode.GUIDED_NOGPS:
+            if not self.ardupilot:
+                return Outcome.denied("mode refused: GUIDED_NOGPS is ArduPilot's")
+            if self.mode is not Mode.GUIDED_NOGPS:  # ArduCopter starts it level, with no climb
+                self._offboard = Setpoint(attitude=AttitudeSetpoint(attitude_rad=(0.0, 0.0, self._yaw()),
+                                                                    climb_m_s=0.0))
+                self._offboard_times = [self._now()]
         if mode is Mode.OFFBOARD and not self.ardupilot and not self.offboard_streaming:
             return Outcome.rejected("offboard refused: no setpoints streaming (at least 2 in the last second)")
         if mode is Mode.TAKEOFF:
@@ -445,6 +462,8 @@ class Commander:
         st = self._state
         if st is not None and not st.on_ground and self.armed:
             return Outcome.denied("takeoff refused: already flying")
+        if self.mode is Mode.GUIDED_NOGPS:
+            return Outcome.denied("takeoff refused: GUIDED_NOGPS flies attitude targets only")
         here = self._here()
         where = self.fence_violation((here[0], here[1], self.home_m[2] + altitude_m))
         if where is not None:
@@ -646,8 +665,12 @@ class Commander:
         why = self.failures.check(unit, kind, instance)
         if why is not None:
             return Outcome(False, Refusal.UNSUPPORTED, f"failure injection refused: {why}")
-        self._say(4, self.failures.inject(unit, kind, instance))
+        self.apply_failure(unit, kind, instance)
         return Outcome.ok()
+
+    def apply_failure(self, unit: int, kind: int, instance: int) -> None:
+        """A checked failure made (or cleared), and said."""
+        self._say(4, self.failures.inject(unit, kind, instance))
 
     def _failure_reactions(self, st: VehicleState) -> None:
         """What PX4 does about the failures: GPS off -> the position estimate invalid after
@@ -665,7 +688,7 @@ class Commander:
                     if self.mode is Mode.POSITION:
                         self._set_mode(Mode.ALTITUDE)
                         self._say(4, "failsafe: position control lost, altitude mode")
-                    elif self.mode not in (Mode.ALTITUDE, Mode.STABILIZED):
+                    elif self.mode not in (Mode.ALTITUDE, Mode.STABILIZED, Mode.GUIDED_NOGPS):  # (need no position)
                         self._set_mode(Mode.LAND)
                         self._say(4, "failsafe: position control lost, descending")
         elif self._gps_off_since is not None:
@@ -684,10 +707,22 @@ class Commander:
         elif now - self._tilted_since >= p["FD_FAIL_R_TTRI"] and not self._attitude_failure:
             self._attitude_failure = True
             self._say(2, f"failure detector: attitude failure (roll {roll:.0f} deg, pitch {pitch:.0f} deg)")
+        # the IMU lost (gyro or accelerometer off): no attitude estimate, so no mode can fly, not
+        # even a descent; PX4's failsafe then terminates the flight (and disarms on the ground)
+        imu = self.failures.imu_off()
+        if imu is not None and self.armed:
+            self.armed = False
+            if st.on_ground:
+                self._say(2, f"failsafe: attitude estimate invalid ({imu} off), disarmed")
+            else:
+                self.terminated = True
+                self._say(0, f"failsafe: attitude estimate invalid ({imu} off): flight terminated, motors off")
         # a crash: the ground met faster than 2 m/s (the last look's speed, 10 ms before)
-        if self.armed and st.near_ground and self._last_vz < -2.0:
+        if (self.armed or self.terminated) and st.near_ground and self._last_vz < -2.0:
             self._say(2, f"crash: hit the ground at {-self._last_vz:.1f} m/s; motors stopped")
             self.armed = False
+        if self.terminated and st.on_ground:
+            self.terminated = False
         self._last_vz = st.velocity_m_s[2]
 
     def calibrate(self, params: tuple[float, ...]) -> Outcome:
@@ -795,6 +830,8 @@ class Commander:
     def offboard_setpoint(self, setpoint: Setpoint) -> None:
         if self.failures.off(FailureUnit.SYSTEM_MAVLINK_SIGNAL):
             return  # (an injected MAVLink signal failure: setpoints do not arrive)
+        if self.mode is Mode.GUIDED_NOGPS and setpoint.attitude is None:
+            return  # GUIDED_NOGPS flies attitude targets only: ArduCopter ignores the others
         if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):
             self._acc_velocity = None  # a stream of acceleration-only setpoints integrates from its start
         self._offboard = setpoint
@@ -848,6 +885,15 @@ class Commander:
             if now - last > p["COM_OF_LOSS_T"]:
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
+        if (self.mode in (Mode.OFFBOARD, Mode.GUIDED_NOGPS) and self.armed and self.ardupilot
+                and self._offboard is not None):
+            last = self._offboard_times[-1] if self._offboard_times else -math.inf
+            if now - last > p["GUID_TIMEOUT"]:
+                stopped = _guided_stop(self._offboard, st.yaw_rad)
+                if stopped is not None:  # (a position target does not time out)
+                    self._offboard = stopped
+                    self._acc_velocity = None
+                    self._say(6, "guided: no new target for GUID_TIMEOUT, stopping")
         self._failure_reactions(st)
         self._battery_failsafe(st)
         for text in self.calibration.due(now):
@@ -855,8 +901,39 @@ class Commander:
         self._stick_loss()
         self._ground_link_loss()
         self._geofence_breach(st)
-        self.target = self._target(st)
+        self.target = self._speed_limited(self._target(st))
         return self.target
+
+    def change_speed(self, kind: float, speed_m_s: float) -> Outcome:
+        """MAV_CMD_DO_CHANGE_SPEED: ``kind`` 0 or 1 (air or ground speed: the horizontal
+        speed), 2 the climb, 3 the descent speed; ``speed_m_s`` > 0 the new limit, -1 no
+        change, -2 back to the parameter's. It lasts until the mode changes and can only
+        lower the parameter's limit (MPC_XY_CRUISE, MPC_Z_VEL_MAX_UP/DN). In a mission it
+        sets the mission's cruise speed too, as a DO_CHANGE_SPEED item does."""
+        if not (math.isfinite(kind) and kind in (0, 1, 2, 3)):
+            return Outcome.denied(f"change speed refused: speed type {kind!r} is not 0, 1, 2 or 3")
+        if not math.isfinite(speed_m_s) or not (speed_m_s > 0 or speed_m_s in (-1, -2)):
+            return Outcome.denied(f"change speed refused: speed {speed_m_s!r} m/s is not > 0, -1 or -2")
+        if speed_m_s == -1:
+            return Outcome.ok()
+        axis = {0: 0, 1: 0, 2: 1, 3: 2}[int(kind)]
+        self.speed_limits[axis] = None if speed_m_s == -2 else float(speed_m_s)
+        if axis == 0 and self.mode is Mode.MISSION:
+            self.navigator.set_cruise_speed(self.speed_limits[0])
+        return Outcome.ok()
+
+    def _speed_limited(self, target: Setpoint) -> Setpoint:
+        """``target`` with DO_CHANGE_SPEED's limits (a manual or attitude target has none)."""
+        xy, up, down = self.speed_limits
+        if target.manual or target.attitude is not None or (xy is None and up is None and down is None):
+            return target
+
+        def lower(a: float | None, b: float | None) -> float | None:
+            return b if a is None else a if b is None else min(a, b)
+
+        return dataclasses.replace(target, max_speed_xy_m_s=lower(target.max_speed_xy_m_s, xy),
+                                   max_climb_m_s=lower(target.max_climb_m_s, up),
+                                   max_descent_m_s=lower(target.max_descent_m_s, down))
 
     def _target(self, st: VehicleState) -> Setpoint:
         p = self.params
@@ -899,6 +976,7 @@ class Commander:
                 and not self.sticks.centred(p)):  # ArduCopter's LOITER flies the sticks
             self._hold_point = st.position_m
             self._hold_yaw = st.yaw_rad
+            self._braking = True  # once the sticks centre: brake, then hold where it stopped
             return self._stick_target(st)
         if self.mode is Mode.MISSION:
             nav = self.navigator.update(st.t_s, st.position_m, st.yaw_rad, st.on_ground, home, p, self._set_home,
@@ -914,7 +992,7 @@ class Commander:
                             velocity_m_s=(None, None, -nav.descend_m_s if nav.descend_m_s is not None else None),
                             yaw_rad=nav.yaw_rad, max_speed_xy_m_s=nav.max_speed_xy_m_s,
                             max_climb_m_s=nav.max_climb_m_s)
-        if self.mode is Mode.OFFBOARD and self._offboard is not None:
+        if self.mode in (Mode.OFFBOARD, Mode.GUIDED_NOGPS) and self._offboard is not None:
             return self._offboard_target(st)
         if self._braking:
             if math.hypot(*st.velocity_m_s) > BRAKE_SPEED_M_S / 3:
@@ -1018,3 +1096,18 @@ def _acceleration_parts(sp: Setpoint) -> tuple[bool, bool]:
 
 def _acceleration_only(sp: Setpoint) -> bool:
     return any(_acceleration_parts(sp))
+
+
+def _guided_stop(sp: Setpoint, yaw_rad: float) -> Setpoint | None:
+    """ArduCopter's guided timeout of ``sp`` (None: nothing to stop, a position target): an
+    attitude target becomes level with no climb, the heading kept; a velocity or acceleration
+    becomes a zero velocity where no position is given, every feed-forward dropped."""
+    if sp.attitude is not None:
+        return Setpoint(attitude=AttitudeSetpoint(attitude_rad=(0.0, 0.0, yaw_rad), climb_m_s=0.0))
+    moving = (any(v is not None for v in sp.velocity_m_s) or any(a != 0.0 for a in sp.acceleration_m_s2)
+              or _acceleration_only(sp) or sp.yaw_rate_rad_s is not None)
+    if not moving:
+        return None
+    return Setpoint(position_m=sp.position_m,
+                    velocity_m_s=tuple(0.0 if x is None else None for x in sp.position_m),  # type: ignore[arg-type]
+                    yaw_rad=sp.yaw_rad if sp.yaw_rad is not None else yaw_rad)

@@ -7,7 +7,8 @@ differ in how ``custom_mode`` encodes them:
   (main: MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7;
   AUTO sub modes: READY 1, TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6).
 * ArduPilot (ArduCopter): ``custom_mode`` is the mode number (STABILIZE 0, ALT_HOLD 2,
-  AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16).
+  AUTO 3, GUIDED 4, LOITER 5, RTL 6, CIRCLE 7, LAND 9, POSHOLD 16, GUIDED_NOGPS 20,
+  FOLLOW 23). GUIDED_NOGPS is ArduPilot's alone: the PX4 flavor does not enter it.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ class Mode(enum.Enum):
     ALTITUDE = "altitude"  # PX4 ALTCTL, ArduPilot ALT_HOLD: sticks tilt, the throttle climbs
     STABILIZED = "stabilized"  # PX4 STABILIZED, ArduPilot STABILIZE: sticks tilt, the throttle is thrust
     FOLLOW = "follow"  # PX4 AUTO.FOLLOW_TARGET, ArduPilot FOLLOW: follow-me (FOLLOW_TARGET)
+    GUIDED_NOGPS = "guided_nogps"  # ArduPilot GUIDED_NOGPS: attitude targets only, no position needed
 
 
 #: the modes flown by sticks (fcu.vehicle.sticks)
@@ -58,7 +60,7 @@ _PX4_OF_MODE = {
 _MODE_OF_PX4 = {v: k for k, v in _PX4_OF_MODE.items()}
 
 ARDUPILOT_NUMBERS = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
-                     "LAND": 9, "POSHOLD": 16, "FOLLOW": 23}
+                     "LAND": 9, "POSHOLD": 16, "GUIDED_NOGPS": 20, "FOLLOW": 23}
 _AP_OF_MODE = {
     Mode.HOLD: ARDUPILOT_NUMBERS["LOITER"],
     Mode.TAKEOFF: ARDUPILOT_NUMBERS["GUIDED"],
@@ -71,6 +73,7 @@ _AP_OF_MODE = {
     Mode.ALTITUDE: ARDUPILOT_NUMBERS["ALT_HOLD"],
     Mode.STABILIZED: ARDUPILOT_NUMBERS["STABILIZE"],
     Mode.FOLLOW: ARDUPILOT_NUMBERS["FOLLOW"],
+    Mode.GUIDED_NOGPS: ARDUPILOT_NUMBERS["GUIDED_NOGPS"],
 }
 _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["LOITER"]: Mode.HOLD,
@@ -82,6 +85,7 @@ _MODE_OF_AP = {
     ARDUPILOT_NUMBERS["ALT_HOLD"]: Mode.ALTITUDE,
     ARDUPILOT_NUMBERS["STABILIZE"]: Mode.STABILIZED,
     ARDUPILOT_NUMBERS["FOLLOW"]: Mode.FOLLOW,
+    ARDUPILOT_NUMBERS["GUIDED_NOGPS"]: Mode.GUIDED_NOGPS,
 }
 
 

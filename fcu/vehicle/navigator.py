@@ -264,6 +264,11 @@ class Navigator:
             self._changed()
         self._phase = "idle"
 
+    def set_cruise_speed(self, speed_m_s: float | None) -> None:
+        """The mission's horizontal speed from here on (m/s; None: MPC_XY_CRUISE), as a
+        DO_CHANGE_SPEED item or command sets it."""
+        self._speed_xy = speed_m_s
+
     def pause(self) -> None:
         """Leaving MISSION mode mid-mission (HOLD, a failsafe): resumed by :meth:`start`."""
         if self.state is MissionState.ACTIVE:
@@ -321,9 +326,9 @@ class Navigator:
                 return True
         elif command == Cmd.DO_CHANGE_SPEED:
             if item.param2 > 0:
-                self._speed_xy = item.param2
+                self.set_cruise_speed(item.param2)
             elif item.param2 == -2:
-                self._speed_xy = None
+                self.set_cruise_speed(None)
         elif command == Cmd.DO_SET_HOME:
             if item.param1 == 1 or self.geo is None:
                 set_home(st_position)

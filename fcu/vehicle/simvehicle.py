@@ -25,7 +25,7 @@ from . import attitude_input
 from .attitude_input import AttitudeSetpoint
 from .battery import Battery
 from .commander import Commander, Outcome, Setpoint, VehicleState
-from .failures import FailureType, FailureUnit
+from .failures import FailureType, FailureUnit, SimFailures
 
 DT_S = closed_loop.DT_S
 #: an injected "GPS wrong" fault puts the fix this far north (m) of the truth
@@ -70,6 +70,7 @@ class SimVehicle:
         self.battery = Battery()
         self.battery.update((0.0, 0.0, 0.0, 0.0), self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, 0.0)
         self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
+        self.sim_failures = SimFailures(self.commander.failures)  # ArduPilot's SIM_ view of them
         self._sample = np.empty(N_S)
         self._estimated = np.empty(N_S)
         shaping.reset(self.sh, *position, 0.0, 0.0, 0.0, attitude[2])
@@ -196,6 +197,21 @@ class SimVehicle:
         """MAV_CMD_INJECT_FAILURE: the commander's record, and the plant's rotors (a motor off
         gives no thrust and no torque)."""
         outcome = self.commander.inject_failure(unit, kind, instance)
+        self._sync_failures()
+        return outcome
+
+    def set_sim_failure(self, name: str, value: float) -> None:
+        """An ArduPilot SITL SIM_ failure parameter (:class:`fcu.vehicle.failures.SimFailures`;
+        no SYS_FAILURE_EN needed, as SITL's are always there). ValueError: not simulated."""
+        changes = self.sim_failures.injections(name, value)
+        failures = self.commander.failures
+        for unit, kind, instance in changes:
+            if failures.active.get((unit, instance), FailureType.OK) is not kind:
+                self.commander.apply_failure(unit, kind, instance)
+        self._sync_failures()
+
+    def _sync_failures(self) -> None:
+        """The plant's side of the failures: the rotors, the GPS fault, the battery's reading."""
         failures = self.commander.failures
         off = failures.motors_off()
         for i in range(4):
@@ -212,7 +228,6 @@ class SimVehicle:
         wrong = failures.active.get((FailureUnit.SYSTEM_BATTERY, 0)) is FailureType.WRONG
         # a wrong battery reads just below the critical level (PX4's simulated battery failure)
         self.battery.reported_override = self.params["BAT_CRIT_THR"] - 0.01 if wrong else None
-        return outcome
 
     # -- time --------------------------------------------------------------------------
     def advance(self, seconds: float) -> None:
