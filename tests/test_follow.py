@@ -128,3 +128,87 @@ def test_quadgcs_follow_streams_a_moving_target_that_the_vehicle_follows(tmp_pat
         assert "target stopped; holding" in r.stdout
         r = gcs("follow", "--rate", "0", "--connect", url)
         assert r.rc == 2 and "--rate" in r.stderr
+
+
+# --- ArduPilot's FOLLOW (FOLL_*) ------------------------------------------------------------------
+
+AP_FOLLOW = 23
+
+
+@pytest.fixture
+def ap():
+    from fcu.vehicle.modes import Flavor
+
+    r = Rig(Flavor.ARDUPILOT, rates={"HEARTBEAT": 1.0})
+    r.take_off(5.0)
+    yield r
+    r.close()
+
+
+def ap_follow(rig):
+    return rig.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AP_FOLLOW)
+
+
+def test_ardupilot_follow_needs_foll_enable_then_keeps_its_offset_from_the_leads_heading(ap):
+    assert ap_follow(ap).result == M.MAV_RESULT_DENIED
+    assert "set FOLL_ENABLE = 1 for FOLLOW" in "".join(ap.gcs.texts())
+    for name, value in (("FOLL_ENABLE", 1), ("FOLL_OFS_TYPE", 1), ("FOLL_OFS_X", -10.0), ("FOLL_OFS_Y", 4.0),
+                        ("FOLL_OFS_Z", -6.0)):
+        ap.vehicle.set_param(name, value)
+    target = Target(ap, (15.0, 5.0, -1.0), (0.0, 3.0, 0.0))  # east at 3 m/s, 1 m up
+    target.fly(0.4)
+    assert ap_follow(ap).result == M.MAV_RESULT_ACCEPTED and ap.vehicle.commander.mode is Mode.FOLLOW
+    rows = target.fly(30.0)
+    late = rows[rows[:, 0] > rows[-1, 0] - 10.0]
+    offset = late[:, 3:5] - late[:, 1:3]  # vehicle from the lead, N E
+    # heading east: 10 m behind is 10 m west, 4 m to the right is 4 m south
+    assert np.abs(offset[:, 0] - (-4.0)).max() < 0.3 and np.abs(offset[:, 1] - (-10.0)).max() < 0.3, offset[-1]
+    assert np.abs(late[:, 5] - (1.0 + 6.0)).max() < 0.3  # 6 m above the lead
+    heading = np.array([frames.heading_ned_deg(y) for y in late[:, 6]])
+    bearing = np.degrees(np.arctan2(-offset[:, 1], -offset[:, 0]))  # of the lead, from the vehicle
+    assert np.abs((heading - bearing + 180.0) % 360.0 - 180.0).max() < 5.0  # FOLL_YAW_BEHAVE 1: facing it
+
+
+def test_ardupilot_follow_of_another_vehicles_global_position_int_with_its_offset_at_entry(ap):
+    """FOLL_SYSID 0: the first other system heard sending GLOBAL_POSITION_INT is the lead (a
+    third system is ignored); offsets all 0: the vehicle keeps where it was from the lead."""
+    ap.vehicle.set_param("FOLL_ENABLE", 1)
+    ap.vehicle.set_param("FOLL_YAW_BEHAVE", 2)  # the lead's heading
+    lead = M.MAVLink(ap.gcs, srcSystem=7, srcComponent=1)
+    other = M.MAVLink(ap.gcs, srcSystem=9, srcComponent=1)
+    n0, e0, _ = frames.ned_from_nwu(*ap.vehicle.position_m)
+    start = (n0 + 20.0, e0 - 5.0, -3.0)  # NED: 20 m north, 5 m west, 3 m up
+    rows = []
+    for k in range(200):  # 40 s at 5 Hz: north at 2 m/s
+        t = k * 0.2
+        n, e, d = start[0] + 2.0 * t, start[1], start[2]
+        lat, lon, alt = ap.server.ctx.lla(frames.nwu_from_ned(n, e, d))
+        lead.global_position_int_send(int(t * 1000), int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 3000,
+                                      200, 0, 0, 0)
+        olat, olon, oalt = ap.server.ctx.lla(frames.nwu_from_ned(n - 60.0, e, d))
+        other.global_position_int_send(int(t * 1000), int(olat * 1e7), int(olon * 1e7), int(oalt * 1000), 0,
+                                       0, 0, 0, 0)
+        if k == 2:
+            here = frames.ned_from_nwu(*ap.vehicle.position_m)
+            assert ap_follow(ap).result == M.MAV_RESULT_ACCEPTED
+            entry = (here[0] - n, here[1] - e, here[2] - d)  # the offset kept from now on
+        ap.step(0.2)
+        vn, ve, vd = frames.ned_from_nwu(*ap.vehicle.position_m)
+        rows.append((t, vn - n - 2.0 * 0.2, ve - e, vd - d, ap.vehicle.attitude_rad[2]))
+    late = np.array(rows[-50:])
+    assert np.abs(late[:, 1] - entry[0]).max() < 0.5 and np.abs(late[:, 2] - entry[1]).max() < 0.5, late[-1]
+    assert np.abs(late[:, 3] - entry[2]).max() < 0.3
+    heading = np.array([frames.heading_ned_deg(y) for y in late[:, 4]])
+    assert np.abs((heading + 180.0) % 360.0 - 180.0).max() < 3.0  # the lead's heading: north
+
+
+def test_ardupilot_follow_holds_while_the_lead_is_beyond_foll_dist_max(ap):
+    ap.vehicle.set_param("FOLL_ENABLE", 1)
+    ap.vehicle.set_param("FOLL_DIST_MAX", 50.0)
+    target = Target(ap, (120.0, 0.0, -1.0), (0.0, 0.0, 0.0))
+    target.fly(0.4)
+    held = ap.vehicle.position_m
+    assert ap_follow(ap).result == M.MAV_RESULT_ACCEPTED
+    target.fly(5.0)
+    assert math.dist(ap.vehicle.position_m, held) < 0.5
+    assert "the lead is farther than FOLL_DIST_MAX, holding" in "".join(ap.gcs.texts())

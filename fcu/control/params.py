@@ -221,6 +221,17 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _i("COM_ARM_WO_GPS", 1, "-", 0, 1, "arming without GPS allowed; compatibility only"),
         _f("GUID_TIMEOUT", 3.0, "s", 0.1, 5.0, "ArduPilot guided: velocity, acceleration and attitude targets "
            "older than this: stop (zero velocity; level, no climb)"),
+        _i("FOLL_ENABLE", 0, "bool", 0, 1, "ArduPilot follow: 1 lets FOLLOW mode be entered"),
+        _f("FOLL_OFS_X", 0.0, "m", -1000.0, 1000.0, "ArduPilot follow: offset from the lead, north (FOLL_OFS_TYPE 0) "
+           "or ahead of it (1); all three 0: the offset where FOLLOW begins"),
+        _f("FOLL_OFS_Y", 0.0, "m", -1000.0, 1000.0, "ArduPilot follow: offset east (0) or to the lead's right (1)"),
+        _f("FOLL_OFS_Z", 0.0, "m", -1000.0, 1000.0, "ArduPilot follow: offset down (negative: above the lead)"),
+        _i("FOLL_OFS_TYPE", 0, "-", 0, 1,
+           "ArduPilot follow: offsets 0 north-east-down, 1 relative to the lead's heading"),
+        _i("FOLL_YAW_BEHAVE", 1, "-", 0, 3,
+           "ArduPilot follow: yaw 0 kept, 1 facing the lead, 2 the lead's heading, 3 the direction of flight"),
+        _f("FOLL_DIST_MAX", 100.0, "m", 1.0, 1000.0, "ArduPilot follow: a lead farther than this is not followed"),
+        _i("FOLL_SYSID", 0, "-", 0, 255, "ArduPilot follow: the lead's MAVLink system id (0: the first heard)"),
     ]
 )
 

@@ -189,6 +189,7 @@ class MavlinkServer:
             "SET_ATTITUDE_TARGET": self._attitude_target,
             "MANUAL_CONTROL": self._manual_control,
             "FOLLOW_TARGET": self._follow_target,
+            "GLOBAL_POSITION_INT": self._lead_position,
             "RC_CHANNELS_OVERRIDE": self._rc_override,
             "TIMESYNC": self._timesync,
             "PING": self._ping,
@@ -196,6 +197,7 @@ class MavlinkServer:
             "FILE_TRANSFER_PROTOCOL": self._ftp,
         }
         self._speed = 1.0  # of the simulated clock against the wall clock (1 in lock-step)
+        self._lead_sysid: int | None = None  # ArduPilot's FOLLOW with FOLL_SYSID 0: the lead heard first
         # the parameter table of the flavor: the declared set, and in the ArduPilot flavor
         # Copter's names for some of them (fcu.vehicle.ardupilot)
         self._params: list[TableEntry] = [*SPECS]
@@ -848,6 +850,26 @@ class MavlinkServer:
             return
         v = self.vehicle
         v.commander.follow_target(Report(v.t_s, self.ctx.nwu_from_lla(lat, lon, alt), frames.nwu_from_ned(*velocity)))
+
+    def _lead_position(self, link: Link, msg) -> None:
+        """Another vehicle's GLOBAL_POSITION_INT (ArduPilot flavor, FOLL_ENABLE 1): the lead
+        of FOLLOW, from system FOLL_SYSID, or with 0 the first other system heard (then that
+        one), as ArduPilot's AP_Follow takes it."""
+        source = msg.get_srcSystem()
+        p = self.vehicle.params
+        if self.flavor is not Flavor.ARDUPILOT or source == self.system_id or not int(p["FOLL_ENABLE"]):
+            return
+        wanted = int(p["FOLL_SYSID"]) or self._lead_sysid
+        if wanted is None:
+            self._lead_sysid = wanted = source
+        if source != wanted:
+            return
+        lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return
+        v = self.vehicle
+        v.commander.follow_target(Report(v.t_s, self.ctx.nwu_from_lla(lat, lon, msg.alt / 1000.0),
+                                         frames.nwu_from_ned(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)))
 
     def _heartbeat(self, link: Link, msg) -> None:
         """A ground station's heartbeat (MAV_TYPE_GCS) keeps the ground-link loss failsafe quiet."""

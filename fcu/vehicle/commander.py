@@ -213,6 +213,7 @@ class Commander:
         #: follow-me: the target's reports and the follow point (fcu.vehicle.follow)
         self.follow = Follow()
         self._target_lost = False
+        self._lead_too_far = False  # ArduPilot's FOLLOW: the lead beyond FOLL_DIST_MAX
         self._ground_heartbeat_s: float | None = None  # the last ground station heartbeat
         self._ground_lost = False
 
@@ -275,6 +276,7 @@ class Commander:
         if mode is Mode.FOLLOW:  # the follow point starts afresh from the next report
             self.follow.filtered_m = None
             self.follow.angle_rad = None
+            self.follow.offset_m = None
             self._target_lost = False
             self._enter_hold()
         if mode is Mode.HOLD or mode is Mode.POSITION:
@@ -426,6 +428,8 @@ class Commander:
         return Outcome.ok()
 
     def set_mode(self, mode: Mode) -> Outcome:
+        if mode is Mode.FOLLOW and self.ardupilot and not int(self.params["FOLL_ENABLE"]):
+            return Outcome.denied("mode refused: set FOLL_ENABLE = 1 for FOLLOW")
         if mode is Mode.GUIDED_NOGPS:
             if not self.ardupilot:
                 return Outcome.denied("mode refused: GUIDED_NOGPS is ArduPilot's")
@@ -777,7 +781,20 @@ class Commander:
                 self._enter_hold()
                 self._say(4, "follow: no target (FOLLOW_TARGET), holding")
             return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
-        point, velocity, yaw = self.follow.target(st.t_s, st.position_m, self.home_m, self.params)
+        if self.ardupilot:
+            got = self.follow.target_ardupilot(st.t_s, st.position_m, st.yaw_rad, self.params)
+            if got is None:  # the lead farther than FOLL_DIST_MAX: stop and hold
+                if not self._lead_too_far:
+                    self._lead_too_far = True
+                    self._enter_hold()
+                    self._say(4, "follow: the lead is farther than FOLL_DIST_MAX, holding")
+                return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
+            if self._lead_too_far:
+                self._lead_too_far = False
+                self._say(6, "follow: the lead is near enough again")
+            point, velocity, yaw = got
+        else:
+            point, velocity, yaw = self.follow.target(st.t_s, st.position_m, self.home_m, self.params)
         return Setpoint(position_m=point, velocity_m_s=velocity, yaw_rad=yaw)
 
     def ground_heartbeat(self) -> None:

@@ -20,6 +20,15 @@ PX4's parameters (the six MAVSDK's follow_me plugin reads and writes):
 The point beside the target moves with the target's velocity as feed-forward, so the
 shaper tracks it; the nose points at the target. A target not heard of for
 :data:`TARGET_LOST_S` is lost: the vehicle holds where it is until reports come again.
+
+ArduPilot's FOLLOW (:meth:`Follow.target_ardupilot`) keeps a Cartesian offset from the lead
+instead: ``FOLL_OFS_X/Y/Z`` (m), north-east-down (``FOLL_OFS_TYPE`` 0) or ahead, right and
+down of the lead's heading (1); all three 0, the offset is where the vehicle is from the
+lead when FOLLOW begins (ArduPilot then writes it to the parameters; here it is kept for
+the flight in FOLLOW). The lead is extrapolated with its reported velocity, unsmoothed;
+``FOLL_YAW_BEHAVE`` turns the nose (kept, towards the lead, the lead's heading, the
+direction of flight); a lead farther than ``FOLL_DIST_MAX`` is not followed (the vehicle
+stops and holds).
 """
 
 from __future__ import annotations
@@ -34,6 +43,8 @@ from ..control.params import ParamSet
 TARGET_LOST_S = 3.0
 #: slower than this (m/s), the target's heading is the last one it had
 MIN_COURSE_SPEED_M_S = 0.5
+#: a follow point (world NWU, m), its velocity (m/s) and the yaw to fly (rad)
+FollowPoint = tuple[tuple[float, float, float], tuple[float, float, float], float]
 
 
 @dataclasses.dataclass
@@ -54,6 +65,8 @@ class Follow:
     heading_rad: float | None = None  # the target's course (NWU, counter-clockwise from north)
     angle_rad: float | None = None  # the follow point's bearing from the target (NWU)
     t_s: float = 0.0
+    #: ArduPilot's offset (FOLL_OFS_*, in their frame) taken where FOLLOW began, when they are 0
+    offset_m: tuple[float, float, float] | None = None
 
     def heard(self, report: Report) -> None:
         self.report = report
@@ -65,14 +78,13 @@ class Follow:
         return self.report is None or now_s - self.report.t_s > TARGET_LOST_S
 
     def target(self, now_s: float, here_m: tuple[float, float, float], home_m: tuple[float, float, float],
-               params: ParamSet) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
+               params: ParamSet) -> FollowPoint:
         """The follow point (world NWU), its velocity, and the yaw towards the target."""
         report = self.report
         assert report is not None
         dt = max(0.0, now_s - self.t_s) if self.filtered_m is not None else 0.0
         self.t_s = now_s
-        ahead = now_s - report.t_s  # extrapolated to now with the reported velocity
-        seen = tuple(p + v * ahead for p, v in zip(report.position_m, report.velocity_m_s))
+        seen = _extrapolated(report, now_s)
         rs = params["FLW_TGT_RS"]
         if self.filtered_m is None or rs <= 0.0:
             self.filtered_m = seen  # type: ignore[assignment]
@@ -98,6 +110,48 @@ class Follow:
         yaw = math.atan2(ty - here_m[1], tx - here_m[0]) if math.hypot(tx - here_m[0], ty - here_m[1]) > 0.5 \
             else heading
         return point, velocity, yaw
+
+    def target_ardupilot(self, now_s: float, here_m: tuple[float, float, float], yaw_rad: float,
+                         params: ParamSet) -> FollowPoint | None:
+        """ArduPilot's follow point (world NWU), its velocity and the yaw; None: the lead is
+        farther than FOLL_DIST_MAX."""
+        report = self.report
+        assert report is not None
+        lx, ly, lz = _extrapolated(report, now_s)
+        if math.dist((lx, ly, lz), here_m) > params["FOLL_DIST_MAX"]:
+            return None
+        heading = self.heading_rad if self.heading_rad is not None else yaw_rad
+        # the offsets' axes in the world (NWU): north and east, or ahead and right of the lead
+        if int(params["FOLL_OFS_TYPE"]) == 1:
+            ahead, right = (math.cos(heading), math.sin(heading)), (math.sin(heading), -math.cos(heading))
+        else:
+            ahead, right = (1.0, 0.0), (0.0, -1.0)
+        offset = (params["FOLL_OFS_X"], params["FOLL_OFS_Y"], params["FOLL_OFS_Z"])
+        if offset == (0.0, 0.0, 0.0):
+            if self.offset_m is None:  # where the vehicle is from the lead when FOLLOW begins
+                dx, dy, dz = here_m[0] - lx, here_m[1] - ly, here_m[2] - lz
+                self.offset_m = (dx * ahead[0] + dy * ahead[1], dx * right[0] + dy * right[1], -dz)
+            offset = self.offset_m
+        x, y, down = offset
+        point = (lx + x * ahead[0] + y * right[0], ly + x * ahead[1] + y * right[1], lz - down)
+        velocity = report.velocity_m_s
+        behave = int(params["FOLL_YAW_BEHAVE"])
+        if behave == 1 and math.hypot(lx - here_m[0], ly - here_m[1]) > 0.5:
+            yaw = math.atan2(ly - here_m[1], lx - here_m[0])
+        elif behave == 2:
+            yaw = heading
+        elif behave == 3 and math.hypot(velocity[0], velocity[1]) > MIN_COURSE_SPEED_M_S:
+            yaw = math.atan2(velocity[1], velocity[0])
+        else:
+            yaw = yaw_rad
+        return point, velocity, yaw
+
+
+def _extrapolated(report: Report, now_s: float) -> tuple[float, float, float]:
+    """Where the reported target is now, by its reported velocity."""
+    ahead = now_s - report.t_s
+    x, y, z = (p + v * ahead for p, v in zip(report.position_m, report.velocity_m_s))
+    return x, y, z
 
 
 __all__ = ["TARGET_LOST_S", "Follow", "Report"]
