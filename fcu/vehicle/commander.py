@@ -776,19 +776,11 @@ class Commander:
 
     def _follow_setpoint(self, st: VehicleState) -> Setpoint:
         if self.follow.lost(st.t_s):
-            if not self._target_lost:
-                self._target_lost = True
-                self._enter_hold()
-                self._say(4, "follow: no target (FOLLOW_TARGET), holding")
-            return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
+            return self._follow_hold("_target_lost", "follow: no target (FOLLOW_TARGET), holding")
         if self.ardupilot:
             got = self.follow.target_ardupilot(st.t_s, st.position_m, st.yaw_rad, self.params)
             if got is None:  # the lead farther than FOLL_DIST_MAX: stop and hold
-                if not self._lead_too_far:
-                    self._lead_too_far = True
-                    self._enter_hold()
-                    self._say(4, "follow: the lead is farther than FOLL_DIST_MAX, holding")
-                return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
+                return self._follow_hold("_lead_too_far", "follow: the lead is farther than FOLL_DIST_MAX, holding")
             if self._lead_too_far:
                 self._lead_too_far = False
                 self._say(6, "follow: the lead is near enough again")
@@ -796,6 +788,14 @@ class Commander:
         else:
             point, velocity, yaw = self.follow.target(st.t_s, st.position_m, self.home_m, self.params)
         return Setpoint(position_m=point, velocity_m_s=velocity, yaw_rad=yaw)
+
+    def _follow_hold(self, flag: str, text: str) -> Setpoint:
+        """No follow point: hold where the vehicle is, said once as ``flag`` goes up."""
+        if not getattr(self, flag):
+            setattr(self, flag, True)
+            self._enter_hold()
+            self._say(4, text)
+        return Setpoint(position_m=self._hold_point, yaw_rad=self._hold_yaw)
 
     def ground_heartbeat(self) -> None:
         """A ground station's HEARTBEAT came (the ground-link loss failsafe watches them)."""
