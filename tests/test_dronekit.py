@@ -19,6 +19,7 @@ check ArduPilot internals: ``test_zz_sensor_calibration`` and ``test_reboot``.
 
 from __future__ import annotations
 
+import csv as csv_module
 import math
 import os
 import subprocess
@@ -30,7 +31,7 @@ import pytest
 
 from fcu.frames import EARTH_RADIUS_M
 
-from .mavclient import Client, free_udp_port, stop
+from .mavclient import free_udp_port, stop
 
 pytest.importorskip("dronekit", reason="dronekit2 is a test extra (pip install -e '.[test]')")
 
@@ -73,30 +74,97 @@ def guide_example() -> str:
 
 def test_the_guides_dronekit_script_takes_off_and_goes_north_at_its_groundspeed(tmp_path):
     """The guide's script, its port the only change: armable, GUIDED, takeoff to 10 m, then
-    ``simple_goto`` 33 m north at groundspeed 3; an observer sees the vehicle on its way."""
+    ``simple_goto`` 33 m north at groundspeed 3 until it is there. The flight log's true
+    state shows the climb, the leg flown at most at the groundspeed, and the end point."""
     script = guide_example()
-    port, watch = free_udp_port(), free_udp_port()
+    port = free_udp_port()
     assert "udpin:0.0.0.0:14550" in script
     (tmp_path / "example.py").write_text(script.replace("udpin:0.0.0.0:14550", f"udpin:127.0.0.1:{port}"))
     serve = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--flavor", "ardupilot", "--speed", "2",
-                              "--no-default-links", "--link", f"udpout:127.0.0.1:{port}",
-                              "--link", f"udpout:127.0.0.1:{watch}"],
+                              "--no-default-links", "--link", f"udpout:127.0.0.1:{port}", "--log", str(tmp_path)],
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    observer = Client(watch)
     try:
         run = subprocess.run([sys.executable, str(tmp_path / "example.py")], capture_output=True, text=True,
                              timeout=120, cwd=tmp_path)
-        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-        while observer.conn.recv_match(blocking=False) is not None:
-            pass  # what queued up while the script ran
-        start = observer.recv("GLOBAL_POSITION_INT", 10.0)
-        assert start is not None and start.relative_alt == pytest.approx(10000, abs=500)
-        time.sleep(2.0)  # 4 s of the vehicle's time at --speed 2
-        later = observer.recv("GLOBAL_POSITION_INT", 10.0, lambda m: m.time_boot_ms > start.time_boot_ms + 3000)
-        assert later is not None
-        dt_s = (later.time_boot_ms - start.time_boot_ms) / 1000.0
-        north_m_s = math.radians((later.lat - start.lat) * 1e-7) * EARTH_RADIUS_M / dt_s
-        assert 1.5 < north_m_s <= 3.2, north_m_s  # on its way north, at most the groundspeed asked for
     finally:
-        observer.close()
         stop(serve)
+    assert run.returncode == 0 and "there:" in run.stdout, run.stdout[-2000:] + run.stderr[-2000:]
+    (csv,) = tmp_path.glob("flight-*.csv")
+    rows = list(csv_module.DictReader(csv.open()))
+    x = [float(r["x_m"]) for r in rows]
+    z = [float(r["z_m"]) for r in rows]
+    speed = [math.hypot(float(r["vx_m_per_s"]), float(r["vy_m_per_s"])) for r in rows]
+    assert max(z) == pytest.approx(10.0, abs=0.3)
+    assert 32.0 < x[-1] < 34.5, x[-1]  # 0.0003 deg of latitude north: 33.4 m (the loop ends at 32.2)
+    assert 2.7 < max(speed) <= 3.0 + 0.1, max(speed)  # the leg at the groundspeed asked for
+
+
+def test_dronekit_uploads_a_mission_with_vehicle_commands_flies_it_in_auto_and_returns_with_rtl():
+    """In-process DroneKit, as its mission_basic example: `vehicle.commands` cleared, a takeoff
+    and two waypoints added and uploaded (the legacy MISSION_ITEM protocol, home as item 0),
+    GUIDED takeoff, AUTO until `commands.next` passes the last waypoint (the vehicle there),
+    then RTL until it has landed and disarmed."""
+    from dronekit import Command, VehicleMode, connect
+    from pymavlink import mavutil
+
+    mav = mavutil.mavlink
+    port = free_udp_port()
+    serve = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--flavor", "ardupilot", "--speed", "5",
+                              "--no-default-links", "--link", f"udpout:127.0.0.1:{port}"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    vehicle = connect(f"udpin:127.0.0.1:{port}", wait_ready=True, heartbeat_timeout=30)
+    try:
+        cmds = vehicle.commands
+        cmds.download()
+        cmds.wait_ready()
+        cmds.clear()
+        home = vehicle.location.global_frame
+        north = 30.0 / (math.radians(1.0) * EARTH_RADIUS_M)  # 30 m as degrees of latitude
+        frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT
+        cmds.add(Command(0, 0, 0, frame, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0, 8))
+        cmds.add(Command(0, 0, 0, frame, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 0, 0, home.lat + north, home.lon, 8))
+        cmds.add(Command(0, 0, 0, frame, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 0, 0, home.lat + north, home.lon
+                         + north / math.cos(math.radians(home.lat)), 12))
+        cmds.upload()
+        cmds.download()
+        cmds.wait_ready()
+        assert cmds.count == 3 and cmds[2].z == 12
+        end = time.monotonic() + 30
+        while not vehicle.is_armable and time.monotonic() < end:
+            time.sleep(0.2)
+        vehicle.mode = VehicleMode("GUIDED")
+        vehicle.armed = True
+        while not vehicle.armed and time.monotonic() < end:
+            time.sleep(0.1)
+        vehicle.simple_takeoff(8)
+        while vehicle.location.global_relative_frame.alt < 7.5 and time.monotonic() < end:
+            time.sleep(0.1)
+        vehicle.commands.next = 0
+        vehicle.mode = VehicleMode("AUTO")
+        end = time.monotonic() + 40
+        seen = set()
+        def from_home() -> tuple[float, float, float]:
+            here = vehicle.location.global_relative_frame
+            return (math.radians(here.lat - home.lat) * EARTH_RADIUS_M,
+                    math.radians(here.lon - home.lon) * EARTH_RADIUS_M * math.cos(math.radians(home.lat)), here.alt)
+
+        while time.monotonic() < end:
+            seen.add(vehicle.commands.next)
+            dn, de, up = from_home()
+            if vehicle.commands.next == 3 and math.hypot(dn - 30.0, de - 30.0) < 1.0 and abs(up - 12) < 0.5:
+                break  # at the last waypoint
+            time.sleep(0.1)
+        assert {2, 3} <= seen, seen
+        dn, de, up = from_home()
+        assert math.hypot(dn - 30.0, de - 30.0) < 1.0 and abs(up - 12) < 0.5, (dn, de, up)
+        vehicle.mode = VehicleMode("RTL")
+        end = time.monotonic() + 60
+        while vehicle.armed and time.monotonic() < end:
+            time.sleep(0.2)
+        assert not vehicle.armed
+        back = vehicle.location.global_frame
+        assert math.radians(abs(back.lat - home.lat)) * EARTH_RADIUS_M < 1.0
+    finally:
+        vehicle.close()
+        stop(serve)
+

@@ -167,3 +167,27 @@ def test_guided_nogps_is_refused_in_the_px4_flavor():
         assert ack.result != M.MAV_RESULT_ACCEPTED and rig.vehicle.commander.mode is not Mode.GUIDED_NOGPS
     finally:
         rig.close()
+
+
+def test_a_target_during_the_guided_takeoff_is_flown_at_once_with_the_speed_set_before():
+    """ArduCopter's takeoff is GUIDED's: a DO_CHANGE_SPEED and a guided goto sent while it still
+    climbs are taken at once (no wait for the takeoff's end, no limit dropped)."""
+    rig = Rig(Flavor.ARDUPILOT)
+    try:
+        rig.step(0.5)
+        set_mode(rig, GUIDED)
+        assert rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        assert rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10.0).result == M.MAV_RESULT_ACCEPTED
+        rig.step(2.0)
+        climbed = rig.vehicle.position_m[2] - rig.vehicle.commander.home_m[2]
+        assert rig.vehicle.commander.mode is Mode.TAKEOFF and 1.0 < climbed < 9.0, climbed
+        assert rig.command(M.MAV_CMD_DO_CHANGE_SPEED, 1, 2.0, -1).result == M.MAV_RESULT_ACCEPTED
+        assert goto(rig, 40.0, 0.0, 10.0).type == M.MAV_MISSION_ACCEPTED
+        assert rig.vehicle.commander.mode is Mode.OFFBOARD  # GUIDED all along, to the user
+        top = 0.0
+        for _ in range(300):
+            rig.step(0.05)
+            top = max(top, math.hypot(*rig.vehicle.velocity_m_s[:2]))
+        assert 1.8 < top < 2.15, top
+    finally:
+        rig.close()

@@ -1070,3 +1070,18 @@ def test_ardupilot_flavor_shows_copters_names_in_its_units():
         assert px4.gcs.take("PARAM_VALUE") == []  # PX4 has no such name
     finally:
         px4.close()
+
+
+def test_position_target_global_int_is_the_local_targets_point_on_the_globe(rig):
+    rig.take_off(5.0 + 488.0)
+    rig.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, 47.3978, 8.5457, 495.0)
+    rig.step(1.0)
+    local = rig.gcs.last("POSITION_TARGET_LOCAL_NED")
+    glob = rig.gcs.last("POSITION_TARGET_GLOBAL_INT")
+    assert local is not None and glob is not None and glob.time_boot_ms == local.time_boot_ms
+    assert glob.coordinate_frame == M.MAV_FRAME_GLOBAL_INT
+    lat, lon, alt = rig.server.ctx.lla(rig.server.ctx.nwu((local.x, local.y, local.z)))
+    assert (glob.lat_int, glob.lon_int) == pytest.approx((lat * 1e7, lon * 1e7), abs=2)
+    assert glob.alt == pytest.approx(alt, abs=0.01)
+    assert (glob.vx, glob.vy, glob.vz, glob.yaw) == pytest.approx((local.vx, local.vy, local.vz, local.yaw), abs=1e-5)
+    assert math.hypot(local.vx, local.vy) > 0.5  # on its way: a moving reference compared

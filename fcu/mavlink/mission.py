@@ -263,6 +263,9 @@ class MissionService:
                 Problem.INVALID_SEQUENCE, item.seq, f"item {item.seq} came where item {expected} was requested; "
                 "the previous plan stays"))
             return
+        if self.flavor is Flavor.ARDUPILOT and upload.kind == PlanType.MISSION and not item.autocontinue:
+            # ArduPilot keeps no autocontinue flag: every item goes on to the next (and reads back 1)
+            item = dataclasses.replace(item, autocontinue=1)
         error = check_item(upload.kind, item, self.flavor, upload.count)
         if error is not None:
             self.upload = None

@@ -914,7 +914,7 @@ class MavlinkServer:
             return result
 
         cmd = self.vehicle.commander
-        if cmd.mode is not Mode.OFFBOARD:
+        if cmd.mode not in (Mode.OFFBOARD, Mode.TAKEOFF):  # (a takeoff is GUIDED's too)
             return refused(f"not in GUIDED (in {mode_name(self.flavor, cmd.mode)})")
         if item.command != M.MAV_CMD_NAV_WAYPOINT:
             return refused(f"command {item.command} is not NAV_WAYPOINT (16)", M.MAV_MISSION_UNSUPPORTED)

@@ -282,6 +282,21 @@ def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
     )
 
 
+def position_target_global_int(ctx: Context) -> mavlink.MAVLink_message:
+    """POSITION_TARGET_GLOBAL_INT: the same reference as POSITION_TARGET_LOCAL_NED, its point
+    as latitude, longitude (1e-7 deg) and altitude AMSL (MAV_FRAME_GLOBAL_INT)."""
+    v = ctx.vehicle
+    ref = v.ref
+    lat, lon, alt = ctx.lla((float(ref[R.X]), float(ref[R.Y]), float(ref[R.Z])))
+    vn, ve, vd = frames.ned_from_nwu(float(ref[R.VX]), float(ref[R.VY]), float(ref[R.VZ]))
+    an, ae, ad = frames.ned_from_nwu(float(ref[R.AX]), float(ref[R.AY]), float(ref[R.AZ]))
+    yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[R.PSI]))[2]
+    return M.MAVLink_position_target_global_int_message(
+        ctx.time_boot_ms, M.MAV_FRAME_GLOBAL_INT, 0, _cdeg(lat), _cdeg(lon), alt, vn, ve, vd, an, ae, ad, yaw,
+        frames.yaw_flu_from_ned(float(ref[R.DPSI])),
+    )
+
+
 def attitude_target(ctx: Context) -> mavlink.MAVLink_message:
     """ATTITUDE_TARGET: the attitude the attitude stage tracks, whichever input is active
     (the command filter's roll and pitch and the desired yaw, as a FRD-to-NED quaternion),
@@ -412,6 +427,7 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
     "VFR_HUD": vfr_hud,
     "SERVO_OUTPUT_RAW": servo_output_raw,
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
+    "POSITION_TARGET_GLOBAL_INT": position_target_global_int,
     "ATTITUDE_TARGET": attitude_target,
     "RC_CHANNELS": rc_channels,
     "EKF_STATUS_REPORT": ekf_status_report,
@@ -441,6 +457,7 @@ RATES_NORMAL = {
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
     "ATTITUDE_TARGET": 2.0, "RC_CHANNELS": 5.0, "EKF_STATUS_REPORT": 1.0, "AHRS": 0.0, "AHRS2": 0.0,
+    "POSITION_TARGET_GLOBAL_INT": 1.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
@@ -448,6 +465,7 @@ RATES_ONBOARD = {
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
     "ATTITUDE_TARGET": 10.0, "RC_CHANNELS": 20.0, "EKF_STATUS_REPORT": 1.0, "AHRS": 0.0, "AHRS2": 0.0,
+    "POSITION_TARGET_GLOBAL_INT": 10.0,
 }
 
 
@@ -470,7 +488,8 @@ class StreamGroup:
 ARDUPILOT_GROUPS = (
     StreamGroup("RAW_SENS", M.MAV_DATA_STREAM_RAW_SENSORS, 1.0, ("HIGHRES_IMU",)),
     StreamGroup("EXT_STAT", M.MAV_DATA_STREAM_EXTENDED_STATUS, 2.0,
-                ("SYS_STATUS", "EXTENDED_SYS_STATE", "GPS_RAW_INT", "MISSION_CURRENT", "POSITION_TARGET_LOCAL_NED")),
+                ("SYS_STATUS", "EXTENDED_SYS_STATE", "GPS_RAW_INT", "MISSION_CURRENT", "POSITION_TARGET_LOCAL_NED",
+                 "POSITION_TARGET_GLOBAL_INT")),
     StreamGroup("RC_CHAN", M.MAV_DATA_STREAM_RC_CHANNELS, 4.0, ("SERVO_OUTPUT_RAW", "RC_CHANNELS")),
     StreamGroup("POSITION", M.MAV_DATA_STREAM_POSITION, 5.0, ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")),
     StreamGroup("EXTRA1", M.MAV_DATA_STREAM_EXTRA1, 10.0, ("ATTITUDE", "AHRS2")),

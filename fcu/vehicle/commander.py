@@ -267,10 +267,11 @@ class Commander:
             return
         if self.mode is Mode.MISSION:
             self.navigator.pause()
+        if not (self.ardupilot and {self.mode, mode} == {Mode.TAKEOFF, Mode.OFFBOARD}):  # (both GUIDED there)
+            self.speed_limits = [None, None, None]
         self.mode = mode
         self._acc_velocity = None
         self._braking = False
-        self.speed_limits = [None, None, None]
         if mode is Mode.MISSION:
             self.navigator.start()
         if mode is Mode.FOLLOW:  # the follow point starts afresh from the next report
@@ -849,6 +850,8 @@ class Commander:
             return  # (an injected MAVLink signal failure: setpoints do not arrive)
         if self.mode is Mode.GUIDED_NOGPS and setpoint.attitude is None:
             return  # GUIDED_NOGPS flies attitude targets only: ArduCopter ignores the others
+        if self.ardupilot and self.mode is Mode.TAKEOFF and self.armed:
+            self._set_mode(Mode.OFFBOARD)  # ArduCopter's guided takeoff gives way to the target at once
         if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):
             self._acc_velocity = None  # a stream of acceleration-only setpoints integrates from its start
         self._offboard = setpoint
