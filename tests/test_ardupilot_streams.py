@@ -120,3 +120,15 @@ def test_the_px4_flavor_has_no_srn_and_no_ahrs():
         assert any("unknown parameter 'SR0_EXTRA1'" in t for t in rig.gcs.texts())
     finally:
         rig.close()
+
+
+def test_raw_imu_and_scaled_pressure_as_ardupilot_fills_them(rig):
+    rig.step(1.5)
+    imu = rig.gcs.last("RAW_IMU")
+    baro = rig.gcs.last("SCALED_PRESSURE")
+    assert imu is not None and baro is not None
+    assert (imu.xacc, imu.yacc, imu.zacc) == (0, 0, -1000)  # at rest: -1 g on z (FRD), in milli-g
+    assert (imu.xgyro, imu.ygyro, imu.zgyro) == (0, 0, 0)
+    # the standard atmosphere at the home altitude (488 m AMSL)
+    assert baro.press_abs == pytest.approx(1013.25 * (1 - 2.25577e-5 * 488.0) ** 5.25588, abs=0.01)
+    assert baro.temperature == 2500

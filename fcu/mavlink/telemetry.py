@@ -237,17 +237,44 @@ def battery_status(ctx: Context) -> mavlink.MAVLink_message:
     )
 
 
-def highres_imu(ctx: Context) -> mavlink.MAVLink_message:
+#: the simulated magnetometer's reading (gauss, FRD, level and facing north) and temperature (degC)
+MAG_GAUSS = (0.21, 0.0, 0.42)
+TEMPERATURE_C = 25.0
+
+
+def _imu(ctx: Context) -> tuple[tuple[float, float, float], tuple[float, float, float], float, float]:
+    """The IMU's specific force (m/s^2, FRD: -g on z at rest) and body rates (rad/s, FRD),
+    the altitude (m AMSL) and the static pressure there (hPa, the standard atmosphere)."""
     v = ctx.vehicle
     phi, theta, psi = v.attitude_rad
-    g = v.vehicle.gravity_m_s2
-    fx, fy, fz = frames.specific_force_frd(phi, theta, psi, *v.acceleration_m_s2, g)
-    p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
+    force = frames.specific_force_frd(phi, theta, psi, *v.acceleration_m_s2, v.vehicle.gravity_m_s2)
+    rates = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
     _, _, alt = ctx.lla(v.position_m)
-    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+    return force, rates, alt, 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+
+
+def highres_imu(ctx: Context) -> mavlink.MAVLink_message:
+    (fx, fy, fz), (p, q, r), alt, pressure_hpa = _imu(ctx)
     return M.MAVLink_highres_imu_message(
-        ctx.time_usec, fx, fy, fz, p, q, r, 0.21, 0.0, 0.42, pressure_hpa, 0.0, alt, 25.0, 0x1FFF, 0
+        ctx.time_usec, fx, fy, fz, p, q, r, *MAG_GAUSS, pressure_hpa, 0.0, alt, TEMPERATURE_C, 0x1FFF, 0
     )
+
+
+def raw_imu(ctx: Context) -> mavlink.MAVLink_message:
+    """RAW_IMU as ArduPilot fills it: the specific force in milli-g, the body rates in mrad/s,
+    the magnetometer in milligauss (FRD)."""
+    force, rates, _, _ = _imu(ctx)
+    g = ctx.vehicle.vehicle.gravity_m_s2
+    acc = [_clip16(f / g * 1000.0) for f in force]
+    gyro = [_clip16(w * 1000.0) for w in rates]
+    mag = [_clip16(b * 1000.0) for b in MAG_GAUSS]
+    return M.MAVLink_raw_imu_message(ctx.time_usec, *acc, *gyro, *mag, 0, int(TEMPERATURE_C * 100))
+
+
+def scaled_pressure(ctx: Context) -> mavlink.MAVLink_message:
+    """SCALED_PRESSURE: the barometer's static pressure (hPa) and temperature (cdegC)."""
+    _, _, _, pressure_hpa = _imu(ctx)
+    return M.MAVLink_scaled_pressure_message(ctx.time_boot_ms, pressure_hpa, 0.0, int(TEMPERATURE_C * 100), 0)
 
 
 def vfr_hud(ctx: Context) -> mavlink.MAVLink_message:
@@ -424,6 +451,8 @@ BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
     "HOME_POSITION": home_position,
     "BATTERY_STATUS": battery_status,
     "HIGHRES_IMU": highres_imu,
+    "RAW_IMU": raw_imu,
+    "SCALED_PRESSURE": scaled_pressure,
     "VFR_HUD": vfr_hud,
     "SERVO_OUTPUT_RAW": servo_output_raw,
     "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
@@ -457,7 +486,7 @@ RATES_NORMAL = {
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 1.0, "VFR_HUD": 4.0, "SERVO_OUTPUT_RAW": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.5, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
     "ATTITUDE_TARGET": 2.0, "RC_CHANNELS": 5.0, "EKF_STATUS_REPORT": 1.0, "AHRS": 0.0, "AHRS2": 0.0,
-    "POSITION_TARGET_GLOBAL_INT": 1.0,
+    "POSITION_TARGET_GLOBAL_INT": 1.0, "RAW_IMU": 0.0, "SCALED_PRESSURE": 0.0,
 }
 RATES_ONBOARD = {
     "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0, "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0,
@@ -465,7 +494,7 @@ RATES_ONBOARD = {
     "BATTERY_STATUS": 0.5, "HIGHRES_IMU": 50.0, "VFR_HUD": 10.0, "SERVO_OUTPUT_RAW": 10.0,
     "POSITION_TARGET_LOCAL_NED": 10.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0, "ORBIT_EXECUTION_STATUS": 5.0,
     "ATTITUDE_TARGET": 10.0, "RC_CHANNELS": 20.0, "EKF_STATUS_REPORT": 1.0, "AHRS": 0.0, "AHRS2": 0.0,
-    "POSITION_TARGET_GLOBAL_INT": 10.0,
+    "POSITION_TARGET_GLOBAL_INT": 10.0, "RAW_IMU": 0.0, "SCALED_PRESSURE": 0.0,
 }
 
 
@@ -486,7 +515,7 @@ class StreamGroup:
 #: REQUEST_DATA_STREAM at once); here every group starts at a rate, so a pymavlink script
 #: that only listens sees the vehicle. SRn_ 0 gives ArduPilot's silence.
 ARDUPILOT_GROUPS = (
-    StreamGroup("RAW_SENS", M.MAV_DATA_STREAM_RAW_SENSORS, 1.0, ("HIGHRES_IMU",)),
+    StreamGroup("RAW_SENS", M.MAV_DATA_STREAM_RAW_SENSORS, 1.0, ("RAW_IMU", "SCALED_PRESSURE", "HIGHRES_IMU")),
     StreamGroup("EXT_STAT", M.MAV_DATA_STREAM_EXTENDED_STATUS, 2.0,
                 ("SYS_STATUS", "EXTENDED_SYS_STATE", "GPS_RAW_INT", "MISSION_CURRENT", "POSITION_TARGET_LOCAL_NED",
                  "POSITION_TARGET_GLOBAL_INT")),
