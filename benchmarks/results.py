@@ -26,6 +26,8 @@ CASES = {
     "hover": ["hover"],
     "yaw": ["yaw"],
     "yaw-limited": ["yaw", "--rotor-limit", "1.8"],
+    "paper-test2-px4": ["paper-test2", "--uncertainty=-0.3,0,0.3", "--controller", "px4"],
+    "hover-px4": ["hover", "--controller", "px4"],
 }
 
 

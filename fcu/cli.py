@@ -23,7 +23,7 @@ from sim.disturbance import KINDS, Disturbance
 from sim.errors import ConfigError
 
 from .control.closed_loop import LOG_UNITS, L
-from .control.controller import Status
+from .control.controller import CONTROLLERS, Status
 from .control.params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet
 
 EXAMPLES = """\
@@ -151,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="paper-test2: keep the fourth x piece as printed (-2.5 - 0.1 t, jumps at 35 s)")
     fly.add_argument("--paper-literal", action="store_true",
                      help="the paper's controller literally: large-error safety off, unbounded adaptation")
+    fly.add_argument("--controller", choices=sorted(CONTROLLERS), default="anftsmc",
+                     help="the control laws: anftsmc, the paper's BSMC-ANFTSMC (default); px4, the PX4-style "
+                     "cascade (CTL_TYPE)")
     fly.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                      help="set a controller parameter (repeatable; see 'quadfcu params')")
     fly.add_argument("--duration", type=_positive, default=None, metavar="S", help="fly only the first S seconds")
@@ -204,6 +207,7 @@ def _params_from(args: argparse.Namespace, scenario) -> ParamSet:
     params = DEFAULTS.matching(scenario.vehicle)
     if args.paper_literal:
         params = params.replace(SAF_ENABLE=0, ATT_BOUNDED=0)
+    params = params.replace(CTL_TYPE=CONTROLLERS[args.controller])
     if args.param:
         params = params.replace(**dict(args.param))
     return params
@@ -277,6 +281,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if Status.SAMPLE_INVALID in r.status_seen:
             console.print(f"[red]warning[/]: case {case_label(r.uncertainty)}: invalid sensor samples were received"
                           + (", the failsafe engaged" if Status.FAILSAFE in r.status_seen else ""))
+    controller = next(name for name, number in CONTROLLERS.items() if number == int(params["CTL_TYPE"]))
     summary = {
         "scenario": scenario.name,
         "description": scenario.description,
@@ -285,7 +290,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         "rotor_limit_over_hover": args.rotor_limit or None,
         "paper_table3": scenario.paper_ise,
         "cases": [
-            {"uncertainty": r.uncertainty, **r.metrics, "status_seen": _status_names(r.status_seen)}
+            {"uncertainty": r.uncertainty, "controller": controller, **r.metrics,
+             "status_seen": _status_names(r.status_seen)}
             for r in results
         ],
         "timing_s": {"load_or_compile": t_ready - t_start, "simulation": sim_time},

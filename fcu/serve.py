@@ -12,6 +12,7 @@ import sys
 from sim import scenarios
 from sim.errors import ConfigError
 
+from .control.controller import CONTROLLERS
 from .control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
 from .mavlink import flightlog, signing
 from .mavlink.links import Link, UdpOutLink, parse_link
@@ -50,6 +51,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write every MAVLink message in and out as a .tlog and the true state as CSV into DIR")
     p.add_argument("--params", default=None, metavar="FILE",
                    help="load parameters: 'NAME VALUE' lines or a QGroundControl .params file")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
+                   help="the control laws (parameter CTL_TYPE, which a ground station may also set while "
+                   "disarmed): anftsmc, the paper's BSMC-ANFTSMC (the default); px4, the PX4-style cascade")
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -96,6 +100,8 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     params = load_params_file(args.params, base) if args.params else base
     warm_up(params)  # the kernels compiled or loaded before any link is open
     vehicle = SimVehicle(scenario, params=params) if scenario else SimVehicle(params=params)
+    if args.controller is not None:
+        vehicle.set_param("CTL_TYPE", CONTROLLERS[args.controller])
     links: list[tuple[Link, dict[str, float]]] = []
     extra = [parse_link(spec, system_id, 1) for spec in args.link]
     taken = {lk.remote for lk in extra if isinstance(lk, UdpOutLink) and lk.remote is not None}

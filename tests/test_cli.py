@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import struct
 import subprocess
 import sys
 
@@ -72,6 +73,7 @@ def test_help_explains_the_uncertainty_form():
         (["fly", "hover", "--param", "ATT_Y_P=4"], "ATT_Y_P"),
         (["fly", "hover", "--rotor-limit", "0.9"], "--rotor-limit"),
         (["fly", "hover", "--setpoint-rate", "0"], "setpoint-rate"),
+        (["fly", "hover", "--controller", "pid"], "invalid choice: 'pid'"),
     ],
 )
 def test_bad_input_is_refused_with_a_clear_message(tmp_path, args, needle):
@@ -106,3 +108,18 @@ def test_every_package_is_in_the_distribution():
     on_disk = {name for name in on_disk if not name.startswith(("tests", "build", "."))}
     assert on_disk <= found, on_disk - found
     assert "fcu.mavlink" in found
+
+
+def test_fly_and_serve_take_the_controller_by_name(tmp_path):
+    js = tmp_path / "px4.json"
+    proc = run("fly", "hover", "--controller", "px4", "--duration", "3", "--no-plots", "--no-csv", "--out",
+               str(tmp_path), "--json", str(js))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(js.read_text())
+    assert data["params_changed"]["CTL_TYPE"] == 1 and data["cases"][0]["controller"] == "px4"
+    from .mavclient import served
+
+    with served("--controller", "px4", speed=1.0) as (client, _proc):
+        client.mav.param_request_read_send(1, 1, b"CTL_TYPE", -1)
+        value = client.recv("PARAM_VALUE", 5.0, lambda m: m.param_id == "CTL_TYPE")
+        assert value is not None and struct.unpack("<i", struct.pack("<f", value.param_value))[0] == 1

@@ -22,18 +22,21 @@ def _limited(s):
     return s.replace(vehicle=s.vehicle.with_rotor_limits(1.8))
 
 
-def test_compiled_equals_plain_over_a_switching_flight():
+@pytest.mark.parametrize("ctl_type", [0, 1], ids=["anftsmc", "cascade"])
+def test_compiled_equals_plain_over_a_switching_flight(ctl_type):
     scenario = _limited(switching_scenario(5.0))
-    params = DEFAULTS.matching(scenario.vehicle)
+    params = DEFAULTS.matching(scenario.vehicle).replace(CTL_TYPE=ctl_type)
     fast = fly_scenario(scenario, params)
     slow = fly_scenario(scenario, params, compiled=False)
-    # the flight exercises what it should: saturation and both branches of varpi
+    # the flight exercises what it should: yaw cut by the mixer (the integral frozen), the ground; for
+    # the ANFTSMC also roll-pitch cuts or a shifted collective, and both branches of varpi
     assert Status.YAW_CUT in fast.status_seen
-    assert Status.COLLECTIVE_SHIFTED in fast.status_seen or Status.ROLL_PITCH_CUT in fast.status_seen
     assert Status.ON_GROUND in fast.status_seen
-    rho = DEFAULTS["ATT_R_RHO"]
-    e_psi = np.abs(fast.log[:, L.PSI_D] - fast.log[:, L.PSI])
-    assert np.any(e_psi > rho) and np.any((e_psi < rho) & (e_psi > 0))
+    if ctl_type == 0:
+        assert Status.COLLECTIVE_SHIFTED in fast.status_seen or Status.ROLL_PITCH_CUT in fast.status_seen
+        rho = DEFAULTS["ATT_R_RHO"]
+        e_psi = np.abs(fast.log[:, L.PSI_D] - fast.log[:, L.PSI])
+        assert np.any(e_psi > rho) and np.any((e_psi < rho) & (e_psi > 0))
     assert np.max(np.abs(fast.log - slow.log)) < 1e-9
     assert fast.status_seen == slow.status_seen
     for axis in ("x", "y", "z", "psi"):
@@ -51,6 +54,7 @@ def _random_controller_state(rng, cp):
     cs[CS.PHI_D] = rng.uniform(-0.3, 0.3)
     cs[CS.THETA_D] = rng.uniform(-0.3, 0.3)
     cs[CS.TICK] = rng.integers(0, 1000)
+    cs[CS.VI_X : CS.RATE_E_PSI + 1] = rng.uniform(-0.5, 0.5, CS.RATE_E_PSI - CS.VI_X + 1)
     mode = int(rng.integers(0, 4))  # the attitude input: off, attitude, thrust, both
     if mode:
         controller.command_attitude(cp, cs, mode, *rng.uniform(-0.5, 0.5, 2), *rng.uniform(-1.0, 1.0, 2),
@@ -74,6 +78,8 @@ def test_tick_by_tick_from_random_states():
         params = DEFAULTS.matching(vehicle) if case % 2 else DEFAULTS
         if case % 5 == 0:
             params = params.replace(POS_RATE_HZ=250.0, DEC_YAW_MEAS=1)
+        if case % 3 == 1:
+            params = params.replace(CTL_TYPE=1, MC_ROLLRATE_D=0.02, MPC_Z_VEL_D_ACC=0.1)  # the cascade, D terms on
         cp = params.to_array()
         cs = _random_controller_state(rng, cp)
         sample = np.empty(N_S)

@@ -223,3 +223,20 @@ def test_disarmed_controller_commands_zero():
     status = controller.tick(DEFAULTS.to_array(), cs, np.zeros(12), np.zeros(12), 1e-3, w)
     assert status == 0 and np.all(w == 0.0)
     assert cs[CS.ARMED] == 0.0
+
+
+@pytest.mark.parametrize("uncertainty", CASES)
+def test_the_px4_cascade_flies_paper_test2_as_documented(uncertainty):
+    """The PX4-style cascade (CTL_TYPE 1) with its default gains: no failsafe, the documented
+    figures (docs/results/paper-test2-px4.json); +30 % mass leaves it 0.25 m behind at worst, as
+    its integrals take up the thrust the controller's model lacks."""
+    scenario = scenarios.get("paper-test2").replace(uncertainty=uncertainty)
+    result = fly_scenario(scenario, DEFAULTS.matching(scenario.vehicle).replace(CTL_TYPE=1))
+    assert verdict(result, documented_ise("paper-test2-px4", uncertainty), max_late_error_m=0.3) == []
+    assert Status.FAILSAFE not in result.status_seen
+    assert result.metrics["max_tilt_rad"] < math.radians(15.0)
+
+
+def test_the_px4_cascade_hovers_as_documented():
+    result = fly_scenario(scenarios.get("hover"), DEFAULTS.replace(CTL_TYPE=1))
+    assert verdict(result, documented_ise("hover-px4", 0.0), max_late_error_m=0.05) == []

@@ -1085,3 +1085,28 @@ def test_position_target_global_int_is_the_local_targets_point_on_the_globe(rig)
     assert glob.alt == pytest.approx(alt, abs=0.01)
     assert (glob.vx, glob.vy, glob.vz, glob.yaw) == pytest.approx((local.vx, local.vy, local.vz, local.yaw), abs=1e-5)
     assert math.hypot(local.vx, local.vy) > 0.5  # on its way: a moving reference compared
+
+
+def test_the_controller_is_a_parameter_a_ground_station_switches_while_disarmed():
+    rig = Rig()
+    try:
+        rig.gcs.mav.param_set_send(1, 1, b"CTL_TYPE", _int_param(1), M.MAV_PARAM_TYPE_INT32)
+        rig.step(0.05)
+        assert rig.vehicle.params["CTL_TYPE"] == 1
+        rig.take_off(3.0 + 488.0)  # flown by the PX4-style cascade
+        rig.step(3.0)
+        assert abs(rig.vehicle.position_m[2] - rig.vehicle.commander.home_m[2] - 3.0) < 0.1
+        rig.gcs.texts()
+        rig.gcs.mav.param_set_send(1, 1, b"CTL_TYPE", _int_param(0), M.MAV_PARAM_TYPE_INT32)
+        rig.step(0.05)
+        assert rig.vehicle.params["CTL_TYPE"] == 1  # armed: refused, said
+        assert "CTL_TYPE (the controller) changes only while disarmed" in "".join(rig.gcs.texts())
+    finally:
+        rig.close()
+
+
+def _int_param(value: int) -> float:
+    """An INT32 parameter value in PX4's bytewise encoding."""
+    import struct
+
+    return struct.unpack("<f", struct.pack("<i", value))[0]

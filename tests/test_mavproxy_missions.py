@@ -312,7 +312,9 @@ def test_ardupilot_mode_auto_arm_throttle_flies_the_loaded_mission(tmp_path):
 
         for seq, (north, east) in ((2, (15.0, 0.0)), (4, (15.0, 15.0))):
             p = near(at_item[seq])
-            assert metres(p.lat * 1e-7, p.lon * 1e-7, north, east) < 2.5, (seq, p)  # the acceptance radius 2 m
+            # the acceptance radius 2 m, and at 5 m/s 1 m for the timing: MISSION_ITEM_REACHED carries no time of
+            # its own (it gets the last time_boot_ms heard) and the nearest 5 Hz position sample is up to 0.1 s away
+            assert metres(p.lat * 1e-7, p.lon * 1e-7, north, east) < 2.0 + 1.0, (seq, p)
             assert p.relative_alt / 1000.0 == pytest.approx(5.0, abs=0.9)
         # after the DO_CHANGE_SPEED (item 3), the second leg at 2 m/s
         leg = [math.hypot(m.vx, m.vy) / 100.0 for t, m in positions if at_item[3] + 1.0 <= t <= at_item[4]]

@@ -308,7 +308,9 @@ def test_params_get_set_save_load(tmp_path):
     with vehicle("--params", saved) as (url, _):
         r = gcs("params", "list", "--filter", "mpc_xy_", "--connect", url)
         assert r.rc == 0, r.stderr
-        assert dict(line.split() for line in r.stdout.splitlines()) == {"MPC_XY_CRUISE": "3", "MPC_XY_ERR_MAX": "1.5"}
+        listed = dict(line.split() for line in r.stdout.splitlines())
+        assert (listed["MPC_XY_CRUISE"], listed["MPC_XY_ERR_MAX"]) == ("3", "1.5")
+        assert listed and all(name.startswith("MPC_XY_") for name in listed)  # the filter
         r = gcs("params", "load", saved, "--connect", url)
         assert r.rc == 0 and "0 set" in r.stdout and "0 refused" in r.stdout, r.stderr
 

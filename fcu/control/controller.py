@@ -2,13 +2,17 @@
 
     sensor sample  -> validity check (NaN/inf never reaches the mixer)
     reference      -> land detector (idle on the ground, adaptation frozen)
-                   -> position stage (BSMC, eqs 57-66, every POS_RATE_HZ tick)
+                   -> position law (CTL_TYPE 0: BSMC, eqs 57-66; 1: the PX4-style position P
+                      and velocity PID of fcu.control.cascade), every POS_RATE_HZ tick
+                   -> safety layer and decoupling (eqs 15-16), shared
                    -> U1 from the held vertical demand and the current attitude (eq 66)
     attitude input -> (in place of) phi_d, theta_d and / or U1, its rates integrated
                    -> command filter on phi_d, theta_d
-                   -> attitude stage (ANFTSMC, eqs 30-52), yaw wrap-aware
+                   -> attitude law (0: ANFTSMC, eqs 30-52; 1: attitude P and rate PID),
+                      yaw wrap-aware
                    -> mixer (inverse of eq 9, desaturation) -> four rotor speeds
-                   -> adaptation (eq 52) on the axes the mixer delivered
+                   -> adaptation (eq 52) or the cascade's integrals, on the axes the mixer
+                      delivered
 
 State lives in a flat array laid out by :class:`CS`; the gains in the parameter array
 of :data:`fcu.control.params.P`. Nothing here knows about clocks, MAVLink or the plant: time
@@ -37,11 +41,12 @@ from sim import dynamics
 from sim.jit import dependency, jit_for
 from sim.state import R, S
 
-from . import attitude, cmdfilter, mixer, position
+from . import attitude, cascade, cmdfilter, mixer, position
 from .params import ATT_BASE, ATT_OFFSET, P
 
 kernel = jit_for(globals())
 _dyn = dependency(globals(), dynamics)
+_cas = dependency(globals(), cascade)
 _pos = dependency(globals(), position)
 _att = dependency(globals(), attitude)
 _cf = dependency(globals(), cmdfilter)
@@ -55,6 +60,11 @@ axis_torque = _att.axis_torque
 adapt = _att.adapt
 filter_step = _cf.filter_step
 mix = _mix.mix
+demand_from_nabla = _pos.demand_from_nabla
+velocity_pid = _cas.velocity_pid
+limit_horizontal = _cas.limit_horizontal
+rate_pid = _cas.rate_pid
+rate_limits = _cas.rate_limits
 
 
 class CS(enum.IntEnum):
@@ -110,6 +120,23 @@ class CS(enum.IntEnum):
     ATT_DPHI = 52
     ATT_DTHETA = 53
     ATT_U1 = 54
+    #: the PX4-style cascade (CTL_TYPE 1, fcu.control.cascade): the velocity PID's integrals
+    #: and last measured velocities, the rate PID's integrals, last rates and last errors
+    VI_X = 55
+    VI_Y = 56
+    VI_Z = 57
+    V_PREV_X = 58
+    V_PREV_Y = 59
+    V_PREV_Z = 60
+    RI_PHI = 61
+    RI_THETA = 62
+    RI_PSI = 63
+    RATE_PREV_PHI = 64
+    RATE_PREV_THETA = 65
+    RATE_PREV_PSI = 66
+    RATE_E_PHI = 67
+    RATE_E_THETA = 68
+    RATE_E_PSI = 69
 
 
 N_CS = max(int(m) for m in CS) + 1
@@ -135,6 +162,10 @@ class AttitudeInput(enum.IntFlag):
     THRUST = 2  # the collective U1 (else eq 66 from the vertical channel of the position stage)
 
 
+#: the controllers by name, as ``--controller`` and the parameter CTL_TYPE choose them: the
+#: paper's BSMC-ANFTSMC, the PX4-style cascade (fcu.control.cascade)
+CONTROLLERS = {"anftsmc": 0, "px4": 1}
+_CTL_CASCADE = CONTROLLERS["px4"]
 _AI_ATTITUDE = int(AttitudeInput.ATTITUDE)
 _AI_THRUST = int(AttitudeInput.THRUST)
 _ST_ARMED = int(Status.ARMED)
@@ -146,6 +177,8 @@ _ST_YAW = int(Status.YAW_CUT)
 _ST_RP = int(Status.ROLL_PITCH_CUT)
 _ST_SHIFT = int(Status.COLLECTIVE_SHIFTED)
 _A_HAT = int(CS.A_HAT)
+_VI_X = int(CS.VI_X)
+_RATE_E_PSI = int(CS.RATE_E_PSI)
 _W1 = int(CS.W1)
 _BASE_R, _BASE_P, _BASE_Y = ATT_BASE
 _O_ALPHA = ATT_OFFSET["ALPHA"]
@@ -199,6 +232,7 @@ def arm(cp, cs, sample, home_z, landed):
     cs[CS.HOME_Z] = home_z
     reset_adaptation(cp, cs)
     _reset_filter(cs, sample)
+    _reset_cascade(cs, sample)
     cs[CS.NABLA_Z] = cp[P.VEH_G]
     cs[CS.PSI_D] = sample[S.PSI]
 
@@ -223,6 +257,19 @@ def disarm(cs):
     cs[CS.ARMED] = 0.0
     for i in range(4):
         cs[_W1 + i] = 0.0
+
+
+@kernel
+def _reset_cascade(cs, sample):
+    """The cascade's integrals to zero, its last measurements to the sample's (no derivative kick)."""
+    for i in range(_VI_X, _RATE_E_PSI + 1):
+        cs[i] = 0.0
+    cs[CS.V_PREV_X] = sample[S.VX]
+    cs[CS.V_PREV_Y] = sample[S.VY]
+    cs[CS.V_PREV_Z] = sample[S.VZ]
+    cs[CS.RATE_PREV_PHI] = sample[S.DPHI]
+    cs[CS.RATE_PREV_THETA] = sample[S.DTHETA]
+    cs[CS.RATE_PREV_PSI] = sample[S.DPSI]
 
 
 @kernel
@@ -260,6 +307,50 @@ def _sample_valid(sample):
         if not math.isfinite(sample[i]):
             return False
     return True
+
+
+@kernel
+def _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi, dt):
+    """The cascade's position P and velocity PID (fcu.control.cascade), then the shared
+    safety and decoupling. The integrals grow while the demand is not cut by the tilt limit."""
+    vsx, vsy = limit_horizontal(cp[P.MPC_XY_P] * (rx - sample[S.PX]) + rvx,
+                                cp[P.MPC_XY_P] * (ry - sample[S.PY]) + rvy, cp[P.MPC_XY_VEL_MAX])
+    vsz = min(max(cp[P.MPC_Z_P] * (rz - sample[S.PZ]) + rvz, -cp[P.MPC_Z_VEL_MAX_DN]), cp[P.MPC_Z_VEL_MAX_UP])
+    kp, ki, kd = cp[P.MPC_XY_VEL_P_ACC], cp[P.MPC_XY_VEL_I_ACC], cp[P.MPC_XY_VEL_D_ACC]
+    ax, ex = velocity_pid(vsx, sample[S.VX], cs[CS.V_PREV_X], cs[CS.VI_X], rax, kp, ki, kd, dt)
+    ay, ey = velocity_pid(vsy, sample[S.VY], cs[CS.V_PREV_Y], cs[CS.VI_Y], ray, kp, ki, kd, dt)
+    az, ez = velocity_pid(vsz, sample[S.VZ], cs[CS.V_PREV_Z], cs[CS.VI_Z], raz, cp[P.MPC_Z_VEL_P_ACC],
+                          cp[P.MPC_Z_VEL_I_ACC], cp[P.MPC_Z_VEL_D_ACC], dt)
+    cs[CS.V_PREV_X] = sample[S.VX]
+    cs[CS.V_PREV_Y] = sample[S.VY]
+    cs[CS.V_PREV_Z] = sample[S.VZ]
+    demand = demand_from_nabla(cp, ax, ay, az + cp[P.VEH_G], psi)
+    if demand.nabla_x_m_s2 == ax and demand.nabla_y_m_s2 == ay:  # (anti-windup: not cut by the tilt limit)
+        cs[CS.VI_X] += ex * dt
+        cs[CS.VI_Y] += ey * dt
+    if demand.nabla_z_m_s2 == az + cp[P.VEH_G]:
+        cs[CS.VI_Z] += ez * dt
+    return demand
+
+
+@kernel
+def _cascade_attitude(cp, cs, e_phi, dphi_c, dphi, e_th, dth_c, dtheta, e_psi, rdpsi, dpsi, dt):
+    """The cascade's attitude P and rate PID: three torques (N m); the rate errors are kept
+    for the integrals, which grow after the mixer (on the axes it delivered)."""
+    r_max, p_max, y_max = rate_limits(cp)
+    u_phi, e_r = rate_pid(e_phi, dphi_c, dphi, cs[CS.RATE_PREV_PHI], cs[CS.RI_PHI], cp[P.MC_ROLL_P], r_max,
+                          cp[P.MC_ROLLRATE_P], cp[P.MC_ROLLRATE_I], cp[P.MC_ROLLRATE_D], cp[P.VEH_JX], dt)
+    u_th, e_p = rate_pid(e_th, dth_c, dtheta, cs[CS.RATE_PREV_THETA], cs[CS.RI_THETA], cp[P.MC_PITCH_P], p_max,
+                         cp[P.MC_PITCHRATE_P], cp[P.MC_PITCHRATE_I], cp[P.MC_PITCHRATE_D], cp[P.VEH_JY], dt)
+    u_psi, e_y = rate_pid(e_psi, rdpsi, dpsi, cs[CS.RATE_PREV_PSI], cs[CS.RI_PSI], cp[P.MC_YAW_P], y_max,
+                          cp[P.MC_YAWRATE_P], cp[P.MC_YAWRATE_I], cp[P.MC_YAWRATE_D], cp[P.VEH_JZ], dt)
+    cs[CS.RATE_E_PHI] = e_r
+    cs[CS.RATE_E_THETA] = e_p
+    cs[CS.RATE_E_PSI] = e_y
+    cs[CS.RATE_PREV_PHI] = dphi
+    cs[CS.RATE_PREV_THETA] = dtheta
+    cs[CS.RATE_PREV_PSI] = dpsi
+    return u_phi, u_th, u_psi
 
 
 @kernel
@@ -376,6 +467,7 @@ def tick(cp, cs, sample, ref, dt, w_out):
     if cs[CS.ON_GROUND] != 0.0:
         status |= _ST_GROUND
         _reset_filter(cs, sample)
+        _reset_cascade(cs, sample)
         cs[CS.NABLA_X] = 0.0
         cs[CS.NABLA_Y] = 0.0
         cs[CS.NABLA_Z] = cp[P.VEH_G]
@@ -388,11 +480,15 @@ def tick(cp, cs, sample, ref, dt, w_out):
     divider = max(1, int(round(1.0 / (cp[P.POS_RATE_HZ] * dt))))
     if k % divider == 0 or lifting_off:
         psi_dec = psi if cp[P.DEC_YAW_MEAS] != 0.0 else cs[CS.PSI_D]
-        demand = position_demand(
-            cp, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz,
-            sample[S.PX], sample[S.VX], sample[S.PY], sample[S.VY], sample[S.PZ], sample[S.VZ],
-            psi_dec,
-        )
+        if int(cp[P.CTL_TYPE]) == _CTL_CASCADE:
+            demand = _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi_dec,
+                                       divider * dt)
+        else:
+            demand = position_demand(
+                cp, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz,
+                sample[S.PX], sample[S.VX], sample[S.PY], sample[S.VY], sample[S.PZ], sample[S.VZ],
+                psi_dec,
+            )
         cs[CS.NABLA_X] = demand.nabla_x_m_s2
         cs[CS.NABLA_Y] = demand.nabla_y_m_s2
         cs[CS.NABLA_Z] = demand.nabla_z_m_s2
@@ -439,9 +535,15 @@ def tick(cp, cs, sample, ref, dt, w_out):
     ed_th = dth_c - dtheta
     e_psi = cs[CS.PSI_D] - psi
     ed_psi = rdpsi - dpsi
-    u_phi, s_phi = _axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, ddphi_c, f_phi, cp[P.VEH_JX])
-    u_th, s_th = _axis(cp, cs, _BASE_P, 1, e_th, ed_th, ddth_c, f_theta, cp[P.VEH_JY])
-    u_psi, s_psi = _axis(cp, cs, _BASE_Y, 2, e_psi, ed_psi, rddpsi, f_psi, cp[P.VEH_JZ])
+    cascade_law = int(cp[P.CTL_TYPE]) == _CTL_CASCADE
+    if cascade_law:
+        u_phi, u_th, u_psi = _cascade_attitude(cp, cs, e_phi, dphi_c, dphi, e_th, dth_c, dtheta, e_psi, rdpsi,
+                                               dpsi, dt)
+        s_phi = s_th = s_psi = 0.0
+    else:
+        u_phi, s_phi = _axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, ddphi_c, f_phi, cp[P.VEH_JX])
+        u_th, s_th = _axis(cp, cs, _BASE_P, 1, e_th, ed_th, ddth_c, f_theta, cp[P.VEH_JY])
+        u_psi, s_psi = _axis(cp, cs, _BASE_Y, 2, e_psi, ed_psi, rddpsi, f_psi, cp[P.VEH_JZ])
 
     # --- mixer ---------------------------------------------------------------------
     out = mix(u1, u_phi, u_th, u_psi, cp[P.VEH_B], cp[P.VEH_D], cp[P.VEH_ARM],
@@ -466,12 +568,19 @@ def tick(cp, cs, sample, ref, dt, w_out):
 
     # --- adaptation on the axes the mixer delivered (anti-windup) -------------------
     if out.rp_scale >= 1.0:
-        _adapt_axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, s_phi, dt)
-        _adapt_axis(cp, cs, _BASE_P, 1, e_th, ed_th, s_th, dt)
+        if cascade_law:
+            cs[CS.RI_PHI] += cs[CS.RATE_E_PHI] * dt
+            cs[CS.RI_THETA] += cs[CS.RATE_E_THETA] * dt
+        else:
+            _adapt_axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, s_phi, dt)
+            _adapt_axis(cp, cs, _BASE_P, 1, e_th, ed_th, s_th, dt)
     else:
         status |= _ST_RP
     if out.yaw_scale >= 1.0:
-        _adapt_axis(cp, cs, _BASE_Y, 2, e_psi, ed_psi, s_psi, dt)
+        if cascade_law:
+            cs[CS.RI_PSI] += cs[CS.RATE_E_PSI] * dt
+        else:
+            _adapt_axis(cp, cs, _BASE_Y, 2, e_psi, ed_psi, s_psi, dt)
     else:
         status |= _ST_YAW
     if out.collective_shifted:

@@ -77,7 +77,13 @@ def position_demand(cp, ref_x, ref_y, ref_z, ref_vx, ref_vy, ref_vz, ref_ax, ref
                               cp[P.POS_Y_K1], cp[P.POS_Y_K2], cp[P.POS_Y_XI], inv_eps)
     nabla_z, _ = bsmc_virtual(ref_z, ref_vz, ref_az, pz, vz,
                               cp[P.POS_Z_K1], cp[P.POS_Z_K2], cp[P.POS_Z_XI], inv_eps)
-    nabla_z += cp[P.VEH_G]
+    return demand_from_nabla(cp, nabla_x, nabla_y, nabla_z + cp[P.VEH_G], psi)
+
+
+@kernel
+def demand_from_nabla(cp, nabla_x, nabla_y, nabla_z, psi):
+    """What every position law shares after its virtual controls (m/s^2, ``nabla_z`` with
+    g): the safety layer and the decoupling of eqs 15-16."""
     safe = cp[P.SAF_ENABLE] != 0.0
     if safe:
         if nabla_z < cp[P.SAF_NZ_MIN]:

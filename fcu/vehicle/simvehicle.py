@@ -83,6 +83,8 @@ class SimVehicle:
         """Set one parameter (validated; effective at the next tick)."""
         if name not in SPEC_BY_NAME:
             raise ConfigError(f"unknown parameter {name!r}")
+        if name == "CTL_TYPE" and self.armed and value != self.params[name]:
+            raise ConfigError("CTL_TYPE (the controller) changes only while disarmed")
         params = self.params.replace(**{name: value})
         self.params = params
         self.cp[:] = params.to_array()
