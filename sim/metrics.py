@@ -5,6 +5,12 @@ x, y, z and psi (psi on the error wrapped into (-pi, pi]); IAE likewise with |e|
 the largest tilt (the angle between body z and world z, rad), the time with any rotor
 at a limit (s), the peak rotor speed (rad/s) and the largest position error after a
 settling time (m).
+
+Chattering: the total variation of the wrench the rotors are commanded to give (eq 9 on
+the commanded speeds within the rotor limits), ``sum |U(t) - U(t - dt)|`` per component
+(U1 in N, the torques in N m), over the flight's duration: per second, so flights of
+different lengths compare. A smooth control spends its variation on the manoeuvres; a
+chattering one adds it every tick.
 """
 
 from __future__ import annotations
@@ -39,10 +45,23 @@ class M(enum.IntEnum):
     MAX_ERR_LATE = 11
     T_LATE = 12  # input: the settling time after which MAX_ERR_LATE counts
     NONFINITE = 13  # 1 once the state stopped being finite
+    T_FLOWN = 14  # the duration accumulated (s)
+    HAVE_U = 15  # 1 once a previous wrench is held
+    U1_PREV = 16  # the previous commanded wrench: U1, U_phi, U_theta, U_psi
+    UPHI_PREV = 17
+    UTHETA_PREV = 18
+    UPSI_PREV = 19
+    TV_U1 = 20  # their total variations
+    TV_UPHI = 21
+    TV_UTHETA = 22
+    TV_UPSI = 23
 
 
 N_M = len(M)
 _W1 = int(X.W1)
+_U1_PREV = int(M.U1_PREV)
+_TV_U1 = int(M.TV_U1)
+wrench_from_squares = _dyn.wrench_from_squares
 
 
 @kernel
@@ -78,6 +97,18 @@ def accumulate(m, x, ref, w_cmd, vp, t, dt):
             m[M.PEAK_W] = w
     if at_limit:
         m[M.T_AT_LIMIT] += dt
+    w1 = min(max(w_cmd[0], w_min), w_max)
+    w2 = min(max(w_cmd[1], w_min), w_max)
+    w3 = min(max(w_cmd[2], w_min), w_max)
+    w4 = min(max(w_cmd[3], w_min), w_max)
+    u = wrench_from_squares(w1 * w1, w2 * w2, w3 * w3, w4 * w4, vp[VP.B], vp[VP.D], vp[VP.L])
+    if m[M.HAVE_U] != 0.0:
+        for i in range(4):
+            m[_TV_U1 + i] += abs(u[i] - m[_U1_PREV + i])
+    for i in range(4):
+        m[_U1_PREV + i] = u[i]
+    m[M.HAVE_U] = 1.0
+    m[M.T_FLOWN] += dt
     if t >= m[M.T_LATE]:
         err = math.sqrt(ex * ex + ey * ey + ez * ez)
         if err > m[M.MAX_ERR_LATE]:
@@ -111,4 +142,7 @@ def summary(m: np.ndarray) -> dict[str, object]:
         "max_position_error_after_settle_m": float(m[M.MAX_ERR_LATE]),
         "settle_time_s": float(m[M.T_LATE]),
         "state_finite": bool(m[M.NONFINITE] == 0.0),
+        # total variation of the commanded wrench per second (N/s, N m/s)
+        "chattering": {name: float(m[_TV_U1 + i] / m[M.T_FLOWN]) if m[M.T_FLOWN] > 0 else 0.0
+                       for i, name in enumerate(("u1", "u_phi", "u_theta", "u_psi"))},
     }

@@ -56,6 +56,10 @@ def tables(title: str, cases: Sequence[tuple[str, Mapping[str, Any]]], paper: Ma
         (f"max error after {first['settle_time_s']:.0f} s [m]",
          lambda m: f"{m['max_position_error_after_settle_m']:.3f}"),
     ]
+    if "chattering" in first:  # the commanded wrench's total variation per second
+        rows += [("chattering U1 [N/s]", lambda m: f"{m['chattering']['u1']:.2f}"),
+                 ("chattering U_phi/U_theta/U_psi [N m/s]",
+                  lambda m: "/".join(f"{m['chattering'][k]:.3f}" for k in ("u_phi", "u_theta", "u_psi")))]
     for name, fmt in rows:
         other.add_row(Text(name), *[fmt(m) for _, m in cases])  # plain text: "[m s]" is a unit, not markup
     return ise, other
