@@ -32,6 +32,7 @@ examples:
   quadfcu fly paper-test2 --rotor-limit 1.8 --out results/limited --json results/limited.json
   quadfcu fly paper-test1 --param POS_RATE_HZ=250
   quadfcu fly yaw --disturbance gusts --seed 3
+  quadfcu compare paper-test2 --rotor-limit 1.8 --json results/compare.json
 
 --uncertainty takes a comma-separated list of fractions (or percentages) by which the
 plant's m, J_x, J_y, J_z are scaled; write it with '=' so that a leading minus is not
@@ -122,45 +123,25 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    fly.add_argument("scenario", help=f"one of: {', '.join(scenario_mod.SCENARIOS)}")
-    fly.add_argument(
-        "--uncertainty", type=_uncertainties, default=None, metavar="LIST",
-        help="comma-separated fractions scaling the plant's m and J, e.g. --uncertainty=-0.3,0,0.3 "
-        "(default: -0.3,0,0.3 for paper-test2, 0 otherwise)",
-    )
-    fly.add_argument("--out", type=Path, default=None, metavar="DIR",
-                     help="output folder for CSV logs and PNG plots (default: quadfcu-out/SCENARIO)")
-    fly.add_argument("--json", type=Path, default=None, metavar="PATH",
-                     help="also write the figures as JSON: {'cases': [{'uncertainty', 'ise': {x,y,z,psi}, ...}]}")
-    fly.add_argument("--setpoint-rate", type=_positive, default=None, metavar="HZ",
-                     help="sample the reference at HZ as a ground station streaming setpoints would, held to "
-                     "first order with its velocity and acceleration feed-forward (default: every tick)")
-    fly.add_argument("--rotor-limit", type=_non_negative, default=0.0, metavar="K",
-                     help="rotor speed limit as a multiple of the nominal hover speed (about 648 rad/s); the "
-                     "minimum becomes 0.15x hover. 0 (default): the paper's unlimited rotors")
-    fly.add_argument("--motor-tau", type=_non_negative, default=0.0, metavar="S",
-                     help="first-order motor time constant in s (default 0: rotors follow at once)")
-    fly.add_argument("--disturbance", choices=KINDS, default=None,
-                     help="replace the scenario's disturbance (paper: eqs 77-78)")
-    fly.add_argument("--wind", type=_vector3, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
-                     help="wind velocity m/s (world north-west-up) for --disturbance wind or gusts")
-    fly.add_argument("--seed", type=int, default=0, help="seed of the random gusts and sensor noise")
-    fly.add_argument("--noise", type=_non_negative, default=0.0, metavar="K",
-                     help="sensor noise scale: K x (1 cm, 2 cm/s, 0.2 deg, 1 deg/s) standard deviations")
-    fly.add_argument("--literal-x4", action="store_true",
-                     help="paper-test2: keep the fourth x piece as printed (-2.5 - 0.1 t, jumps at 35 s)")
-    fly.add_argument("--paper-literal", action="store_true",
-                     help="the paper's controller literally: large-error safety off, unbounded adaptation")
+    _add_flight_options(fly)
     fly.add_argument("--controller", choices=sorted(CONTROLLERS), default="anftsmc",
                      help="the control laws: anftsmc, the paper's BSMC-ANFTSMC (default); px4, the PX4-style "
                      "cascade (CTL_TYPE)")
-    fly.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
-                     help="set a controller parameter (repeatable; see 'quadfcu params')")
-    fly.add_argument("--duration", type=_positive, default=None, metavar="S", help="fly only the first S seconds")
-    fly.add_argument("--log-rate", type=_positive, default=100.0, metavar="HZ",
-                     help="rows per second in the CSV logs and plots (default 100; 1000 logs every tick)")
-    fly.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     fly.add_argument("--no-csv", action="store_true", help="skip the CSV logs")
+
+    comp = sub.add_parser(
+        "compare",
+        help="fly every controller on the same scenario and cases; print them side by side with Table 3",
+        description="Fly each controller of the table (CTL_TYPE) on the same scenario, uncertainty cases and "
+        "disturbance, as 'fly' does; print ISE per axis, the chattering (the commanded wrench's total variation "
+        "per second), the largest tilt and the failsafe per controller and case, beside the paper's Table 3 "
+        "(proposed, 2-SMC, GFTSMC) for paper-test2; write overlaid plots of the controllers' first case and, with "
+        "--json, the figures with a 'controller' field per case.",
+    )
+    _add_flight_options(comp)
+    comp.add_argument("--controllers", type=_controllers, default=sorted(CONTROLLERS, key=CONTROLLERS.get),
+                      metavar="LIST", help=f"comma-separated controllers (default: all: "
+                      f"{','.join(sorted(CONTROLLERS, key=CONTROLLERS.get))})")
     serve = sub.add_parser(
         "serve",
         help="run a simulated vehicle whose flight controller speaks MAVLink like PX4 SITL",
@@ -173,6 +154,45 @@ def build_parser() -> argparse.ArgumentParser:
     params = sub.add_parser("params", help="list the parameters with default, unit, range and meaning")
     params.add_argument("--markdown", action="store_true", help="as a Markdown table (as in docs/mavlink.md)")
     return parser
+
+
+def _add_flight_options(p: argparse.ArgumentParser) -> None:
+    """The options of a headless flight, shared by ``fly`` and ``compare``."""
+    p.add_argument("scenario", help=f"one of: {', '.join(scenario_mod.SCENARIOS)}")
+    p.add_argument(
+        "--uncertainty", type=_uncertainties, default=None, metavar="LIST",
+        help="comma-separated fractions scaling the plant's m and J, e.g. --uncertainty=-0.3,0,0.3 "
+        "(default: -0.3,0,0.3 for paper-test2, 0 otherwise)",
+    )
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output folder for CSV logs and PNG plots (default: quadfcu-out/SCENARIO)")
+    p.add_argument("--json", type=Path, default=None, metavar="PATH",
+                   help="also write the figures as JSON: {'cases': [{'uncertainty', 'ise': {x,y,z,psi}, ...}]}")
+    p.add_argument("--setpoint-rate", type=_positive, default=None, metavar="HZ",
+                   help="sample the reference at HZ as a ground station streaming setpoints would, held to "
+                   "first order with its velocity and acceleration feed-forward (default: every tick)")
+    p.add_argument("--rotor-limit", type=_non_negative, default=0.0, metavar="K",
+                   help="rotor speed limit as a multiple of the nominal hover speed (about 648 rad/s); the "
+                   "minimum becomes 0.15x hover. 0 (default): the paper's unlimited rotors")
+    p.add_argument("--motor-tau", type=_non_negative, default=0.0, metavar="S",
+                   help="first-order motor time constant in s (default 0: rotors follow at once)")
+    p.add_argument("--disturbance", choices=KINDS, default=None,
+                   help="replace the scenario's disturbance (paper: eqs 77-78)")
+    p.add_argument("--wind", type=_vector3, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
+                   help="wind velocity m/s (world north-west-up) for --disturbance wind or gusts")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random gusts and sensor noise")
+    p.add_argument("--noise", type=_non_negative, default=0.0, metavar="K",
+                   help="sensor noise scale: K x (1 cm, 2 cm/s, 0.2 deg, 1 deg/s) standard deviations")
+    p.add_argument("--literal-x4", action="store_true",
+                   help="paper-test2: keep the fourth x piece as printed (-2.5 - 0.1 t, jumps at 35 s)")
+    p.add_argument("--paper-literal", action="store_true",
+                   help="the paper's controller literally: large-error safety off, unbounded adaptation")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="set a controller parameter (repeatable; see 'quadfcu params')")
+    p.add_argument("--duration", type=_positive, default=None, metavar="S", help="fly only the first S seconds")
+    p.add_argument("--log-rate", type=_positive, default=100.0, metavar="HZ",
+                   help="rows per second in the CSV logs and plots (default 100; 1000 logs every tick)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
 def _scenario_from(args: argparse.Namespace):
@@ -203,11 +223,20 @@ def _scenario_from(args: argparse.Namespace):
     return scenario.replace(vehicle=vehicle)
 
 
-def _params_from(args: argparse.Namespace, scenario) -> ParamSet:
+def _controllers(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"unknown controller {unknown[0]!r} (one of: {', '.join(CONTROLLERS)})"
+                                         if unknown else "no controller named")
+    return names
+
+
+def _params_from(args: argparse.Namespace, scenario, controller: str | None = None) -> ParamSet:
     params = DEFAULTS.matching(scenario.vehicle)
     if args.paper_literal:
         params = params.replace(SAF_ENABLE=0, ATT_BOUNDED=0)
-    params = params.replace(CTL_TYPE=CONTROLLERS[args.controller])
+    params = params.replace(CTL_TYPE=CONTROLLERS[controller or args.controller])
     if args.param:
         params = params.replace(**dict(args.param))
     return params
@@ -234,6 +263,61 @@ def _print_tables(scenario, results, console) -> None:
     title = f"ISE (eq 79) - {scenario.name}, 0-{results[0].log[-1, L.T]:.0f} s"
     for table in tables(title, [(case_label(r.uncertainty), r.metrics) for r in results], scenario.paper_ise):
         console.print(table)
+
+
+def _default_cases(args: argparse.Namespace, scenario) -> list[float]:
+    if args.uncertainty is not None:
+        return args.uncertainty
+    return [-0.3, 0.0, 0.3] if scenario.name == "paper-test2" else [0.0]
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from sim.report import case_label
+    from sim.scenarios import PAPER_TABLE3_ALL
+
+    from .lab.compare import compare, tables
+    from .lab.flight import DT_S, fly_scenario
+
+    console = Console(highlight=False)
+    scenario = _scenario_from(args)
+    cases = _default_cases(args, scenario)
+    out_dir = args.out if args.out is not None else Path("quadfcu-out") / f"{scenario.name}-compare"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fly_scenario(scenario, _params_from(args, scenario, args.controllers[0]), duration_s=0.01)  # kernels ready
+    t0 = time.perf_counter()
+    flown = compare(scenario, args.controllers, cases, lambda name: _params_from(args, scenario, name),
+                    log_every=max(1, int(round(1.0 / (args.log_rate * DT_S)))), setpoint_rate_hz=args.setpoint_rate,
+                    duration_s=args.duration)
+    elapsed = time.perf_counter() - t0
+    paper = PAPER_TABLE3_ALL if scenario.paper_ise is not None and scenario.name == "paper-test2" else None
+    console.print(f"[bold]{scenario.name}[/]: {scenario.description}")
+    for t in tables(f"ISE (eq 79) by controller - {scenario.name}", flown, paper):
+        console.print(t)
+    files: list[Path] = []
+    if not args.no_plots:
+        from sim.plots import plot_all
+
+        shown = 0.0 if 0.0 in cases else cases[0]  # the nominal case, where flown
+        first = [f for f in flown if f.result.uncertainty == shown]
+        files += plot_all([_columns(f.result.log) for f in first], [f.controller for f in first], out_dir,
+                          f"{scenario.name}_{case_label(shown).replace('%', 'pct')}")
+    summary = {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "controllers": list(args.controllers),
+        "paper_table3": paper,
+        "cases": [{"controller": f.controller, "uncertainty": f.result.uncertainty, **f.result.metrics,
+                   "status_seen": _status_names(f.result.status_seen)} for f in flown],
+        "timing_s": {"simulation": elapsed},
+    }
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+        files.append(args.json)
+    console.print(f"{len(flown)} flights in {elapsed:.2f} s; wrote {len(files)} files to {out_dir}")
+    return 0
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
@@ -342,7 +426,8 @@ def cmd_params(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handler = {"fly": cmd_fly, "serve": cmd_serve, "scenarios": cmd_scenarios, "params": cmd_params}[args.command]
+    handler = {"fly": cmd_fly, "compare": cmd_compare, "serve": cmd_serve, "scenarios": cmd_scenarios,
+               "params": cmd_params}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

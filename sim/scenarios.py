@@ -30,6 +30,12 @@ from .vehicle import PAPER_VEHICLE, Vehicle
 
 #: The paper's Table 3, proposed BSMC-ANFTSMC column (ISE over 0-60 s of flight test 2).
 PAPER_TABLE3 = {"x": 0.0924, "y": 0.0187, "z": 0.0272, "psi": 0.0575}
+#: Table 3 whole: ISE of flight test 2 for the proposed controller and the two the paper compares it with
+PAPER_TABLE3_ALL = {
+    "proposed": PAPER_TABLE3,
+    "2-SMC": {"x": 0.3051, "y": 0.1127, "z": 3.2724, "psi": 0.2618},
+    "GFTSMC": {"x": 0.1837, "y": 0.0941, "z": 0.1132, "psi": 0.2890},
+}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -123,3 +123,26 @@ def test_fly_and_serve_take_the_controller_by_name(tmp_path):
         client.mav.param_request_read_send(1, 1, b"CTL_TYPE", -1)
         value = client.recv("PARAM_VALUE", 5.0, lambda m: m.param_id == "CTL_TYPE")
         assert value is not None and struct.unpack("<i", struct.pack("<f", value.param_value))[0] == 1
+
+
+def test_compare_flies_every_controller_beside_table_3(tmp_path):
+    js = tmp_path / "compare.json"
+    proc = run("compare", "paper-test2", "--duration", "12", "--out", str(tmp_path), "--json", str(js))
+    assert proc.returncode == 0, proc.stderr
+    assert "ISE (eq 79) by controller" in proc.stdout and "paper GFTSMC" in proc.stdout
+    data = json.loads(js.read_text())
+    assert data["controllers"] == ["anftsmc", "px4"]
+    got = {(c["controller"], c["uncertainty"]) for c in data["cases"]}
+    assert got == {(name, u) for name in ("anftsmc", "px4") for u in (-0.3, 0.0, 0.3)}
+    assert set(data["paper_table3"]) == {"proposed", "2-SMC", "GFTSMC"}
+    for case in data["cases"]:
+        assert case["ise"]["x"] > 0 and "FAILSAFE" not in case["status_seen"] and case["chattering"]["u1"] > 0
+    # the same flights as fly makes them
+    fly_js = tmp_path / "fly.json"
+    assert run("fly", "paper-test2", "--duration", "12", "--controller", "px4", "--no-plots", "--no-csv", "--out",
+               str(tmp_path / "fly"), "--json", str(fly_js)).returncode == 0
+    fly = {c["uncertainty"]: c["ise"] for c in json.loads(fly_js.read_text())["cases"]}
+    assert all(c["ise"] == fly[c["uncertainty"]] for c in data["cases"] if c["controller"] == "px4")
+    assert sorted(p.name for p in tmp_path.glob("paper-test2_nominal_*.png"))  # the overlaid plots
+    bad = run("compare", "hover", "--controllers", "anftsmc,pid", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "unknown controller 'pid'" in bad.stderr
