@@ -42,6 +42,24 @@ def _i(name, default, unit, lo, hi, meaning, eq=""):
     return ParamSpec(name, float(default), unit, float(lo), float(hi), meaning, eq, integer=True)
 
 
+def _cascade_attitude_specs() -> list[ParamSpec]:
+    """The PX4-style cascade's attitude P and rate PID gains, per axis, under PX4's names
+    (the rate gains act on angular acceleration: fcu.control.cascade)."""
+    out = []
+    for axis, angle_p, rate_max, rate_p, rate_i in (("ROLL", 6.5, 220.0, 25.0, 10.0), ("PITCH", 6.5, 220.0, 25.0, 10.0),
+                                                   ("YAW", 2.8, 200.0, 10.0, 5.0)):
+        name = axis.lower()
+        out += [
+            _f(f"MC_{axis}_P", angle_p, "1/s", 0.0, 20.0, f"cascade: {name} angle P gain"),
+            _f(f"MC_{axis}RATE_MAX", rate_max, "deg/s", 1.0, 1800.0, f"cascade: fastest {name} rate setpoint"),
+            _f(f"MC_{axis}RATE_P", rate_p, "1/s", 0.0, 500.0,
+               f"cascade: {name} rate P (angular acceleration per rate error)"),
+            _f(f"MC_{axis}RATE_I", rate_i, "1/s^2", 0.0, 500.0, f"cascade: {name} rate I"),
+            _f(f"MC_{axis}RATE_D", 0.0, "-", 0.0, 5.0, f"cascade: {name} rate D"),
+        ]
+    return out
+
+
 _V = PAPER_VEHICLE
 _AXES = (("R", "roll"), ("P", "pitch"), ("Y", "yaw"))
 
@@ -243,21 +261,7 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("MPC_Z_VEL_P_ACC", 4.0, "1/s", 0.0, 30.0, "cascade: vertical velocity P gain"),
         _f("MPC_Z_VEL_I_ACC", 2.0, "1/s^2", 0.0, 30.0, "cascade: vertical velocity I gain"),
         _f("MPC_Z_VEL_D_ACC", 0.0, "-", 0.0, 2.0, "cascade: vertical velocity D gain"),
-        _f("MC_ROLL_P", 6.5, "1/s", 0.0, 20.0, "cascade: roll angle P gain"),
-        _f("MC_PITCH_P", 6.5, "1/s", 0.0, 20.0, "cascade: pitch angle P gain"),
-        _f("MC_YAW_P", 2.8, "1/s", 0.0, 10.0, "cascade: yaw angle P gain"),
-        _f("MC_ROLLRATE_MAX", 220.0, "deg/s", 1.0, 1800.0, "cascade: fastest roll rate setpoint"),
-        _f("MC_PITCHRATE_MAX", 220.0, "deg/s", 1.0, 1800.0, "cascade: fastest pitch rate setpoint"),
-        _f("MC_YAWRATE_MAX", 200.0, "deg/s", 1.0, 1800.0, "cascade: fastest yaw rate setpoint"),
-        _f("MC_ROLLRATE_P", 25.0, "1/s", 0.0, 500.0, "cascade: roll rate P (angular acceleration per rate error)"),
-        _f("MC_ROLLRATE_I", 10.0, "1/s^2", 0.0, 500.0, "cascade: roll rate I"),
-        _f("MC_ROLLRATE_D", 0.0, "-", 0.0, 5.0, "cascade: roll rate D"),
-        _f("MC_PITCHRATE_P", 25.0, "1/s", 0.0, 500.0, "cascade: pitch rate P (angular acceleration per rate error)"),
-        _f("MC_PITCHRATE_I", 10.0, "1/s^2", 0.0, 500.0, "cascade: pitch rate I"),
-        _f("MC_PITCHRATE_D", 0.0, "-", 0.0, 5.0, "cascade: pitch rate D"),
-        _f("MC_YAWRATE_P", 10.0, "1/s", 0.0, 500.0, "cascade: yaw rate P (angular acceleration per rate error)"),
-        _f("MC_YAWRATE_I", 5.0, "1/s^2", 0.0, 500.0, "cascade: yaw rate I"),
-        _f("MC_YAWRATE_D", 0.0, "-", 0.0, 5.0, "cascade: yaw rate D"),
+        *_cascade_attitude_specs(),
     ]
 )
 
