@@ -207,7 +207,8 @@ def test_arm_takeoff_goto_refusals_land(tmp_path):
         assert r.rc == 0, r.stderr
         arrived = re.search(r"arrived: north (\S+)  east (\S+)  down (\S+) \((\S+) m off\)", r.stdout)
         assert arrived is not None, r.stdout
-        assert math.dist([float(v) for v in arrived.groups()[:3]], (2, 1, -2)) < 0.2
+        # within quadgcs's 0.2 m arrival radius, the printed coordinates rounded to the centimetre
+        assert math.dist([float(v) for v in arrived.groups()[:3]], (2, 1, -2)) < 0.2 + 0.01
         # refused by the vehicle: exit 1 with its reason
         r = gcs("disarm", "--connect", url)
         assert r.rc == 1 and "DENIED" in r.stderr and "disarming refused: not landed" in r.stderr, r.stderr
