@@ -330,9 +330,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     console = Console(highlight=False)
     scenario = _scenario_from(args)
     params = _params_from(args, scenario)
-    cases = args.uncertainty
-    if cases is None:
-        cases = [-0.3, 0.0, 0.3] if scenario.name == "paper-test2" else [0.0]
+    cases = _default_cases(args, scenario)
     out_dir = args.out if args.out is not None else Path("quadfcu-out") / scenario.name
     out_dir.mkdir(parents=True, exist_ok=True)
     log_every = max(1, int(round(1.0 / (args.log_rate * DT_S))))

@@ -16,7 +16,7 @@ For a step of ``theta`` from rest, ``psi(t) <= a t^2 / 2``, so the error is at l
 whatever the controller (:func:`step_ise_lower_bound`). It ignores the braking a real
 manoeuvre needs; the time-optimal rest-to-rest manoeuvre (full torque, then full reverse
 torque from half way) costs ``(23 / 30) theta^2 sqrt(theta / a)`` (:func:`bang_bang_step_ise`),
-2 % more; the true optimum (Fuller's problem, with ever faster switching) lies between.
+1.7 % more; the true optimum (Fuller's problem, with ever faster switching) lies between.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ from sim.scenarios import Scenario
 
 from ..control.controller import Status
 from ..control.params import ParamSet
-from .flight import FlightResult, fly_scenario
+from .flight import FlightResult, fly_cases
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,9 +25,9 @@ def compare(scenario: Scenario, controllers: Sequence[str], cases: Sequence[floa
             params_for: Callable[[str], ParamSet], *, log_every: int = 10, setpoint_rate_hz: float | None = None,
             duration_s: float | None = None) -> list[Flown]:
     """Every controller on every uncertainty case, in that order."""
-    return [Flown(name, fly_scenario(scenario.replace(uncertainty=u), params_for(name), log_every=log_every,
-                                     setpoint_rate_hz=setpoint_rate_hz, duration_s=duration_s))
-            for name in controllers for u in cases]
+    return [Flown(name, result) for name in controllers
+            for result in fly_cases(scenario, cases, params_for(name), log_every=log_every,
+                                    setpoint_rate_hz=setpoint_rate_hz, duration_s=duration_s)]
 
 
 def tables(title: str, flown: Sequence[Flown], paper: dict[str, dict[str, float]] | None):
