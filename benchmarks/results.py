@@ -1,5 +1,6 @@
-"""Regenerate the figures of docs/results.md: runs ``quadfcu fly`` for every documented
-case and writes docs/results/<case>.json and docs/results/<case>/*.png.
+"""Regenerate the figures of docs/results.md: runs ``quadfcu fly`` (or ``quadfcu compare``
+for the comparisons) for every documented case and writes docs/results/<case>.json and
+docs/results/<case>/*.png.
 
     python benchmarks/results.py
 
@@ -28,13 +29,17 @@ CASES = {
     "yaw-limited": ["yaw", "--rotor-limit", "1.8"],
     "paper-test2-px4": ["paper-test2", "--uncertainty=-0.3,0,0.3", "--controller", "px4"],
     "hover-px4": ["hover", "--controller", "px4"],
+    # every controller of the table (fcu.control.controller.CONTROLLERS), with its declared gains
+    "compare-paper-test2": ["compare", "paper-test2", "--uncertainty=-0.3,0,0.3", "--rotor-limit", "1.8"],
+    "compare-hover": ["compare", "hover", "--uncertainty=-0.3,0,0.3", "--rotor-limit", "1.8"],
 }
 
 
 def run(names: list[str]) -> int:
     for name in names:
-        args = ["fly", *CASES[name], "--out", str(OUT / name), "--json", str(OUT / f"{name}.json"), "--no-csv"]
-        print("quadfcu", " ".join(args[:-5]), flush=True)
+        args = CASES[name] if CASES[name][0] == "compare" else ["fly", *CASES[name], "--no-csv"]
+        args = [*args, "--out", str(OUT / name), "--json", str(OUT / f"{name}.json")]
+        print("quadfcu", " ".join(args[:-4]), flush=True)
         rc = main(args)
         if rc:
             return rc

@@ -18,11 +18,12 @@ def documented(name: str) -> dict:
     return json.loads((RESULTS / f"{name}.json").read_text())
 
 
-def documented_ise(name: str, uncertainty: float) -> dict[str, float]:
+def documented_ise(name: str, uncertainty: float, controller: str | None = None) -> dict[str, float]:
+    """A documented case's ISE; of one ``controller`` where the file compares several."""
     for case in documented(name)["cases"]:
-        if math.isclose(case["uncertainty"], uncertainty, abs_tol=1e-12):
+        if math.isclose(case["uncertainty"], uncertainty, abs_tol=1e-12) and controller in (None, case["controller"]):
             return case["ise"]
-    raise KeyError(f"{name}: no documented case for uncertainty {uncertainty}")
+    raise KeyError(f"{name}: no documented case for uncertainty {uncertainty} (controller {controller})")
 
 
 def verdict(

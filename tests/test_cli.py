@@ -131,9 +131,10 @@ def test_compare_flies_every_controller_beside_table_3(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "ISE (eq 79) by controller" in proc.stdout and "paper GFTSMC" in proc.stdout
     data = json.loads(js.read_text())
-    assert data["controllers"] == ["anftsmc", "px4"]
+    names = ["anftsmc", "px4", "bs", "ismc", "2smc", "gftsmc"]
+    assert data["controllers"] == names
     got = {(c["controller"], c["uncertainty"]) for c in data["cases"]}
-    assert got == {(name, u) for name in ("anftsmc", "px4") for u in (-0.3, 0.0, 0.3)}
+    assert got == {(name, u) for name in names for u in (-0.3, 0.0, 0.3)}
     assert set(data["paper_table3"]) == {"proposed", "2-SMC", "GFTSMC"}
     for case in data["cases"]:
         assert case["ise"]["x"] > 0 and "FAILSAFE" not in case["status_seen"] and case["chattering"]["u1"] > 0

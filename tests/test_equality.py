@@ -7,7 +7,7 @@ import pytest
 
 from fcu.control import controller
 from fcu.control.closed_loop import L
-from fcu.control.controller import CS, Status
+from fcu.control.controller import CONTROLLERS, CS, Status
 from fcu.control.params import ATT_BASE, ATT_OFFSET, DEFAULTS
 from fcu.lab.flight import fly_batch, fly_scenario
 from sim import scenarios
@@ -22,7 +22,7 @@ def _limited(s):
     return s.replace(vehicle=s.vehicle.with_rotor_limits(1.8))
 
 
-@pytest.mark.parametrize("ctl_type", [0, 1], ids=["anftsmc", "cascade"])
+@pytest.mark.parametrize("ctl_type", sorted(CONTROLLERS.values()), ids=sorted(CONTROLLERS, key=CONTROLLERS.get))
 def test_compiled_equals_plain_over_a_switching_flight(ctl_type):
     scenario = _limited(switching_scenario(5.0))
     params = DEFAULTS.matching(scenario.vehicle).replace(CTL_TYPE=ctl_type)
@@ -54,7 +54,7 @@ def _random_controller_state(rng, cp):
     cs[CS.PHI_D] = rng.uniform(-0.3, 0.3)
     cs[CS.THETA_D] = rng.uniform(-0.3, 0.3)
     cs[CS.TICK] = rng.integers(0, 1000)
-    cs[CS.VI_X : CS.RATE_E_PSI + 1] = rng.uniform(-0.5, 0.5, CS.RATE_E_PSI - CS.VI_X + 1)
+    cs[CS.VI_X : CS.LAW_RATE_PSI + 1] = rng.uniform(-0.5, 0.5, CS.LAW_RATE_PSI - CS.VI_X + 1)
     mode = int(rng.integers(0, 4))  # the attitude input: off, attitude, thrust, both
     if mode:
         controller.command_attitude(cp, cs, mode, *rng.uniform(-0.5, 0.5, 2), *rng.uniform(-1.0, 1.0, 2),
@@ -80,6 +80,8 @@ def test_tick_by_tick_from_random_states():
             params = params.replace(POS_RATE_HZ=250.0, DEC_YAW_MEAS=1)
         if case % 3 == 1:
             params = params.replace(CTL_TYPE=1, MC_ROLLRATE_D=0.02, MPC_Z_VEL_D_ACC=0.1)  # the cascade, D terms on
+        elif case % 3 == 2:  # the comparison's laws in turn, BS with its integral on
+            params = params.replace(CTL_TYPE=2 + (case // 3) % 4, BS_XY_LAM=0.5, BS_RP_LAM=2.0)
         cp = params.to_array()
         cs = _random_controller_state(rng, cp)
         sample = np.empty(N_S)

@@ -9,7 +9,7 @@ import pytest
 
 from fcu.control import controller
 from fcu.control.closed_loop import L
-from fcu.control.controller import CS, Status
+from fcu.control.controller import CONTROLLERS, CS, Status
 from fcu.control.params import DEFAULTS
 from fcu.lab.flight import fly_scenario
 from sim import scenarios
@@ -240,3 +240,18 @@ def test_the_px4_cascade_flies_paper_test2_as_documented(uncertainty):
 def test_the_px4_cascade_hovers_as_documented():
     result = fly_scenario(scenarios.get("hover"), DEFAULTS.replace(CTL_TYPE=1))
     assert verdict(result, documented_ise("hover-px4", 0.0), max_late_error_m=0.05) == []
+
+
+@pytest.mark.parametrize("name", ["bs", "ismc", "2smc", "gftsmc"])
+def test_each_law_of_the_comparison_flies_as_documented(name):
+    """BS, ISMC, 2-SMC and GFTSMC (fcu.control.laws) with their declared gains, rotor limit
+    1.8x hover: hover and flight test 2 in the three uncertainty cases without failsafe, the
+    figures of docs/results/compare-*.json."""
+    for scenario_name in ("hover", "paper-test2"):
+        base = scenarios.get(scenario_name)
+        for uncertainty in CASES:
+            scenario = base.replace(uncertainty=uncertainty, vehicle=base.vehicle.with_rotor_limits(1.8))
+            result = fly_scenario(scenario, DEFAULTS.matching(scenario.vehicle).replace(CTL_TYPE=CONTROLLERS[name]))
+            expected = documented_ise(f"compare-{scenario_name}", uncertainty, name)
+            assert verdict(result, expected, max_late_error_m=None) == [], (scenario_name, uncertainty)
+            assert Status.FAILSAFE not in result.status_seen

@@ -3,15 +3,16 @@
     sensor sample  -> validity check (NaN/inf never reaches the mixer)
     reference      -> land detector (idle on the ground, adaptation frozen)
                    -> position law (CTL_TYPE 0: BSMC, eqs 57-66; 1: the PX4-style position P
-                      and velocity PID of fcu.control.cascade), every POS_RATE_HZ tick
+                      and velocity PID of fcu.control.cascade; 2-5: BS, ISMC, 2-SMC or
+                      GFTSMC of fcu.control.laws per axis), every POS_RATE_HZ tick
                    -> safety layer and decoupling (eqs 15-16), shared
                    -> U1 from the held vertical demand and the current attitude (eq 66)
     attitude input -> (in place of) phi_d, theta_d and / or U1, its rates integrated
                    -> command filter on phi_d, theta_d
-                   -> attitude law (0: ANFTSMC, eqs 30-52; 1: attitude P and rate PID),
-                      yaw wrap-aware
+                   -> attitude law (0: ANFTSMC, eqs 30-52; 1: attitude P and rate PID;
+                      2-5: the same law as the position's, per axis), yaw wrap-aware
                    -> mixer (inverse of eq 9, desaturation) -> four rotor speeds
-                   -> adaptation (eq 52) or the cascade's integrals, on the axes the mixer
+                   -> adaptation (eq 52), the cascade's integrals or the laws' states, on the axes the mixer
                       delivered
 
 State lives in a flat array laid out by :class:`CS`; the gains in the parameter array
@@ -41,7 +42,7 @@ from sim import dynamics
 from sim.jit import dependency, jit_for
 from sim.state import R, S
 
-from . import attitude, cascade, cmdfilter, mixer, position
+from . import attitude, cascade, cmdfilter, laws, mixer, position
 from .params import ATT_BASE, ATT_OFFSET, P
 
 kernel = jit_for(globals())
@@ -51,6 +52,7 @@ _pos = dependency(globals(), position)
 _att = dependency(globals(), attitude)
 _cf = dependency(globals(), cmdfilter)
 _mix = dependency(globals(), mixer)
+_laws = dependency(globals(), laws)
 euler_drift = _dyn.euler_drift
 rho_coefficients = _dyn.rho_coefficients
 wrap_pi = _dyn.wrap_pi
@@ -65,6 +67,8 @@ velocity_pid = _cas.velocity_pid
 limit_horizontal = _cas.limit_horizontal
 rate_pid = _cas.rate_pid
 rate_limits = _cas.rate_limits
+law_axis = _laws.law_axis
+group_bases = _laws.group_bases
 
 
 class CS(enum.IntEnum):
@@ -137,6 +141,18 @@ class CS(enum.IntEnum):
     RATE_E_PHI = 67
     RATE_E_THETA = 68
     RATE_E_PSI = 69
+    #: the four laws of the comparison (CTL_TYPE 2-5, fcu.control.laws): each axis' state
+    #: (an error integral or the control itself) and, for the attitude, the rate to add
+    #: once the mixer has delivered the axis
+    LAW_X = 70
+    LAW_Y = 71
+    LAW_Z = 72
+    LAW_PHI = 73
+    LAW_THETA = 74
+    LAW_PSI = 75
+    LAW_RATE_PHI = 76
+    LAW_RATE_THETA = 77
+    LAW_RATE_PSI = 78
 
 
 N_CS = max(int(m) for m in CS) + 1
@@ -163,9 +179,13 @@ class AttitudeInput(enum.IntFlag):
 
 
 #: the controllers by name, as ``--controller`` and the parameter CTL_TYPE choose them: the
-#: paper's BSMC-ANFTSMC, the PX4-style cascade (fcu.control.cascade)
-CONTROLLERS = {"anftsmc": 0, "px4": 1}
+#: paper's BSMC-ANFTSMC, the PX4-style cascade (fcu.control.cascade) and the four laws the
+#: paper compares with (fcu.control.laws)
+CONTROLLERS = {"anftsmc": 0, "px4": 1, "bs": laws.CTL_BS, "ismc": laws.CTL_ISMC, "2smc": laws.CTL_2SMC,
+               "gftsmc": laws.CTL_GFTSMC}
 _CTL_CASCADE = CONTROLLERS["px4"]
+_CTL_LAWS = laws.CTL_BS  # this and above: fcu.control.laws
+_CTL_2SMC = laws.CTL_2SMC
 _AI_ATTITUDE = int(AttitudeInput.ATTITUDE)
 _AI_THRUST = int(AttitudeInput.THRUST)
 _ST_ARMED = int(Status.ARMED)
@@ -178,7 +198,7 @@ _ST_RP = int(Status.ROLL_PITCH_CUT)
 _ST_SHIFT = int(Status.COLLECTIVE_SHIFTED)
 _A_HAT = int(CS.A_HAT)
 _VI_X = int(CS.VI_X)
-_RATE_E_PSI = int(CS.RATE_E_PSI)
+_LAST_INTEGRAL = int(CS.LAW_RATE_PSI)
 _W1 = int(CS.W1)
 _BASE_R, _BASE_P, _BASE_Y = ATT_BASE
 _O_ALPHA = ATT_OFFSET["ALPHA"]
@@ -261,8 +281,9 @@ def disarm(cs):
 
 @kernel
 def _reset_cascade(cs, sample):
-    """The cascade's integrals to zero, its last measurements to the sample's (no derivative kick)."""
-    for i in range(_VI_X, _RATE_E_PSI + 1):
+    """The integrals (the cascade's and the laws') to zero, the cascade's last measurements
+    to the sample's (no derivative kick)."""
+    for i in range(_VI_X, _LAST_INTEGRAL + 1):
         cs[i] = 0.0
     cs[CS.V_PREV_X] = sample[S.VX]
     cs[CS.V_PREV_Y] = sample[S.VY]
@@ -331,6 +352,41 @@ def _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, 
     if demand.nabla_z_m_s2 == az + cp[P.VEH_G]:
         cs[CS.VI_Z] += ez * dt
     return demand
+
+
+@kernel
+def _law_position(ctl, cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi, dt):
+    """One of the comparison's laws (fcu.control.laws) on x, y and z, then the shared safety
+    and decoupling; each axis' state advances where the demand was not cut."""
+    b_xy, b_z, _, _ = group_bases(ctl)
+    ax, rate_x = law_axis(ctl, cp, b_xy, rx - sample[S.PX], rvx - sample[S.VX], rax, 0.0, cs[CS.LAW_X])
+    ay, rate_y = law_axis(ctl, cp, b_xy, ry - sample[S.PY], rvy - sample[S.VY], ray, 0.0, cs[CS.LAW_Y])
+    az, rate_z = law_axis(ctl, cp, b_z, rz - sample[S.PZ], rvz - sample[S.VZ], raz, 0.0, cs[CS.LAW_Z])
+    g = cp[P.VEH_G]
+    demand = demand_from_nabla(cp, ax, ay, az + g, psi)
+    if ctl == _CTL_2SMC:  # the state is the control: it goes on from the demand delivered
+        cs[CS.LAW_X] = demand.nabla_x_m_s2 + rate_x * dt
+        cs[CS.LAW_Y] = demand.nabla_y_m_s2 + rate_y * dt
+        cs[CS.LAW_Z] = demand.nabla_z_m_s2 - g + rate_z * dt
+        return demand
+    if demand.nabla_x_m_s2 == ax and demand.nabla_y_m_s2 == ay:
+        cs[CS.LAW_X] += rate_x * dt
+        cs[CS.LAW_Y] += rate_y * dt
+    if demand.nabla_z_m_s2 == az + g:
+        cs[CS.LAW_Z] += rate_z * dt
+    return demand
+
+
+@kernel
+def _law_attitude(ctl, cp, cs, e_phi, ed_phi, dd_phi, f_phi, e_th, ed_th, dd_th, f_theta, e_psi, ed_psi, dd_psi,
+                  f_psi):
+    """One of the comparison's laws on roll, pitch and yaw: three torques (N m); the states'
+    rates are kept for after the mixer."""
+    _, _, b_rp, b_yaw = group_bases(ctl)
+    a_phi, cs[CS.LAW_RATE_PHI] = law_axis(ctl, cp, b_rp, e_phi, ed_phi, dd_phi, f_phi, cs[CS.LAW_PHI])
+    a_th, cs[CS.LAW_RATE_THETA] = law_axis(ctl, cp, b_rp, e_th, ed_th, dd_th, f_theta, cs[CS.LAW_THETA])
+    a_psi, cs[CS.LAW_RATE_PSI] = law_axis(ctl, cp, b_yaw, e_psi, ed_psi, dd_psi, f_psi, cs[CS.LAW_PSI])
+    return cp[P.VEH_JX] * a_phi, cp[P.VEH_JY] * a_th, cp[P.VEH_JZ] * a_psi
 
 
 @kernel
@@ -480,9 +536,13 @@ def tick(cp, cs, sample, ref, dt, w_out):
     divider = max(1, int(round(1.0 / (cp[P.POS_RATE_HZ] * dt))))
     if k % divider == 0 or lifting_off:
         psi_dec = psi if cp[P.DEC_YAW_MEAS] != 0.0 else cs[CS.PSI_D]
-        if int(cp[P.CTL_TYPE]) == _CTL_CASCADE:
+        ctl = int(cp[P.CTL_TYPE])
+        if ctl == _CTL_CASCADE:
             demand = _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi_dec,
                                        divider * dt)
+        elif ctl >= _CTL_LAWS:
+            demand = _law_position(ctl, cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi_dec,
+                                   divider * dt)
         else:
             demand = position_demand(
                 cp, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz,
@@ -535,11 +595,16 @@ def tick(cp, cs, sample, ref, dt, w_out):
     ed_th = dth_c - dtheta
     e_psi = cs[CS.PSI_D] - psi
     ed_psi = rdpsi - dpsi
-    cascade_law = int(cp[P.CTL_TYPE]) == _CTL_CASCADE
+    ctl = int(cp[P.CTL_TYPE])
+    cascade_law = ctl == _CTL_CASCADE
+    other_law = ctl >= _CTL_LAWS
+    s_phi = s_th = s_psi = 0.0
     if cascade_law:
         u_phi, u_th, u_psi = _cascade_attitude(cp, cs, e_phi, dphi_c, dphi, e_th, dth_c, dtheta, e_psi, rdpsi,
                                                dpsi, dt)
-        s_phi = s_th = s_psi = 0.0
+    elif other_law:
+        u_phi, u_th, u_psi = _law_attitude(ctl, cp, cs, e_phi, ed_phi, ddphi_c, f_phi, e_th, ed_th, ddth_c, f_theta,
+                                           e_psi, ed_psi, rddpsi, f_psi)
     else:
         u_phi, s_phi = _axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, ddphi_c, f_phi, cp[P.VEH_JX])
         u_th, s_th = _axis(cp, cs, _BASE_P, 1, e_th, ed_th, ddth_c, f_theta, cp[P.VEH_JY])
@@ -567,10 +632,17 @@ def tick(cp, cs, sample, ref, dt, w_out):
     cs[CS.SIGMA_PSI] = s_psi
 
     # --- adaptation on the axes the mixer delivered (anti-windup) -------------------
+    if ctl == _CTL_2SMC:  # the 2-SMC's state is the control: it goes on from the torques delivered
+        cs[CS.LAW_PHI] = out.u_phi_nm / cp[P.VEH_JX]
+        cs[CS.LAW_THETA] = out.u_theta_nm / cp[P.VEH_JY]
+        cs[CS.LAW_PSI] = out.u_psi_nm / cp[P.VEH_JZ]
     if out.rp_scale >= 1.0:
         if cascade_law:
             cs[CS.RI_PHI] += cs[CS.RATE_E_PHI] * dt
             cs[CS.RI_THETA] += cs[CS.RATE_E_THETA] * dt
+        elif other_law:
+            cs[CS.LAW_PHI] += cs[CS.LAW_RATE_PHI] * dt
+            cs[CS.LAW_THETA] += cs[CS.LAW_RATE_THETA] * dt
         else:
             _adapt_axis(cp, cs, _BASE_R, 0, e_phi, ed_phi, s_phi, dt)
             _adapt_axis(cp, cs, _BASE_P, 1, e_th, ed_th, s_th, dt)
@@ -579,6 +651,8 @@ def tick(cp, cs, sample, ref, dt, w_out):
     if out.yaw_scale >= 1.0:
         if cascade_law:
             cs[CS.RI_PSI] += cs[CS.RATE_E_PSI] * dt
+        elif other_law:
+            cs[CS.LAW_PSI] += cs[CS.LAW_RATE_PSI] * dt
         else:
             _adapt_axis(cp, cs, _BASE_Y, 2, e_psi, ed_psi, s_psi, dt)
     else:

@@ -60,6 +60,63 @@ def _cascade_attitude_specs() -> list[ParamSpec]:
     return out
 
 
+#: The groups of axes the four laws of the comparison (fcu.control.laws) take gains for, with
+#: the unit of each group's coordinate
+LAW_GROUPS = (("XY", "m", "x and y"), ("Z", "m", "z"), ("RP", "rad", "roll and pitch"), ("YAW", "rad", "yaw"))
+
+#: Per law (its parameter prefix): the fields of one group, in the order the law reads them,
+#: each (field, unit with {u} for the group's coordinate, minimum, maximum, meaning, the
+#: defaults for XY, Z, RP, YAW). The defaults put each law's linearised closed-loop poles
+#: near the proposed controller's (docs/controller.md).
+LAW_FIELDS: dict[str, tuple[tuple[str, str, float, float, str, tuple[float, float, float, float]], ...]] = {
+    "BS": (
+        ("C1", "1/s", 0.0, 1000.0, "backstepping gain c1 (the virtual control's)", (2.0, 2.5, 10.0, 10.0)),
+        ("C2", "1/s", 0.0, 1000.0, "backstepping gain c2 (the second error's)", (3.0, 4.0, 38.0, 38.0)),
+        ("LAM", "1/s^2", 0.0, 1000.0, "integral gain lambda (0: plain backstepping)", (0.0, 0.0, 0.0, 0.0)),
+    ),
+    "ISM": (
+        ("LAM", "1/s", 0.0, 1000.0, "surface gain lambda (s = e' + 2 lambda e + lambda^2 int e)",
+         (1.5, 2.0, 15.0, 15.0)),
+        ("ETA", "1/s", 0.0, 1000.0, "proportional reaching gain eta", (3.0, 4.0, 30.0, 30.0)),
+        ("K", "{u}/s^2", 0.0, 1000.0, "switching gain k", (0.5, 1.0, 5.0, 5.0)),
+        ("PHI", "{u}/s", 1e-4, 100.0, "boundary layer of sat(s / phi)", (0.5, 0.5, 0.5, 0.5)),
+    ),
+    "SM2": (
+        ("C", "1/s", 0.0, 1000.0, "first surface gain c (s = e' + c e)", (2.0, 2.5, 10.0, 10.0)),
+        ("LAM", "1/s", 0.0, 1000.0, "second surface gain lambda (sigma = s' + lambda s)", (3.0, 4.0, 38.0, 38.0)),
+        ("K1", "1/s", 0.0, 1000.0, "proportional reaching gain k1", (6.0, 8.0, 60.0, 60.0)),
+        ("K2", "{u}/s^3", 0.0, 10000.0, "switching gain k2", (1.0, 2.0, 50.0, 50.0)),
+        ("PHI", "{u}/s^2", 1e-4, 1000.0, "boundary layer of sat(sigma / phi)", (0.5, 0.5, 5.0, 5.0)),
+    ),
+    "GFT": (
+        ("ALPHA", "1/s", 0.0, 1000.0, "linear surface gain alpha", (2.0, 2.5, 10.0, 10.0)),
+        ("BETA", "{u}^(1-p/q)/s", 0.0, 1000.0, "terminal surface gain beta", (0.5, 0.5, 2.0, 2.0)),
+        ("PHI", "1/s", 0.0, 1000.0, "proportional reaching gain phi", (3.0, 4.0, 38.0, 38.0)),
+        ("GAMMA", "{u}^(1-p/q)/s^(2-p/q)", 0.0, 1000.0, "terminal reaching gain gamma", (0.5, 0.5, 5.0, 5.0)),
+    ),
+}
+
+#: What each law is called where its parameters are listed
+_LAW_TITLES = {"BS": "BS", "ISM": "ISMC", "SM2": "2-SMC", "GFT": "GFTSMC"}
+
+
+def _law_specs() -> list[ParamSpec]:
+    out = []
+    for prefix, fields in LAW_FIELDS.items():
+        for g, (group, coordinate, axes) in enumerate(LAW_GROUPS):
+            for field, unit, lo, hi, meaning, defaults in fields:
+                out.append(_f(f"{prefix}_{group}_{field}", defaults[g], unit.format(u=coordinate), lo, hi,
+                              f"{_LAW_TITLES[prefix]}, {axes}: {meaning}"))
+        if prefix == "GFT":
+            out += [
+                _i("GFT_P", 3, "-", 1, 99, "GFTSMC: terminal exponent numerator p (odd, p < q)"),
+                _i("GFT_Q", 5, "-", 1, 99, "GFTSMC: terminal exponent denominator q (odd)"),
+                _f("GFT_E_MIN", 1e-3, "m or rad", 1e-6, 1.0,
+                   "GFTSMC: |e| is taken at least this in |e|^(p/q-1) (the terminal surface's singularity)"),
+            ]
+    return out
+
+
 _V = PAPER_VEHICLE
 _AXES = (("R", "roll"), ("P", "pitch"), ("Y", "yaw"))
 
@@ -251,7 +308,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("FOLL_DIST_MAX", 100.0, "m", 1.0, 1000.0, "ArduPilot follow: a lead farther than this is not followed"),
         _i("FOLL_SYSID", 0, "-", 0, 255, "ArduPilot follow: the lead's MAVLink system id (0: the first heard)"),
         # the controller (fcu.control.controller's table) and the PX4-style cascade's gains (fcu.control.cascade)
-        _i("CTL_TYPE", 0, "-", 0, 1, "controller: 0 the paper's BSMC-ANFTSMC, 1 the PX4-style cascade (disarmed only)"),
+        _i("CTL_TYPE", 0, "-", 0, 5, "controller: 0 the paper's BSMC-ANFTSMC, 1 the PX4-style cascade, 2 BS, 3 ISMC, "
+           "4 2-SMC, 5 GFTSMC (disarmed only)"),
         _f("MPC_XY_P", 0.95, "1/s", 0.0, 10.0, "cascade: horizontal position P gain"),
         _f("MPC_Z_P", 1.0, "1/s", 0.0, 10.0, "cascade: vertical position P gain"),
         _f("MPC_XY_VEL_MAX", 12.0, "m/s", 0.5, 30.0, "cascade: fastest horizontal velocity setpoint"),
@@ -262,6 +320,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         _f("MPC_Z_VEL_I_ACC", 2.0, "1/s^2", 0.0, 30.0, "cascade: vertical velocity I gain"),
         _f("MPC_Z_VEL_D_ACC", 0.0, "-", 0.0, 2.0, "cascade: vertical velocity D gain"),
         *_cascade_attitude_specs(),
+        # the four laws of the paper's comparison (fcu.control.laws)
+        *_law_specs(),
     ]
 )
 
@@ -273,6 +333,9 @@ SPEC_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SPECS}
 ATT_BLOCK = len(_ATT_FIELDS)
 ATT_BASE = (int(P["ATT_R_ALPHA"]), int(P["ATT_P_ALPHA"]), int(P["ATT_Y_ALPHA"]))
 ATT_OFFSET = {field[0]: k for k, field in enumerate(_ATT_FIELDS)}
+#: Where each law's gains start in the parameter array, per group (XY, Z, RP, YAW)
+LAW_BASES = {prefix: tuple(int(P[f"{prefix}_{group}_{fields[0][0]}"]) for group, _, _ in LAW_GROUPS)
+             for prefix, fields in LAW_FIELDS.items()}
 
 
 class ParamSet(Mapping[str, float]):
@@ -355,6 +418,9 @@ def _check_cross(values: dict[str, float]) -> None:
             raise ConfigError(
                 f"parameters ATT_{axis}_P = {p:g} and ATT_{axis}_Q = {q:g} must be odd with P < Q (eq 24)"
             )
+    p, q = values["GFT_P"], values["GFT_Q"]
+    if p % 2 == 0 or q % 2 == 0 or not p < q:
+        raise ConfigError(f"parameters GFT_P = {p:g} and GFT_Q = {q:g} must be odd with GFT_P < GFT_Q")
     if values["MIX_W_MAX"] <= values["MIX_W_MIN"]:
         raise ConfigError("parameter MIX_W_MAX must exceed MIX_W_MIN")
 

@@ -109,6 +109,7 @@ class BatchResult:
     metrics: list[dict[str, object]]
     raw: np.ndarray
     final_states: np.ndarray
+    status_seen: list[Status]  # per vehicle, every status bit its controller returned
 
 
 def fly_batch(
@@ -146,4 +147,4 @@ def fly_batch(
     ms = np.array([metrics_mod.new_metrics(settle_s) for _ in range(n)])
     seen = np.zeros((n, 1), dtype=np.int64)
     loop.fly_batch(xs, vps, dps, cps, css, refs, DT_S, ms, seen)
-    return BatchResult([metrics_mod.summary(m) for m in ms], ms, xs)
+    return BatchResult([metrics_mod.summary(m) for m in ms], ms, xs, [Status(int(v)) for v in seen[:, 0]])

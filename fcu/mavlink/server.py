@@ -14,7 +14,7 @@ import select
 import struct
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
@@ -42,6 +42,9 @@ FORCE_MAGIC = 21196
 STATUSTEXT_CHUNK = 50
 #: the state CSV of ``--log``: one row per 10 ms of simulated time (100 Hz)
 STATE_LOG_INTERVAL_S = 0.01
+#: PARAM_VALUEs of a requested list sent per poll (every 10 ms of lock-step, at most every
+#: 1 ms of wall-clock flight)
+PARAM_BURST = 25
 #: a COMMAND_LONG retry (confirmation > 0, the same bytes) within this long is acknowledged again, not redone
 RETRY_WINDOW_S = 3.0
 #: COMMAND_INT has no confirmation field: the same bytes from the same source within this long count
@@ -176,6 +179,7 @@ class MavlinkServer:
         self._keepalive: threading.Thread | None = None
         self.log: FlightLog | None = None  # --log: the true state every STATE_LOG_INTERVAL_S of simulated time
         self._state_row_slot: int | None = None  # the 10 ms slot of the last state row
+        self._param_lists: dict[int, tuple[Link, Iterator[int]]] = {}  # a list being sent, per link
         self._handlers = {
             "HEARTBEAT": self._heartbeat,
             "PARAM_REQUEST_LIST": self._param_request_list,
@@ -225,6 +229,8 @@ class MavlinkServer:
                 n += 1
                 self.handle(link, msg)
         self.missions.poll()
+        if self._param_lists:
+            self._send_param_lists()
         if n:
             self._announce()  # a change a message made (armed, mode) is told at once
         return n
@@ -453,8 +459,20 @@ class MavlinkServer:
                               with_defaults)
 
     def _param_request_list(self, link: Link, msg) -> None:
-        for i in range(len(self._params)):
-            self._param_value(link, i)
+        """The whole list, paced: :data:`PARAM_BURST` a poll (see :meth:`_send_param_lists`)."""
+        self._param_lists[id(link)] = (link, iter(range(len(self._params))))
+
+    def _send_param_lists(self) -> None:
+        """The next few of each requested parameter list. Sent at once, a list of a few
+        hundred PARAM_VALUEs overflows a UDP receive buffer before the ground station reads
+        it (PX4 paces its list to the link's bandwidth too)."""
+        for key, (link, pending) in list(self._param_lists.items()):
+            for _ in range(PARAM_BURST):
+                index = next(pending, None)
+                if index is None:
+                    del self._param_lists[key]
+                    break
+                self._param_value(link, index)
 
     def _param_index(self, name: str) -> int:
         return self._param_indices.get(name, -1)
