@@ -25,6 +25,7 @@ from sim.errors import ConfigError
 from .control.closed_loop import LOG_UNITS, L
 from .control.controller import CONTROLLERS, Status
 from .control.params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet
+from .presets import PRESETS, preset_values
 
 EXAMPLES = """\
 examples:
@@ -33,6 +34,8 @@ examples:
   quadfcu fly paper-test1 --param POS_RATE_HZ=250
   quadfcu fly yaw --disturbance gusts --seed 3
   quadfcu compare paper-test2 --rotor-limit 1.8 --json results/compare.json
+  quadfcu fly paper-test2 --rotor-limit 1.8 --gains tuned
+  quadfcu tune anftsmc paper-test2 --budget 600 --seed 0 --out tuned/
 
 --uncertainty takes a comma-separated list of fractions (or percentages) by which the
 plant's m, J_x, J_y, J_z are scaled; write it with '=' so that a leading minus is not
@@ -84,6 +87,16 @@ def _non_negative(text: str) -> float:
     return _number(text, False)
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {value}")
+    return value
+
+
 def _param(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep:
@@ -125,8 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_flight_options(fly)
     fly.add_argument("--controller", choices=sorted(CONTROLLERS), default="anftsmc",
-                     help="the control laws: anftsmc, the paper's BSMC-ANFTSMC (default); px4, the PX4-style "
-                     "cascade (CTL_TYPE)")
+                     help="the control laws (CTL_TYPE): anftsmc, the paper's BSMC-ANFTSMC (default); px4, the "
+                     "PX4-style cascade; bs, ismc, 2smc, gftsmc, the laws the paper compares with")
     fly.add_argument("--no-csv", action="store_true", help="skip the CSV logs")
 
     comp = sub.add_parser(
@@ -142,6 +155,23 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--controllers", type=_controllers, default=sorted(CONTROLLERS, key=CONTROLLERS.get),
                       metavar="LIST", help=f"comma-separated controllers (default: all: "
                       f"{','.join(sorted(CONTROLLERS, key=CONTROLLERS.get))})")
+    tune = sub.add_parser(
+        "tune",
+        help="tune a controller's gains on a scenario the paper's way (ACO_R, or differential evolution)",
+        description="Search a controller's gains (fcu.lab.tune.SPACES) on a scenario's uncertainty cases with its "
+        "disturbance, minimising the paper's cost (ISE plus the maximum overshoot, summed over x, y, z, psi and the "
+        "cases; weights 1) under constraints (rotor limit, tilt at most 50 deg, no failsafe, no divergence). Prints "
+        "the cost and the ISE before and after; writes the tuned gains as a QGroundControl .params file (for "
+        "--params, serve --params and quadgcs params load), a convergence plot and, with --json, the figures.",
+    )
+    tune.add_argument("controller", choices=sorted(CONTROLLERS), help="the controller whose gains are searched")
+    _add_flight_options(tune)
+    tune.set_defaults(rotor_limit=1.8)
+    tune.add_argument("--method", choices=["aco-r", "de"], default="aco-r",
+                      help="aco-r: ant colony optimisation for continuous domains, the paper's (default); de: "
+                      "differential evolution")
+    tune.add_argument("--budget", type=_positive_int, default=600, metavar="N",
+                      help="candidate gain sets to fly, each on every case (default 600)")
     serve = sub.add_parser(
         "serve",
         help="run a simulated vehicle whose flight controller speaks MAVLink like PX4 SITL",
@@ -187,8 +217,13 @@ def _add_flight_options(p: argparse.ArgumentParser) -> None:
                    help="paper-test2: keep the fourth x piece as printed (-2.5 - 0.1 t, jumps at 35 s)")
     p.add_argument("--paper-literal", action="store_true",
                    help="the paper's controller literally: large-error safety off, unbounded adaptation")
+    p.add_argument("--gains", choices=PRESETS, default="paper",
+                   help="gain preset: paper (Table 2's, and the declared gains of the other controllers; default) or "
+                   "tuned (what 'quadfcu tune CONTROLLER paper-test2' found, rotor limit 1.8)")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE",
+                   help="parameters from a QGroundControl .params file (as 'quadfcu tune' writes), over --gains")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
-                   help="set a controller parameter (repeatable; see 'quadfcu params')")
+                   help="set a controller parameter (repeatable, over --params; see 'quadfcu params')")
     p.add_argument("--duration", type=_positive, default=None, metavar="S", help="fly only the first S seconds")
     p.add_argument("--log-rate", type=_positive, default=100.0, metavar="HZ",
                    help="rows per second in the CSV logs and plots (default 100; 1000 logs every tick)")
@@ -236,7 +271,15 @@ def _params_from(args: argparse.Namespace, scenario, controller: str | None = No
     params = DEFAULTS.matching(scenario.vehicle)
     if args.paper_literal:
         params = params.replace(SAF_ENABLE=0, ATT_BOUNDED=0)
-    params = params.replace(CTL_TYPE=CONTROLLERS[controller or args.controller])
+    name = controller or args.controller
+    params = params.replace(CTL_TYPE=CONTROLLERS[name], **preset_values(args.gains, name))
+    if args.params is not None:
+        from .paramfile import read_params_file
+
+        values = {line.name: line.value for line in read_params_file(args.params)}
+        if controller is not None:  # one controller of several (compare): the file does not choose it
+            values.pop("CTL_TYPE", None)
+        params = params.replace(**values)
     if args.param:
         params = params.replace(**dict(args.param))
     return params
@@ -391,6 +434,80 @@ def cmd_fly(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from sim.report import AXES, case_label
+
+    from .lab.flight import fly_scenario
+    from .lab.tune import params_text, plot_convergence, tune
+
+    console = Console(highlight=False)
+    scenario = _scenario_from(args)
+    base = _params_from(args, scenario, args.controller)
+    cases = [scenario.replace(uncertainty=u) for u in _default_cases(args, scenario)]
+    out_dir = args.out if args.out is not None else Path("quadfcu-out") / f"tune-{args.controller}-{scenario.name}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fly_scenario(scenario, base, duration_s=0.01)  # kernels ready
+    t0 = time.perf_counter()
+    with Progress(TextColumn("tuning {task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("best {task.fields[best]}"), TimeElapsedColumn(), console=console,
+                  transient=True) as bar:
+        task = bar.add_task("tune", total=args.budget, name=args.controller, best="-")
+        best = [math.inf]
+
+        def progress(spent: int, cost: float) -> None:
+            best[0] = min(best[0], cost)
+            bar.update(task, completed=min(spent, args.budget), best=f"{best[0]:.4g}")
+
+        try:
+            result = tune(args.controller, cases, base, method=args.method, budget=args.budget, seed=args.seed,
+                          duration_s=args.duration, progress=progress)
+        except ValueError as exc:  # the optimiser's refusal (a budget too small for it): a message, not a traceback
+            raise ConfigError(f"tune: {exc}") from None
+    elapsed = time.perf_counter() - t0
+    console.print(f"[bold]{args.controller}[/] on {scenario.name} ({len(cases)} cases, rotor limit "
+                  f"{args.rotor_limit:g}x hover): cost {result.start_cost:.4f} -> {result.best_cost:.4f} "
+                  f"({result.improvement:.1%} lower), {result.evaluations} candidates by {args.method}, seed "
+                  f"{args.seed}, in {elapsed:.0f} s")
+    table = Table(title="ISE (eq 79) before and after")
+    table.add_column("gains")
+    table.add_column("case")
+    for a in AXES:
+        table.add_column(a, justify="right")
+    table.add_column("max tilt [deg]", justify="right")
+    for label, flights in (("start", result.start_flights), ("tuned", result.best_flights)):
+        for case, (metrics, _) in zip(cases, flights):
+            table.add_row(label, case_label(case.uncertainty), *(f"{metrics['ise'][a]:.4f}" for a in AXES),
+                          f"{math.degrees(metrics['max_tilt_rad']):.1f}")
+    console.print(table)
+    stem = f"{args.controller}-{scenario.name}"
+    params_path = out_dir / f"{stem}.params"
+    params_path.write_text(params_text(result, [
+        f"quadfcu tune {args.controller} {scenario.name}: {args.method}, budget {args.budget}, seed {args.seed}, "
+        f"rotor limit {args.rotor_limit:g}x hover, cases {', '.join(case_label(c.uncertainty) for c in cases)}",
+        f"cost (ISE + overshoot, all cases) {result.start_cost:.6g} -> {result.best_cost:.6g}"]))
+    files = [params_path, plot_convergence([result], out_dir / f"{stem}-convergence.png")]
+    if args.json is not None:
+        summary = {
+            "controller": args.controller, "scenario": scenario.name, "method": args.method, "seed": args.seed,
+            "budget": args.budget, "evaluations": result.evaluations, "rotor_limit_over_hover": args.rotor_limit,
+            "start_cost": result.start_cost, "best_cost": result.best_cost, "improvement": result.improvement,
+            "history": result.history, "tuned": result.tuned_values(),
+            "cases": [{"uncertainty": c.uncertainty, "gains": label, **m, "status_seen": _status_names(st)}
+                      for label, flights in (("start", result.start_flights), ("tuned", result.best_flights))
+                      for c, (m, st) in zip(cases, flights)],
+            "timing_s": {"tuning": elapsed},
+        }
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+        files.append(args.json)
+    console.print(f"wrote {', '.join(str(f) for f in files)}")
+    return 0
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from .serve import run
 
@@ -424,8 +541,8 @@ def cmd_params(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handler = {"fly": cmd_fly, "compare": cmd_compare, "serve": cmd_serve, "scenarios": cmd_scenarios,
-               "params": cmd_params}[args.command]
+    handler = {"fly": cmd_fly, "compare": cmd_compare, "tune": cmd_tune, "serve": cmd_serve,
+               "scenarios": cmd_scenarios, "params": cmd_params}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

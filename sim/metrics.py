@@ -6,6 +6,13 @@ the largest tilt (the angle between body z and world z, rad), the time with any 
 at a limit (s), the peak rotor speed (rad/s) and the largest position error after a
 settling time (m).
 
+Overshoot, per axis: at the start and after every reference step larger than ``OS_STEP``
+(5 cm or 0.05 rad), the sign of the error says from which side the vehicle approaches the
+reference; the furthest it then goes past the reference (an error of the other sign) is
+its overshoot, and the flight's is the largest (m; rad for psi). On a reference without
+steps it is the furthest the vehicle strays to the other side of the reference from where
+it started. The paper's tuner minimises ISE plus this (``fcu.lab.tune``).
+
 Chattering: the total variation of the wrench the rotors are commanded to give (eq 9 on
 the commanded speeds within the rotor limits), ``sum |U(t) - U(t - dt)|`` per component
 (U1 in N, the torques in N m), over the flight's duration: per second, so flights of
@@ -55,12 +62,29 @@ class M(enum.IntEnum):
     TV_UPHI = 21
     TV_UTHETA = 22
     TV_UPSI = 23
+    OS_STEP = 24  # input: a reference step larger than this (m or rad) re-arms the overshoot
+    HAVE_REF = 25  # 1 once a previous reference row is held
+    REF_PREV_X = 26  # the previous reference: x, y, z, psi
+    REF_PREV_Y = 27
+    REF_PREV_Z = 28
+    REF_PREV_PSI = 29
+    OS_SIGN_X = 30  # the sign of the error the vehicle approaches from (0: none yet)
+    OS_SIGN_Y = 31
+    OS_SIGN_Z = 32
+    OS_SIGN_PSI = 33
+    OS_X = 34  # the overshoot: the furthest past the reference, against that sign
+    OS_Y = 35
+    OS_Z = 36
+    OS_PSI = 37
 
 
 N_M = len(M)
 _W1 = int(X.W1)
 _U1_PREV = int(M.U1_PREV)
 _TV_U1 = int(M.TV_U1)
+_REF_PREV = int(M.REF_PREV_X)
+_OS_SIGN = int(M.OS_SIGN_X)
+_OS = int(M.OS_X)
 wrench_from_squares = _dyn.wrench_from_squares
 
 
@@ -108,11 +132,33 @@ def accumulate(m, x, ref, w_cmd, vp, t, dt):
     for i in range(4):
         m[_U1_PREV + i] = u[i]
     m[M.HAVE_U] = 1.0
+    _overshoot(m, 0, ref[R.X], ex, False)
+    _overshoot(m, 1, ref[R.Y], ey, False)
+    _overshoot(m, 2, ref[R.Z], ez, False)
+    _overshoot(m, 3, ref[R.PSI], epsi, True)
+    m[M.HAVE_REF] = 1.0
     m[M.T_FLOWN] += dt
     if t >= m[M.T_LATE]:
         err = math.sqrt(ex * ex + ey * ey + ez * ez)
         if err > m[M.MAX_ERR_LATE]:
             m[M.MAX_ERR_LATE] = err
+
+
+@kernel
+def _overshoot(m, axis, r, e, angle):
+    """The overshoot of one axis: at the start and after every reference step larger than
+    OS_STEP, the error's sign is the side the vehicle approaches from; the furthest it then
+    goes past the reference (the error of the other sign) is the overshoot, the largest over
+    the flight."""
+    step = r - m[_REF_PREV + axis]
+    if angle:
+        step = wrap_pi(step)
+    if (m[M.HAVE_REF] == 0.0 or abs(step) > m[M.OS_STEP]) and abs(e) > m[M.OS_STEP]:
+        m[_OS_SIGN + axis] = 1.0 if e > 0.0 else -1.0
+    m[_REF_PREV + axis] = r
+    past = -m[_OS_SIGN + axis] * e
+    if past > m[_OS + axis]:
+        m[_OS + axis] = past
 
 
 @kernel
@@ -124,9 +170,10 @@ def accumulate_series(m, xs, refs, ws, vp, t0, dt):
         accumulate(m, xs[k], refs[k], ws[k], vp, t0 + k * dt, dt)
 
 
-def new_metrics(settle_s: float = 5.0) -> np.ndarray:
+def new_metrics(settle_s: float = 5.0, overshoot_step: float = 0.05) -> np.ndarray:
     m = np.zeros(N_M)
     m[M.T_LATE] = settle_s
+    m[M.OS_STEP] = overshoot_step
     m[M.MIN_COS_TILT] = 1.0
     return m
 
@@ -142,6 +189,8 @@ def summary(m: np.ndarray) -> dict[str, object]:
         "max_position_error_after_settle_m": float(m[M.MAX_ERR_LATE]),
         "settle_time_s": float(m[M.T_LATE]),
         "state_finite": bool(m[M.NONFINITE] == 0.0),
+        # the furthest past the reference after the start and each step (m, rad): _overshoot
+        "overshoot": {a: float(m[_OS + i]) for i, a in enumerate(("x", "y", "z", "psi"))},
         # total variation of the commanded wrench per second (N/s, N m/s)
         "chattering": {name: float(m[_TV_U1 + i] / m[M.T_FLOWN]) if m[M.T_FLOWN] > 0 else 0.0
                        for i, name in enumerate(("u1", "u_phi", "u_theta", "u_psi"))},

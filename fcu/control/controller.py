@@ -143,7 +143,7 @@ class CS(enum.IntEnum):
     RATE_E_PSI = 69
     #: the four laws of the comparison (CTL_TYPE 2-5, fcu.control.laws): each axis' state
     #: (an error integral or the control itself) and, for the attitude, the rate to add
-    #: once the mixer has delivered the axis
+    #: once the mixer has delivered the axis; LAW_Z is also the BSMC's z integral (POS_Z_KI)
     LAW_X = 70
     LAW_Y = 71
     LAW_Z = 72
@@ -547,8 +547,11 @@ def tick(cp, cs, sample, ref, dt, w_out):
             demand = position_demand(
                 cp, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz,
                 sample[S.PX], sample[S.VX], sample[S.PY], sample[S.VY], sample[S.PZ], sample[S.VZ],
-                psi_dec,
+                psi_dec, cs[CS.LAW_Z],
             )
+            # POS_Z_KI's integral, frozen while the vertical demand sits on its floor
+            if cp[P.POS_Z_KI] != 0.0 and not (cp[P.SAF_ENABLE] != 0.0 and demand.nabla_z_m_s2 <= cp[P.SAF_NZ_MIN]):
+                cs[CS.LAW_Z] += (rz - sample[S.PZ]) * divider * dt
         cs[CS.NABLA_X] = demand.nabla_x_m_s2
         cs[CS.NABLA_Y] = demand.nabla_y_m_s2
         cs[CS.NABLA_Z] = demand.nabla_z_m_s2

@@ -322,6 +322,8 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         *_cascade_attitude_specs(),
         # the four laws of the paper's comparison (fcu.control.laws)
         *_law_specs(),
+        _f("POS_Z_KI", 0.0, "1/s^3", 0.0, 100.0, "z: integral gain added to the BSMC's nabla_z, KI int(z_d - z) dt "
+           "(0: the paper's law, which holds a steady offset under a mass error)", "eq 66"),
     ]
 )
 

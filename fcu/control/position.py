@@ -67,9 +67,10 @@ def decouple(nabla_x, nabla_y, nabla_z, psi, use_atan2):
 
 @kernel
 def position_demand(cp, ref_x, ref_y, ref_z, ref_vx, ref_vy, ref_vz, ref_ax, ref_ay, ref_az,
-                    px, vx, py, vy, pz, vz, psi):
+                    px, vx, py, vy, pz, vz, psi, z_integral):
     """The whole position stage: BSMC, safety, decoupling. ``psi`` (rad) is the heading
-    the decoupling uses (psi_d as in the paper, or the measured one)."""
+    the decoupling uses (psi_d as in the paper, or the measured one); ``z_integral`` (m s)
+    the integral of the z error, which ``POS_Z_KI`` adds to nabla_z (0: the paper's law)."""
     inv_eps = 1.0 / cp[P.POS_EPS]
     nabla_x, _ = bsmc_virtual(ref_x, ref_vx, ref_ax, px, vx,
                               cp[P.POS_X_K1], cp[P.POS_X_K2], cp[P.POS_X_XI], inv_eps)
@@ -77,7 +78,7 @@ def position_demand(cp, ref_x, ref_y, ref_z, ref_vx, ref_vy, ref_vz, ref_ax, ref
                               cp[P.POS_Y_K1], cp[P.POS_Y_K2], cp[P.POS_Y_XI], inv_eps)
     nabla_z, _ = bsmc_virtual(ref_z, ref_vz, ref_az, pz, vz,
                               cp[P.POS_Z_K1], cp[P.POS_Z_K2], cp[P.POS_Z_XI], inv_eps)
-    return demand_from_nabla(cp, nabla_x, nabla_y, nabla_z + cp[P.VEH_G], psi)
+    return demand_from_nabla(cp, nabla_x, nabla_y, nabla_z + cp[P.VEH_G] + cp[P.POS_Z_KI] * z_integral, psi)
 
 
 @kernel

@@ -107,7 +107,7 @@ class AcoR:
     """ACO_R, ask and tell: :meth:`ask` gives the next ``m`` points, :meth:`tell` their costs."""
 
     def __init__(self, box: Box, k: int = 30, m: int = 10, q: float = 0.2, xi: float = 0.85, seed: int = 0,
-                 x0: Sequence[float] | None = None) -> None:
+                 x0: Sequence[float] | None = None, start_spread: float | None = None) -> None:
         if k < 2 or m < 1:
             raise ValueError(f"ACO_R needs an archive of at least 2 (k = {k}) and at least 1 ant (m = {m})")
         if not (q > 0 and xi > 0):
@@ -122,6 +122,8 @@ class AcoR:
             if point.shape != (box.dim,) or np.any(point < box.lower) or np.any(point > box.upper):
                 raise ValueError(f"x0 {list(point)} is not a point of the box")
             start[0] = box.to_search(point)
+            if start_spread is not None:  # a local start: the archive about x0
+                start[1:] = np.clip(self.rng.normal(start[0], start_spread * (hi - lo), size=(k - 1, box.dim)), lo, hi)
         self._pending: np.ndarray | None = start  # the first archive, to be evaluated
         self.archive = np.empty((0, box.dim))
         self.archive_cost = np.empty(0)
@@ -162,12 +164,13 @@ class AcoR:
 
 
 def aco_r(cost_batch: CostBatch, box: Box, budget: int, seed: int = 0, x0: Sequence[float] | None = None,
-          k: int = 30, m: int = 10, q: float = 0.2, xi: float = 0.85) -> Result:
+          k: int = 30, m: int = 10, q: float = 0.2, xi: float = 0.85, start_spread: float | None = None) -> Result:
     """Minimise with ACO_R in at most ``budget`` evaluations: the first ``k`` build the archive,
-    then whole generations of ``m`` while they fit."""
+    then whole generations of ``m`` while they fit. ``start_spread`` (with ``x0``) draws the
+    first archive about ``x0``, that fraction of the box's width its standard deviation."""
     if budget < k:
         raise ValueError(f"a budget of {budget} evaluations does not fill the archive of {k}")
-    colony = AcoR(box, k, m, q, xi, seed, x0)
+    colony = AcoR(box, k, m, q, xi, seed, x0, start_spread)
     spent, history = 0, []
     while spent == 0 or spent + m <= budget:
         points = colony.ask()

@@ -1,0 +1,267 @@
+"""The tuner (``quadfcu tune CONTROLLER SCENARIO``): the paper's method, a controller's gains
+searched by ant colony optimisation for continuous domains (ACO_R; differential evolution
+as the second optimiser) on the paper's cost, ISE plus the maximum overshoot, summed over
+the uncertainty cases of the scenario with its disturbance.
+
+The paper gives neither the weights of its cost nor which gains it searched, so both are
+declared here:
+
+* the cost of one flight is ``sum over x, y, z, psi of w_a (ISE_a + OS_a)`` (ISE in m^2 s
+  or rad^2 s, the overshoot in m or rad: :func:`sim.metrics.summary`'s ``overshoot``), and
+  a candidate's cost is the sum over its cases. The axis weights ``w_a`` are Table 3's
+  x figure over its figure for the axis (x 1, y 4.94, z 3.40, psi 1.61), so that each axis
+  counts alike where the paper's controller stands; with equal weights the x axis, whose
+  ISE is the largest, buys its gains with z and psi;
+* constraints count: a flight that enters the failsafe, tilts beyond ``tilt_max_rad``
+  (50 deg), stops being finite or ends more than ``diverged_m`` (5 m) from its reference is
+  infeasible, and an infeasible candidate costs :data:`PENALTY` plus its flights' costs
+  (capped), so that every feasible candidate ranks before every infeasible one;
+* the rotors are limited (1.8x hover unless told), as a real airframe's are;
+* each controller's search space (:data:`SPACES`) ties the gains of x to y and of roll to
+  pitch, as Table 2 does, and searches each gain as its logarithm within a box around its
+  declared value (integral gains, which may be 0, linearly).
+
+A generation is flown at once, all its candidates and cases through the batch kernel
+(``evaluate`` replaces it, e.g. by the campaign engine's workers); a seed makes a run
+repeatable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from sim.scenarios import PAPER_TABLE3, Scenario
+
+from ..control.controller import CONTROLLERS, Status
+from ..control.params import SPEC_BY_NAME, ParamSet
+from . import optimise
+from .flight import fly_batch
+
+#: Added to the cost of a candidate any of whose flights broke a constraint
+PENALTY = 1e4
+#: ACO_R's first archive is drawn about the starting gains, this fraction of each searched
+#: coordinate's range (a log range for most) its standard deviation
+START_SPREAD = 0.1
+AXES = ("x", "y", "z", "psi")
+#: The cost's axis weights: Table 3's x over Table 3's axis (each axis alike at the paper's figures)
+AXIS_WEIGHTS = tuple(round(PAPER_TABLE3["x"] / PAPER_TABLE3[a], 4) for a in AXES)
+
+
+@dataclasses.dataclass(frozen=True)
+class Gain:
+    """One searched coordinate: the parameters set to its value (tied), its bounds, and
+    whether it is searched as its logarithm."""
+
+    names: tuple[str, ...]
+    lower: float
+    upper: float
+    log: bool = True
+
+    @property
+    def label(self) -> str:
+        return "=".join(self.names)
+
+
+def _tied(fmt: str, keys: Sequence[str], lower: float, upper: float, log: bool = True) -> Gain:
+    return Gain(tuple(fmt.format(k) for k in keys), lower, upper, log)
+
+
+def _law_space(prefix: str, fields: Sequence[tuple[str, float, float, bool]]) -> tuple[Gain, ...]:
+    return tuple(Gain((f"{prefix}_{group}_{field}",), lo, hi, log)
+                 for group in ("XY", "Z", "RP", "YAW") for field, lo, hi, log in fields)
+
+
+#: What the tuner searches, per controller
+SPACES: dict[str, tuple[Gain, ...]] = {
+    "anftsmc": (
+        *(_tied("POS_{}_" + g, "XY", lo, hi) for g, lo, hi in (("K1", 0.5, 60.0), ("K2", 0.01, 60.0),
+                                                                ("XI", 0.1, 60.0))),
+        *(Gain((f"POS_Z_{g}",), lo, hi) for g, lo, hi in (("K1", 0.5, 60.0), ("K2", 0.01, 60.0), ("XI", 0.1, 60.0))),
+        Gain(("POS_Z_KI",), 0.0, 50.0, log=False), Gain(("POS_EPS",), 0.01, 10.0),
+        *(_tied("ATT_{}_" + g, "RP", lo, hi) for g, lo, hi in (("ALPHA", 1.0, 200.0), ("BETA", 0.1, 200.0),
+                                                                ("NU", 0.3, 200.0))),
+        *(Gain((f"ATT_Y_{g}",), lo, hi) for g, lo, hi in (("ALPHA", 1.0, 200.0), ("BETA", 0.1, 200.0),
+                                                          ("NU", 0.3, 200.0))),
+        Gain(("ATT_Y_GAM1",), 0.01, 100.0), Gain(("ATT_Y_A1_MAX",), 1.0, 1000.0),
+    ),
+    "px4": (
+        Gain(("MPC_XY_P",), 0.2, 8.0), Gain(("MPC_Z_P",), 0.2, 8.0),
+        Gain(("MPC_XY_VEL_P_ACC",), 0.3, 15.0), Gain(("MPC_XY_VEL_I_ACC",), 0.02, 15.0),
+        Gain(("MPC_XY_VEL_D_ACC",), 0.005, 1.5),
+        Gain(("MPC_Z_VEL_P_ACC",), 0.3, 25.0), Gain(("MPC_Z_VEL_I_ACC",), 0.05, 25.0),
+        _tied("MC_{}_P", ("ROLL", "PITCH"), 1.0, 20.0), _tied("MC_{}RATE_P", ("ROLL", "PITCH"), 2.0, 450.0),
+        _tied("MC_{}RATE_I", ("ROLL", "PITCH"), 0.5, 450.0),
+        Gain(("MC_YAW_P",), 0.5, 20.0), Gain(("MC_YAWRATE_P",), 1.0, 450.0), Gain(("MC_YAWRATE_I",), 0.2, 450.0),
+    ),
+    "bs": _law_space("BS", (("C1", 0.3, 150.0, True), ("C2", 0.3, 150.0, True), ("LAM", 0.0, 100.0, False))),
+    "ismc": _law_space("ISM", (("LAM", 0.3, 100.0, True), ("ETA", 0.1, 300.0, True), ("K", 0.01, 300.0, True),
+                               ("PHI", 0.01, 20.0, True))),
+    "2smc": _law_space("SM2", (("C", 0.3, 150.0, True), ("LAM", 0.3, 300.0, True), ("K1", 0.3, 500.0, True),
+                               ("K2", 0.01, 2000.0, True), ("PHI", 0.01, 200.0, True))),
+    "gftsmc": _law_space("GFT", (("ALPHA", 0.3, 150.0, True), ("BETA", 0.01, 100.0, True),
+                                 ("PHI", 0.3, 300.0, True), ("GAMMA", 0.01, 300.0, True))),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Cost:
+    """The paper's cost with its weights declared, and the constraints."""
+
+    weights: tuple[float, float, float, float] = AXIS_WEIGHTS
+    tilt_max_rad: float = math.radians(50.0)
+    diverged_m: float = 5.0
+
+    def flight(self, metrics: dict, status_seen: Status) -> tuple[float, str]:
+        """One flight's cost, and what constraint it broke ('' for none)."""
+        broken = ""
+        if not metrics["state_finite"]:
+            broken = "not finite"
+        elif Status.FAILSAFE in status_seen:
+            broken = "failsafe"
+        elif metrics["max_tilt_rad"] > self.tilt_max_rad:
+            broken = f"tilt {math.degrees(metrics['max_tilt_rad']):.0f} deg"
+        elif metrics["max_position_error_after_settle_m"] > self.diverged_m:
+            broken = "diverged"
+        if not metrics["state_finite"]:
+            return PENALTY, broken
+        value = sum(w * (metrics["ise"][a] + metrics["overshoot"][a]) for w, a in zip(self.weights, AXES))
+        return (min(value, PENALTY) if math.isfinite(value) else PENALTY), broken
+
+    def candidate(self, flights: Sequence[tuple[dict, Status]]) -> float:
+        """A candidate's cost over its flights (the uncertainty cases)."""
+        costs = [self.flight(m, s) for m, s in flights]
+        total = sum(c for c, _ in costs)
+        return total + PENALTY if any(b for _, b in costs) else total
+
+
+#: candidates' parameters and the cases' scenarios in; per candidate, per case: (metrics, status)
+Evaluate = Callable[[Sequence[ParamSet], Sequence[Scenario]], list[list[tuple[dict, Status]]]]
+
+
+def evaluate_batch(candidates: Sequence[ParamSet], cases: Sequence[Scenario],
+                   duration_s: float | None = None) -> list[list[tuple[dict, Status]]]:
+    """Every candidate on every case, all in one call of the batch kernel (both cores)."""
+    flown = fly_batch([s for _ in candidates for s in cases], [p for p in candidates for _ in cases],
+                      duration_s=duration_s)
+    pairs = list(zip(flown.metrics, flown.status_seen))
+    n = len(cases)
+    return [pairs[i * n:(i + 1) * n] for i in range(len(candidates))]
+
+
+@dataclasses.dataclass
+class TuneResult:
+    controller: str
+    method: str
+    seed: int
+    space: tuple[Gain, ...]
+    start: ParamSet
+    start_cost: float
+    best: ParamSet
+    best_cost: float
+    history: list[tuple[int, float]]
+    evaluations: int
+    best_flights: list[tuple[dict, Status]]
+    start_flights: list[tuple[dict, Status]]
+
+    @property
+    def improvement(self) -> float:
+        """The fraction of the starting cost the tuner took off."""
+        return 1.0 - self.best_cost / self.start_cost if self.start_cost > 0 else 0.0
+
+    def tuned_values(self) -> dict[str, float]:
+        return {name: self.best[name] for gain in self.space for name in gain.names}
+
+
+def _box(space: Sequence[Gain]) -> optimise.Box:
+    for gain in space:
+        for name in gain.names:
+            spec = SPEC_BY_NAME[name]
+            if not (spec.minimum <= gain.lower and gain.upper <= spec.maximum):
+                raise ValueError(f"{name}: the search bounds {gain.lower:g} .. {gain.upper:g} leave its range "
+                                 f"{spec.minimum:g} .. {spec.maximum:g}")
+    return optimise.Box(tuple(g.lower for g in space), tuple(g.upper for g in space), tuple(g.log for g in space))
+
+
+def _apply(base: ParamSet, space: Sequence[Gain], point: np.ndarray) -> ParamSet:
+    return base.replace(**{name: float(v) for gain, v in zip(space, point) for name in gain.names})
+
+
+def tune(controller: str, cases: Sequence[Scenario], base: ParamSet, *, method: str = "aco-r", budget: int = 600,
+         seed: int = 0, cost: Cost = Cost(), evaluate: Evaluate | None = None, duration_s: float | None = None,
+         progress: Callable[[int, float], None] | None = None) -> TuneResult:
+    """Search ``controller``'s gains (:data:`SPACES`) from ``base`` on ``cases`` (one scenario
+    per uncertainty case) in at most about ``budget`` candidates, each flown on every case."""
+    if controller not in SPACES:
+        raise ValueError(f"no tuning space for controller {controller!r} (one of: {', '.join(SPACES)})")
+    if method not in optimise.METHODS:
+        raise ValueError(f"unknown method {method!r} (one of: {', '.join(optimise.METHODS)})")
+    space = SPACES[controller]
+    box = _box(space)
+    base = base.replace(CTL_TYPE=CONTROLLERS[controller])
+    x0 = np.clip([base[g.names[0]] for g in space], box.lower, box.upper)
+    run = evaluate or (lambda candidates, scenarios: evaluate_batch(candidates, scenarios, duration_s))
+    spent = 0
+
+    def cost_batch(points: np.ndarray) -> np.ndarray:
+        nonlocal spent
+        flights = run([_apply(base, space, p) for p in points], cases)
+        costs = np.array([cost.candidate(f) for f in flights])
+        spent += len(points)
+        if progress is not None:
+            progress(spent, float(costs.min()))
+        return costs
+
+    start = _apply(base, space, x0)
+    start_flights = run([start], cases)[0]
+    start_cost = cost.candidate(start_flights)
+    options = {"start_spread": START_SPREAD} if method == "aco-r" else {}
+    found = optimise.METHODS[method](cost_batch, box, budget, seed=seed, x0=x0, **options)
+    best = _apply(base, space, found.x)
+    best_flights = run([best], cases)[0]
+    best_cost = cost.candidate(best_flights)
+    if best_cost > start_cost:  # nothing better found: the start stands
+        best, best_cost, best_flights = start, start_cost, start_flights
+    return TuneResult(controller, method, seed, space, start, start_cost, best, best_cost, found.history,
+                      found.evaluations, best_flights, start_flights)
+
+
+def params_text(result: TuneResult, comments: Sequence[str] = ()) -> str:
+    """The tuned gains (and CTL_TYPE) as a QGroundControl ``.params`` file."""
+    from ..paramfile import params_file_text
+
+    names = ["CTL_TYPE", *result.tuned_values()]
+    rows = [(n, result.best[n], 6 if SPEC_BY_NAME[n].integer else 9) for n in names]  # MAV_PARAM_TYPE INT32, REAL32
+    return params_file_text(rows, 1, 1, comments)
+
+
+def plot_convergence(results: Sequence[TuneResult], path: Path) -> Path:
+    """The best cost against the evaluations spent, one line per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in results:
+        n, c = zip(*r.history)
+        ax.step(n, c, where="post", label=f"{r.controller} ({r.method}, seed {r.seed})")
+        ax.axhline(r.start_cost, ls=":", lw=0.8, color=ax.lines[-1].get_color())
+    ax.set_xlabel("candidates evaluated")
+    ax.set_ylabel("best cost (ISE + overshoot, all cases)")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+__all__ = ["AXES", "PENALTY", "SPACES", "Cost", "Gain", "TuneResult", "evaluate_batch", "params_text",
+           "plot_convergence", "tune"]

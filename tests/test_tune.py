@@ -1,0 +1,93 @@
+"""The tuner (fcu.lab.tune, ``quadfcu tune``): a short run with a fixed seed lowers its cost
+and repeats itself, the constraints rank a breaking candidate last, and the command writes a
+.params file that ``fly --params`` flies to the figures it reported."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from fcu.control.controller import CONTROLLERS, Status
+from fcu.control.params import DEFAULTS, SPEC_BY_NAME
+from fcu.lab.tune import PENALTY, SPACES, Cost, tune
+from fcu.paramfile import read_params_file
+from sim import scenarios
+
+from .test_cli import run
+
+
+def _cases(duration_s: float = 6.0):
+    base = scenarios.get("paper-test2").replace(duration_s=duration_s)
+    base = base.replace(vehicle=base.vehicle.with_rotor_limits(1.8))
+    return [base.replace(uncertainty=u) for u in (-0.3, 0.3)]
+
+
+def test_every_space_stays_inside_its_parameters_ranges_and_covers_every_controller():
+    assert set(SPACES) == set(CONTROLLERS)
+    for space in SPACES.values():
+        for gain in space:
+            for name in gain.names:
+                spec = SPEC_BY_NAME[name]
+                assert spec.minimum <= gain.lower < gain.upper <= spec.maximum, name
+                assert not gain.log or gain.lower > 0
+
+
+@pytest.mark.parametrize("controller", ["anftsmc", "ismc"])
+def test_a_short_run_with_a_fixed_seed_lowers_its_cost_and_repeats(controller):
+    cases = _cases()
+    base = DEFAULTS.matching(cases[0].vehicle)
+    first = tune(controller, cases, base, budget=60, seed=4)
+    assert first.best_cost < first.start_cost  # it found better gains than the declared ones
+    assert first.history[-1][1] <= first.history[0][1] and first.evaluations >= 50
+    assert first.best["CTL_TYPE"] == CONTROLLERS[controller]
+    changed = {n: v for n, v in first.tuned_values().items() if v != base[n]}
+    assert changed
+    again = tune(controller, cases, base, budget=60, seed=4)
+    assert again.best_cost == first.best_cost and again.tuned_values() == first.tuned_values()
+    other = tune(controller, cases, base, budget=60, seed=5)
+    assert other.tuned_values() != first.tuned_values()
+
+
+def test_a_candidate_that_breaks_a_constraint_ranks_after_every_one_that_does_not():
+    cost = Cost()
+    good = {"state_finite": True, "max_tilt_rad": 0.3, "max_position_error_after_settle_m": 0.1,
+            "ise": dict.fromkeys(("x", "y", "z", "psi"), 50.0), "overshoot": dict.fromkeys(("x", "y", "z", "psi"), 1.0)}
+    tilted = {**good, "max_tilt_rad": math.radians(55.0), "ise": dict.fromkeys(("x", "y", "z", "psi"), 0.01)}
+    assert cost.flight(tilted, Status.ARMED) [1] == "tilt 55 deg"
+    assert cost.flight(good, Status.ARMED | Status.FAILSAFE)[1] == "failsafe"
+    assert cost.candidate([(good, Status.ARMED)]) == pytest.approx(51.0 * sum(cost.weights))
+    assert cost.candidate([(tilted, Status.ARMED)]) > PENALTY > cost.candidate([(good, Status.ARMED)] * 3)
+    diverged = {**good, "state_finite": False}
+    assert cost.candidate([(diverged, Status.ARMED)]) >= PENALTY
+
+
+def test_quadfcu_tune_writes_params_that_fly_flies_to_its_figures(tmp_path):
+    js = tmp_path / "tune.json"
+    proc = run("tune", "bs", "paper-test2", "--duration", "5", "--uncertainty=0.3", "--budget", "50", "--seed", "2",
+               "--out", str(tmp_path), "--json", str(js))
+    assert proc.returncode == 0, proc.stderr
+    assert "ISE (eq 79) before and after" in proc.stdout
+    params = tmp_path / "bs-paper-test2.params"
+    assert (tmp_path / "bs-paper-test2-convergence.png").stat().st_size > 1000
+    lines = {p.name: p.value for p in read_params_file(params)}
+    assert lines["CTL_TYPE"] == CONTROLLERS["bs"] and "BS_XY_C1" in lines and "BS_YAW_LAM" in lines
+    data = json.loads(js.read_text())
+    assert data["best_cost"] < data["start_cost"] and data["evaluations"] >= 50
+    tuned = next(c for c in data["cases"] if c["gains"] == "tuned")
+    fly_js = tmp_path / "fly.json"
+    flown = run("fly", "paper-test2", "--duration", "5", "--uncertainty=0.3", "--rotor-limit", "1.8", "--params",
+                str(params), "--no-plots", "--no-csv", "--out", str(tmp_path / "fly"), "--json", str(fly_js))
+    assert flown.returncode == 0, flown.stderr
+    case = json.loads(fly_js.read_text())["cases"][0]
+    assert case["controller"] == "bs" and case["ise"] == pytest.approx(tuned["ise"], rel=1e-6)
+
+
+def test_bad_tuning_input_is_refused_with_what_is_wrong(tmp_path):
+    bad = run("tune", "bs", "hover", "--budget", "0", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "--budget" in bad.stderr and "at least 1" in bad.stderr
+    nope = run("tune", "pid", "hover", "--out", str(tmp_path))
+    assert nope.returncode == 2 and "invalid choice: 'pid'" in nope.stderr
+    small = run("tune", "bs", "hover", "--budget", "10", "--out", str(tmp_path))
+    assert small.returncode == 2 and "does not fill the archive" in small.stderr
