@@ -32,6 +32,9 @@ CASES = {
     # every controller of the table (fcu.control.controller.CONTROLLERS), with its declared gains
     "compare-paper-test2": ["compare", "paper-test2", "--uncertainty=-0.3,0,0.3", "--rotor-limit", "1.8"],
     "compare-hover": ["compare", "hover", "--uncertainty=-0.3,0,0.3", "--rotor-limit", "1.8"],
+    # the same with the tuned presets (fcu/presets/tuned, benchmarks/tuned.py)
+    "compare-paper-test2-tuned": ["compare", "paper-test2", "--uncertainty=-0.3,0,0.3", "--rotor-limit", "1.8",
+                                  "--gains", "tuned"],
 }
 
 

@@ -87,6 +87,17 @@ def _non_negative(text: str) -> float:
     return _number(text, False)
 
 
+def _range(text: str) -> dict[str, object]:
+    low, sep, high = text.partition(":")
+    try:
+        lo, hi = float(low), float(high if sep else low)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LOW:HIGH (or one number), got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        raise argparse.ArgumentTypeError(f"expected finite LOW <= HIGH, got {text!r}")
+    return {"dist": "uniform", "low": lo, "high": hi}
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -170,8 +181,43 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--method", choices=["aco-r", "de"], default="aco-r",
                       help="aco-r: ant colony optimisation for continuous domains, the paper's (default); de: "
                       "differential evolution")
-    tune.add_argument("--budget", type=_positive_int, default=600, metavar="N",
-                      help="candidate gain sets to fly, each on every case (default 600)")
+    tune.add_argument("--budget", type=_positive_int, default=3000, metavar="N",
+                      help="candidate gain sets to fly, each on every case (default 3000)")
+    camp = sub.add_parser(
+        "campaign",
+        help="a Monte Carlo campaign on Dask: thousands of flights drawn over controllers, uncertainty, "
+        "disturbances, initial states, rotor limits and motor lag; one Parquet row per flight",
+        description="Fly a Monte Carlo campaign (fcu.lab.campaign): flights drawn as the TOML spec says (or the "
+        "options, which take precedence), in chunks through the batch kernel on Dask workers (a local cluster of "
+        "--workers processes, or --scheduler ADDRESS). Writes DIR/flights.parquet (one row per flight: its inputs "
+        "and every metric), DIR/summary.json and summary plots. Chunks are written as they finish: a second run "
+        "with the same spec and --out flies only what is missing.",
+    )
+    camp.add_argument("spec", nargs="?", type=Path, default=None, help="the campaign spec (TOML); optional")
+    camp.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: quadfcu-out/"
+                      "campaign-SEED)")
+    camp.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                      help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    camp.add_argument("--workers", type=_positive_int, default=2, metavar="N",
+                      help="worker processes of the local cluster (default 2, one numba thread each)")
+    camp.add_argument("--flights", type=_positive_int, default=None, metavar="N", help="how many flights")
+    camp.add_argument("--seed", type=int, default=None, help="the campaign's seed")
+    camp.add_argument("--chunk", type=_positive_int, default=None, metavar="N", help="flights per Dask task")
+    camp.add_argument("--duration", type=_positive, default=None, metavar="S", help="fly the first S seconds")
+    camp.add_argument("--gains", choices=PRESETS, default=None, help="gain preset (paper or tuned)")
+    camp.add_argument("--controllers", type=_controllers, default=None, metavar="LIST",
+                      help="controllers drawn from, e.g. anftsmc,px4")
+    camp.add_argument("--scenario", default=None, help="the scenario flown")
+    camp.add_argument("--mass", type=_range, default=None, metavar="LOW:HIGH",
+                      help="mass uncertainty drawn uniformly, fractions, e.g. --mass=-0.3:0.3")
+    camp.add_argument("--inertia", type=_range, default=None, metavar="LOW:HIGH",
+                      help="inertia uncertainty drawn uniformly, fractions")
+    camp.add_argument("--disturbance", type=lambda t: [k.strip() for k in t.split(",") if k.strip()], default=None,
+                      metavar="LIST", help=f"disturbance kinds drawn from ({', '.join(KINDS)})")
+    camp.add_argument("--rotor-limit", type=_non_negative, default=None, metavar="K",
+                      help="rotor limit, x hover (0: unlimited; the spec's default 1.8)")
+    camp.add_argument("--motor-tau", type=_range, default=None, metavar="LOW:HIGH", help="motor lag drawn, s")
+    camp.add_argument("--no-plots", action="store_true", help="skip the summary plots")
     serve = sub.add_parser(
         "serve",
         help="run a simulated vehicle whose flight controller speaks MAVLink like PX4 SITL",
@@ -285,6 +331,12 @@ def _params_from(args: argparse.Namespace, scenario, controller: str | None = No
     return params
 
 
+def _write_json(path: Path, data: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2) + "\n")
+    return path
+
+
 def _columns(log: np.ndarray) -> dict[str, np.ndarray]:
     return {m.name: log[:, int(m)] for m in L}
 
@@ -356,9 +408,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         "timing_s": {"simulation": elapsed},
     }
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2) + "\n")
-        files.append(args.json)
+        files.append(_write_json(args.json, summary))
     console.print(f"{len(flown)} flights in {elapsed:.2f} s; wrote {len(files)} files to {out_dir}")
     return 0
 
@@ -423,9 +473,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         "params_changed": {k: v for k, v in params.items() if v != DEFAULTS[k]},
     }
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2) + "\n")
-        files.append(args.json)
+        files.append(_write_json(args.json, summary))
     console.print(
         f"simulation {sim_time * 1000:.0f} ms for {len(results)} case(s); kernels ready in "
         f"{t_ready - t_start:.2f} s; wrote {len(files)} files to {out_dir}"
@@ -488,7 +536,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     params_path.write_text(params_text(result, [
         f"quadfcu tune {args.controller} {scenario.name}: {args.method}, budget {args.budget}, seed {args.seed}, "
         f"rotor limit {args.rotor_limit:g}x hover, cases {', '.join(case_label(c.uncertainty) for c in cases)}",
-        f"cost (ISE + overshoot, all cases) {result.start_cost:.6g} -> {result.best_cost:.6g}"]))
+        f"cost (per axis the worst case of ISE + overshoot, weighted) {result.start_cost:.6g} -> "
+        f"{result.best_cost:.6g}"]))
     files = [params_path, plot_convergence([result], out_dir / f"{stem}-convergence.png")]
     if args.json is not None:
         summary = {
@@ -501,10 +550,75 @@ def cmd_tune(args: argparse.Namespace) -> int:
                       for c, (m, st) in zip(cases, flights)],
             "timing_s": {"tuning": elapsed},
         }
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2) + "\n")
-        files.append(args.json)
+        files.append(_write_json(args.json, summary))
     console.print(f"wrote {', '.join(str(f) for f in files)}")
+    return 0
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    import tomllib
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from .lab import campaign as camp
+
+    console = Console(highlight=False)
+    data: dict = {}
+    if args.spec is not None:
+        try:
+            data = tomllib.loads(args.spec.read_text())
+        except OSError as exc:
+            raise ConfigError(f"campaign spec {args.spec}: cannot read it ({exc.strerror or exc})") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"campaign spec {args.spec}: not TOML: {exc}") from None
+    draw = dict(data.get("draw", {}))
+    for key, value in (("flights", args.flights), ("seed", args.seed), ("chunk", args.chunk),
+                       ("duration_s", args.duration), ("gains", args.gains)):
+        if value is not None:
+            data[key] = value
+    for key, value in (("controller", args.controllers), ("scenario", args.scenario), ("mass", args.mass),
+                       ("inertia", args.inertia), ("disturbance", args.disturbance),
+                       ("rotor_limit", args.rotor_limit), ("motor_tau_s", args.motor_tau)):
+        if value is not None:
+            draw[key] = value
+    data["draw"] = draw
+    if "flights" not in data:
+        raise ConfigError("campaign: how many flights? (--flights N, or flights = N in the spec)")
+    spec = camp.spec_from(data)
+    out = args.out if args.out is not None else Path("quadfcu-out") / f"campaign-{spec.seed}"
+    with Progress(TextColumn("campaign"), BarColumn(), MofNCompleteColumn(), TextColumn("chunks"),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task("campaign", total=len(camp.chunks(spec)))
+        result = camp.run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
+                                   progress=lambda done, total: bar.update(task, completed=done, total=total))
+    rows = result.table.to_pylist()
+    table = Table(title=f"{len(rows)} flights, seed {spec.seed}: median ISE (95th percentile)")
+    for column in ("controller", "flights", "success", "x", "y", "z", "psi"):
+        table.add_column(column, justify="left" if column == "controller" else "right")
+    per: dict[str, dict] = {}
+    for name in sorted({r["controller"] for r in rows}):
+        mine = [r for r in rows if r["controller"] == name]
+        stats = {a: (float(np.median([r[f"ise_{a}"] for r in mine])),
+                     float(np.percentile([r[f"ise_{a}"] for r in mine], 95))) for a in ("x", "y", "z", "psi")}
+        rate = sum(r["success"] for r in mine) / len(mine)
+        per[name] = {"flights": len(mine), "success_rate": rate,
+                     "ise_median": {a: m for a, (m, _) in stats.items()},
+                     "ise_p95": {a: p for a, (_, p) in stats.items()}}
+        table.add_row(name, str(len(mine)), f"{rate:.1%}", *(f"{m:.4f} ({p:.4f})" for m, p in stats.values()))
+    console.print(table)
+    files = [result.path]
+    if not args.no_plots:
+        files += camp.summary_plots(result.table, out)
+    rate = result.vehicle_steps / result.elapsed_s if result.flown_now and result.elapsed_s > 0 else None
+    summary = {"spec": spec.to_dict(), "flights": len(rows), "controllers": per,
+               "chunks_flown_now": result.flown_now, "elapsed_s": result.elapsed_s,
+               "vehicle_steps_per_s": rate}
+    files.append(_write_json(out / "summary.json", summary))
+    speed = f", {rate / 1e6:.2f} M vehicle-steps/s" if rate else " (all chunks were on disk)"
+    console.print(f"{result.flown_now} chunks flown in {result.elapsed_s:.1f} s{speed}; wrote "
+                  f"{', '.join(str(f) for f in files)}")
     return 0
 
 
@@ -541,7 +655,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handler = {"fly": cmd_fly, "compare": cmd_compare, "tune": cmd_tune, "serve": cmd_serve,
+    handler = {"fly": cmd_fly, "compare": cmd_compare, "tune": cmd_tune, "campaign": cmd_campaign, "serve": cmd_serve,
                "scenarios": cmd_scenarios, "params": cmd_params}[args.command]
     try:
         return handler(args)

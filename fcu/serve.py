@@ -19,6 +19,7 @@ from .mavlink.links import Link, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD, flavor_rates
 from .paramfile import read_params_file
+from .presets import PRESETS, preset_values
 from .vehicle.modes import Flavor
 from .vehicle.simvehicle import SimVehicle, warm_up
 
@@ -53,7 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="load parameters: 'NAME VALUE' lines or a QGroundControl .params file")
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default=None,
                    help="the control laws (parameter CTL_TYPE, which a ground station may also set while "
-                   "disarmed): anftsmc, the paper's BSMC-ANFTSMC (the default); px4, the PX4-style cascade")
+                   "disarmed): anftsmc, the paper's BSMC-ANFTSMC (the default); px4, the PX4-style cascade; bs, "
+                   "ismc, 2smc, gftsmc, the laws the paper compares with")
+    p.add_argument("--gains", choices=PRESETS, default="paper",
+                   help="gain preset of the controller: paper (the declared gains; default) or tuned (quadfcu "
+                   "tune's on paper-test2); --params goes over it")
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -97,11 +102,15 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     scenario = scenarios.get(args.scenario) if args.scenario else None
     # the paper's scenarios fly unshaped: SHP_ENABLE 0 with --scenario, unless --params sets it
     base = DEFAULTS.replace(SHP_ENABLE=0) if scenario else DEFAULTS
+    if args.controller is not None:
+        base = base.replace(CTL_TYPE=CONTROLLERS[args.controller])
+    name = next(n for n, number in CONTROLLERS.items() if number == int(base["CTL_TYPE"]))
+    base = base.replace(**preset_values(args.gains, name))
     params = load_params_file(args.params, base) if args.params else base
+    if args.controller is not None:  # the option names the controller, whatever the file says
+        params = params.replace(CTL_TYPE=CONTROLLERS[args.controller])
     warm_up(params)  # the kernels compiled or loaded before any link is open
     vehicle = SimVehicle(scenario, params=params) if scenario else SimVehicle(params=params)
-    if args.controller is not None:
-        vehicle.set_param("CTL_TYPE", CONTROLLERS[args.controller])
     links: list[tuple[Link, dict[str, float]]] = []
     extra = [parse_link(spec, system_id, 1) for spec in args.link]
     taken = {lk.remote for lk in extra if isinstance(lk, UdpOutLink) and lk.remote is not None}

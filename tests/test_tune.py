@@ -16,6 +16,7 @@ from fcu.paramfile import read_params_file
 from sim import scenarios
 
 from .test_cli import run
+from .test_quadgcs import gcs, vehicle
 
 
 def _cases(duration_s: float = 6.0):
@@ -55,9 +56,15 @@ def test_a_candidate_that_breaks_a_constraint_ranks_after_every_one_that_does_no
     good = {"state_finite": True, "max_tilt_rad": 0.3, "max_position_error_after_settle_m": 0.1,
             "ise": dict.fromkeys(("x", "y", "z", "psi"), 50.0), "overshoot": dict.fromkeys(("x", "y", "z", "psi"), 1.0)}
     tilted = {**good, "max_tilt_rad": math.radians(55.0), "ise": dict.fromkeys(("x", "y", "z", "psi"), 0.01)}
-    assert cost.flight(tilted, Status.ARMED) [1] == "tilt 55 deg"
+    assert cost.flight(tilted, Status.ARMED)[1] == "tilt 55 deg"
     assert cost.flight(good, Status.ARMED | Status.FAILSAFE)[1] == "failsafe"
     assert cost.candidate([(good, Status.ARMED)]) == pytest.approx(51.0 * sum(cost.weights))
+    # per axis the worst case counts: a better second case changes nothing, a worse one all
+    better = {**good, "ise": dict.fromkeys(("x", "y", "z", "psi"), 1.0)}
+    assert cost.candidate([(good, Status.ARMED), (better, Status.ARMED)]) == cost.candidate([(good, Status.ARMED)])
+    worse_z = {**good, "ise": {**good["ise"], "z": 99.0}}
+    assert cost.candidate([(good, Status.ARMED), (worse_z, Status.ARMED)]) == pytest.approx(
+        51.0 * sum(cost.weights) + 49.0 * cost.weights[2])
     assert cost.candidate([(tilted, Status.ARMED)]) > PENALTY > cost.candidate([(good, Status.ARMED)] * 3)
     diverged = {**good, "state_finite": False}
     assert cost.candidate([(diverged, Status.ARMED)]) >= PENALTY
@@ -82,6 +89,15 @@ def test_quadfcu_tune_writes_params_that_fly_flies_to_its_figures(tmp_path):
     assert flown.returncode == 0, flown.stderr
     case = json.loads(fly_js.read_text())["cases"][0]
     assert case["controller"] == "bs" and case["ise"] == pytest.approx(tuned["ise"], rel=1e-6)
+    # the same file into a running vehicle (quadgcs params load), and as serve --params reads it
+    with vehicle() as (url, _):
+        loaded = gcs("params", "load", params, "--connect", url)
+        assert loaded.rc == 0 and "0 refused" in loaded.stdout, loaded.stderr
+        got = gcs("params", "get", "BS_XY_C1", "--connect", url)
+        assert float(got.stdout) == pytest.approx(lines["BS_XY_C1"], rel=1e-6)
+    with vehicle("--params", params) as (url, _):
+        got = gcs("params", "get", "CTL_TYPE", "--connect", url)
+        assert got.rc == 0 and got.stdout.strip() == str(CONTROLLERS["bs"]), got.stderr
 
 
 def test_bad_tuning_input_is_refused_with_what_is_wrong(tmp_path):
@@ -91,3 +107,24 @@ def test_bad_tuning_input_is_refused_with_what_is_wrong(tmp_path):
     assert nope.returncode == 2 and "invalid choice: 'pid'" in nope.stderr
     small = run("tune", "bs", "hover", "--budget", "10", "--out", str(tmp_path))
     assert small.returncode == 2 and "does not fill the archive" in small.stderr
+
+
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS, key=CONTROLLERS.get))
+def test_the_shipped_tuned_gains_fly_as_their_tuning_reported(controller):
+    """--gains tuned (fcu/presets/tuned) flies flight test 2, rotor limit 1.8, to the figures
+    the tuning run wrote (docs/results/tune/*.json), in every case, without failsafe."""
+    from fcu.lab.flight import fly_scenario
+    from fcu.presets import preset_values
+
+    from .flights import RESULTS
+
+    reported = json.loads((RESULTS / "tune" / f"{controller}-paper-test2.json").read_text())
+    base = scenarios.get("paper-test2")
+    for case in (c for c in reported["cases"] if c["gains"] == "tuned"):
+        scenario = base.replace(uncertainty=case["uncertainty"], vehicle=base.vehicle.with_rotor_limits(1.8))
+        params = DEFAULTS.matching(scenario.vehicle).replace(CTL_TYPE=CONTROLLERS[controller],
+                                                             **preset_values("tuned", controller))
+        result = fly_scenario(scenario, params)
+        assert result.ise == pytest.approx(case["ise"], rel=1e-6)
+        assert Status.FAILSAFE not in result.status_seen and result.metrics["max_tilt_rad"] <= math.radians(50.0)
+    assert reported["improvement"] > 0.0

@@ -120,10 +120,11 @@ def fly_batch(
     settle_s: float = 5.0,
     duration_s: float | None = None,
     compiled: bool = True,
+    noise_seeds: Sequence[int] | None = None,
 ) -> BatchResult:
     """Fly many vehicles at once on all cores. They share the reference of the first
     scenario (and its duration); each keeps its own airframe, uncertainty, disturbance
-    and parameters."""
+    and parameters, and its sensor-noise seed (``noise_seeds``, else its place in the batch)."""
     if not scenarios:
         raise ValueError("fly_batch needs at least one scenario")
     loop, ctl, dyn = _kernels(compiled)
@@ -134,7 +135,10 @@ def fly_batch(
     param_list = [params] * n if isinstance(params, ParamSet) else list(params)
     if len(param_list) != n:
         raise ValueError("give one ParamSet, or one per scenario")
-    parts = [prepare(s, p, noise_seed=i) for i, (s, p) in enumerate(zip(scenarios, param_list))]
+    seeds = list(range(n)) if noise_seeds is None else [int(v) for v in noise_seeds]
+    if len(seeds) != n:
+        raise ValueError("give one noise seed per scenario")
+    parts = [prepare(s, p, noise_seed=k) for k, s, p in zip(seeds, scenarios, param_list)]
     xs = np.array([p[0] for p in parts])
     vps = np.array([p[1] for p in parts])
     dps = np.array([p[2] for p in parts])

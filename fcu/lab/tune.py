@@ -6,12 +6,14 @@ the uncertainty cases of the scenario with its disturbance.
 The paper gives neither the weights of its cost nor which gains it searched, so both are
 declared here:
 
-* the cost of one flight is ``sum over x, y, z, psi of w_a (ISE_a + OS_a)`` (ISE in m^2 s
-  or rad^2 s, the overshoot in m or rad: :func:`sim.metrics.summary`'s ``overshoot``), and
-  a candidate's cost is the sum over its cases. The axis weights ``w_a`` are Table 3's
-  x figure over its figure for the axis (x 1, y 4.94, z 3.40, psi 1.61), so that each axis
-  counts alike where the paper's controller stands; with equal weights the x axis, whose
-  ISE is the largest, buys its gains with z and psi;
+* a candidate's cost is ``sum over x, y, z, psi of w_a max over the cases of (ISE_a +
+  OS_a)`` (ISE in m^2 s or rad^2 s, the overshoot in m or rad:
+  :func:`sim.metrics.summary`'s ``overshoot``): per axis its worst case, as a robust design
+  must hold in every case (a sum over the cases let the tuner buy the nominal case with the
+  -30 % one). The axis weights ``w_a`` are Table 3's x figure over its figure for the axis
+  (x 1, y 4.94, z 3.40, psi 1.61), so that each axis counts alike where the paper's
+  controller stands; with equal weights the x axis, whose ISE is the largest, buys its
+  gains with z and psi;
 * constraints count: a flight that enters the failsafe, tilts beyond ``tilt_max_rad``
   (50 deg), stops being finite or ends more than ``diverged_m`` (5 m) from its reference is
   infeasible, and an infeasible candidate costs :data:`PENALTY` plus its flights' costs
@@ -116,8 +118,9 @@ class Cost:
     tilt_max_rad: float = math.radians(50.0)
     diverged_m: float = 5.0
 
-    def flight(self, metrics: dict, status_seen: Status) -> tuple[float, str]:
-        """One flight's cost, and what constraint it broke ('' for none)."""
+    def flight(self, metrics: dict, status_seen: Status) -> tuple[list[float], str]:
+        """One flight's weighted ISE plus overshoot per axis, and what constraint it broke
+        ('' for none)."""
         broken = ""
         if not metrics["state_finite"]:
             broken = "not finite"
@@ -128,14 +131,15 @@ class Cost:
         elif metrics["max_position_error_after_settle_m"] > self.diverged_m:
             broken = "diverged"
         if not metrics["state_finite"]:
-            return PENALTY, broken
-        value = sum(w * (metrics["ise"][a] + metrics["overshoot"][a]) for w, a in zip(self.weights, AXES))
-        return (min(value, PENALTY) if math.isfinite(value) else PENALTY), broken
+            return [PENALTY] * len(AXES), broken
+        values = [w * (metrics["ise"][a] + metrics["overshoot"][a]) for w, a in zip(self.weights, AXES)]
+        return [min(v, PENALTY) if math.isfinite(v) else PENALTY for v in values], broken
 
     def candidate(self, flights: Sequence[tuple[dict, Status]]) -> float:
-        """A candidate's cost over its flights (the uncertainty cases)."""
+        """A candidate's cost over its flights (the uncertainty cases): per axis the worst
+        case, summed over the axes; PENALTY more if any flight broke a constraint."""
         costs = [self.flight(m, s) for m, s in flights]
-        total = sum(c for c, _ in costs)
+        total = sum(max(c[i] for c, _ in costs) for i in range(len(AXES)))
         return total + PENALTY if any(b for _, b in costs) else total
 
 
@@ -191,7 +195,7 @@ def _apply(base: ParamSet, space: Sequence[Gain], point: np.ndarray) -> ParamSet
     return base.replace(**{name: float(v) for gain, v in zip(space, point) for name in gain.names})
 
 
-def tune(controller: str, cases: Sequence[Scenario], base: ParamSet, *, method: str = "aco-r", budget: int = 600,
+def tune(controller: str, cases: Sequence[Scenario], base: ParamSet, *, method: str = "aco-r", budget: int = 3000,
          seed: int = 0, cost: Cost = Cost(), evaluate: Evaluate | None = None, duration_s: float | None = None,
          progress: Callable[[int, float], None] | None = None) -> TuneResult:
     """Search ``controller``'s gains (:data:`SPACES`) from ``base`` on ``cases`` (one scenario
@@ -252,7 +256,7 @@ def plot_convergence(results: Sequence[TuneResult], path: Path) -> Path:
         ax.step(n, c, where="post", label=f"{r.controller} ({r.method}, seed {r.seed})")
         ax.axhline(r.start_cost, ls=":", lw=0.8, color=ax.lines[-1].get_color())
     ax.set_xlabel("candidates evaluated")
-    ax.set_ylabel("best cost (ISE + overshoot, all cases)")
+    ax.set_ylabel("best cost (weighted worst-case ISE + overshoot)")
     ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
