@@ -114,8 +114,25 @@ def plot_path(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> P
     return _finish(fig, path)
 
 
+def plot_errors(flights: Sequence[Flight], labels: Sequence[str], path: Path) -> Path:
+    """The tracking errors (reference minus flown; psi wrapped), as the paper's Fig. 6 shows them."""
+    rows = []
+    for col, name, scale in (("X", "e_x [m]", 1.0), ("Y", "e_y [m]", 1.0), ("Z", "e_z [m]", 1.0),
+                             ("PSI", "e_psi [deg]", _DEG)):
+        rows.append((f"E_{col}", name, scale, None))
+    errors = []
+    for f in flights:
+        e = dict(f)
+        for col in ("X", "Y", "Z"):
+            e[f"E_{col}"] = f[f"REF_{col}"] - f[col]
+        e["E_PSI"] = (f["REF_PSI"] - f["PSI"] + np.pi) % (2.0 * np.pi) - np.pi
+        errors.append(e)
+    return _stacked(errors, labels, path, "Tracking errors (reference - flown)", rows)
+
+
 PLOTS = {
     "position": plot_position,
+    "errors": plot_errors,
     "attitude": plot_attitude,
     "thrust_torques": plot_wrench,
     "rotor_speeds": plot_rotors,
@@ -127,6 +144,7 @@ PLOTS = {
 #: The columns each plot needs (a flight without them skips that plot).
 NEEDS = {
     "position": ("X", "Y", "Z", "PSI"),
+    "errors": ("X", "REF_X", "Y", "REF_Y", "Z", "REF_Z", "PSI", "REF_PSI"),
     "attitude": ("PHI", "THETA", "PSI"),
     "thrust_torques": ("U1_ACH",),
     "rotor_speeds": ("W1",),

@@ -46,7 +46,7 @@ def test_fly_paper_test2_writes_tables_csv_plots_and_json(tmp_path):
     assert len(rows) == 6001  # 100 Hz over 60 s, plus the header
     pngs = sorted(out.glob("*.png"))
     assert {p.stem.split("_", 1)[1] for p in pngs} == {
-        "position", "attitude", "thrust_torques", "rotor_speeds", "adaptive_gains", "path_3d",
+        "position", "errors", "attitude", "thrust_torques", "rotor_speeds", "adaptive_gains", "path_3d",
     }
     for p in pngs:
         assert p.read_bytes()[:8] == PNG_MAGIC and p.stat().st_size > 10_000
