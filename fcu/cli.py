@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -183,6 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
                       "differential evolution")
     tune.add_argument("--budget", type=_positive_int, default=3000, metavar="N",
                       help="candidate gain sets to fly, each on every case (default 3000)")
+    tune.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                      help="fly each generation on a local Dask cluster of N worker processes (the campaign "
+                      "engine; default: the batch kernel in this process, on every core)")
+    tune.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                      help="fly each generation on the Dask cluster whose scheduler is at ADDRESS")
     camp = sub.add_parser(
         "campaign",
         help="a Monte Carlo campaign on Dask: thousands of flights drawn over controllers, uncertainty, "
@@ -510,11 +516,19 @@ def cmd_tune(args: argparse.Namespace) -> int:
             best[0] = min(best[0], cost)
             bar.update(task, completed=min(spent, args.budget), best=f"{best[0]:.4g}")
 
-        try:
-            result = tune(args.controller, cases, base, method=args.method, budget=args.budget, seed=args.seed,
-                          duration_s=args.duration, progress=progress)
-        except ValueError as exc:  # the optimiser's refusal (a budget too small for it): a message, not a traceback
-            raise ConfigError(f"tune: {exc}") from None
+        with contextlib.ExitStack() as stack:
+            evaluate = None
+            if args.workers is not None or args.scheduler is not None:
+                from .lab.campaign import dask_client
+                from .lab.tune import dask_evaluator
+
+                client = stack.enter_context(dask_client(args.scheduler, args.workers or 2))
+                evaluate = dask_evaluator(client, args.duration)
+            try:
+                result = tune(args.controller, cases, base, method=args.method, budget=args.budget, seed=args.seed,
+                              duration_s=args.duration, progress=progress, evaluate=evaluate)
+            except ValueError as exc:  # the optimiser's refusal (a budget too small): a message, not a traceback
+                raise ConfigError(f"tune: {exc}") from None
     elapsed = time.perf_counter() - t0
     console.print(f"[bold]{args.controller}[/] on {scenario.name} ({len(cases)} cases, rotor limit "
                   f"{args.rotor_limit:g}x hover): cost {result.start_cost:.4f} -> {result.best_cost:.4f} "

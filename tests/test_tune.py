@@ -128,3 +128,18 @@ def test_the_shipped_tuned_gains_fly_as_their_tuning_reported(controller):
         assert result.ise == pytest.approx(case["ise"], rel=1e-6)
         assert Status.FAILSAFE not in result.status_seen and result.metrics["max_tilt_rad"] <= math.radians(50.0)
     assert reported["improvement"] > 0.0
+
+
+def test_generations_flown_on_dask_workers_give_the_same_run():
+    """The tuner on the campaign engine (a local Dask cluster of two worker processes) finds
+    exactly what the in-process batch kernel finds: the same seed, the same costs, the same gains."""
+    from fcu.lab.campaign import dask_client
+    from fcu.lab.tune import dask_evaluator
+
+    cases = _cases(4.0)
+    base = DEFAULTS.matching(cases[0].vehicle)
+    here = tune("gftsmc", cases, base, budget=50, seed=1)
+    with dask_client(workers=2) as client:
+        there = tune("gftsmc", cases, base, budget=50, seed=1, evaluate=dask_evaluator(client, None))
+    assert there.history == here.history and there.tuned_values() == here.tuned_values()
+    assert there.best_cost == here.best_cost < here.start_cost

@@ -35,15 +35,17 @@ The spec is a TOML file (or the same keys as options):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import math
 import time
 import tomllib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from distributed import Client, LocalCluster
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from sim import scenarios as scenario_mod
@@ -310,6 +312,29 @@ def _write_part(path: Path, rows: list[dict[str, object]]) -> None:
     tmp.replace(path)  # whole or not at all: a killed run leaves no half-written part
 
 
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[Client]:
+    """A Dask client: of a local cluster of ``workers`` processes (one numba thread each), or
+    of the scheduler at ``scheduler``; every worker warms its kernels before it flies."""
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout=30)
+        except OSError as exc:
+            raise ConfigError(f"campaign: no Dask scheduler answers at {scheduler} ({exc})") from None
+    try:
+        client.register_plugin(_WarmPlugin(), name="quadfcu-warm")
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 @dataclasses.dataclass
 class CampaignResult:
     table: object  # pyarrow.Table, one row per flight, in flight order
@@ -330,7 +355,7 @@ def run_campaign(spec: Spec, out: Path, *, scheduler: str | None = None, workers
 
     import pyarrow as pa
     import pyarrow.parquet as pq
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
     out.mkdir(parents=True, exist_ok=True)
     stamp = out / "spec.json"
@@ -341,17 +366,9 @@ def run_campaign(spec: Spec, out: Path, *, scheduler: str | None = None, workers
     stamp.write_text(text)
     tasks = chunks(spec)
     todo = [k for k in range(len(tasks)) if not _part_path(out, k).exists()]
-    cluster = None
     t0 = time.perf_counter()
     if todo:
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
-            client = Client(cluster)
-        else:
-            client = Client(scheduler, timeout=30)
-        try:
-            client.register_plugin(_WarmPlugin(), name="quadfcu-warm")
+        with dask_client(scheduler, workers) as client:
             spec_dict = spec.to_dict()
             futures = {client.submit(fly_chunk, spec_dict, tasks[k], key=f"quadfcu-chunk-{spec.seed}-{k}",
                                      pure=False, retries=3): k for k in todo}
@@ -367,10 +384,6 @@ def run_campaign(spec: Spec, out: Path, *, scheduler: str | None = None, workers
                 done += 1
                 if progress is not None:
                     progress(done, len(tasks))
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     elapsed = time.perf_counter() - t0
     table = pa.concat_tables([pq.read_table(_part_path(out, k)) for k in range(len(tasks))], promote_options="default")
     path = out / "flights.parquet"
@@ -448,5 +461,5 @@ def summary_plots(table, out: Path) -> list[Path]:
     return files
 
 
-__all__ = ["DRAW_DEFAULTS", "CampaignResult", "Spec", "chunks", "draw_flight", "fly_chunk", "read_spec",
+__all__ = ["DRAW_DEFAULTS", "CampaignResult", "Spec", "chunks", "dask_client", "draw_flight", "fly_chunk", "read_spec",
            "run_campaign", "spec_from", "summary_plots"]

@@ -149,12 +149,28 @@ Evaluate = Callable[[Sequence[ParamSet], Sequence[Scenario]], list[list[tuple[di
 
 def evaluate_batch(candidates: Sequence[ParamSet], cases: Sequence[Scenario],
                    duration_s: float | None = None) -> list[list[tuple[dict, Status]]]:
-    """Every candidate on every case, all in one call of the batch kernel (both cores)."""
-    flown = fly_batch([s for _ in candidates for s in cases], [p for p in candidates for _ in cases],
-                      duration_s=duration_s)
-    pairs = list(zip(flown.metrics, flown.status_seen))
+    """Every candidate on every case, all in one call of the batch kernel (both cores). Case
+    ``j`` has sensor-noise seed ``j`` for every candidate (common random numbers: candidates
+    differ by their gains alone, wherever they are flown)."""
     n = len(cases)
+    flown = fly_batch([s for _ in candidates for s in cases], [p for p in candidates for _ in cases],
+                      duration_s=duration_s, noise_seeds=[j for _ in candidates for j in range(n)])
+    pairs = list(zip(flown.metrics, flown.status_seen))
     return [pairs[i * n:(i + 1) * n] for i in range(len(candidates))]
+
+
+def dask_evaluator(client, duration_s: float | None = None) -> Evaluate:
+    """Generations flown on the campaign engine's Dask workers: the candidates split into
+    one run per worker, each run one batch-kernel call there."""
+
+    def evaluate(candidates: Sequence[ParamSet], cases: Sequence[Scenario]) -> list[list[tuple[dict, Status]]]:
+        k = max(1, len(client.scheduler_info()["workers"]))
+        size = -(-len(candidates) // k)
+        parts = [list(candidates[i:i + size]) for i in range(0, len(candidates), size)]
+        futures = [client.submit(evaluate_batch, part, list(cases), duration_s, pure=False) for part in parts]
+        return [row for part in client.gather(futures) for row in part]
+
+    return evaluate
 
 
 @dataclasses.dataclass
@@ -267,5 +283,5 @@ def plot_convergence(results: Sequence[TuneResult], path: Path) -> Path:
     return path
 
 
-__all__ = ["AXES", "PENALTY", "SPACES", "Cost", "Gain", "TuneResult", "evaluate_batch", "params_text",
+__all__ = ["AXES", "PENALTY", "SPACES", "Cost", "Gain", "TuneResult", "dask_evaluator", "evaluate_batch", "params_text",
            "plot_convergence", "tune"]
