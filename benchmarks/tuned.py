@@ -3,7 +3,7 @@ CONTROLLER paper-test2`` for every controller of the table with the default budg
 (rotor limit 1.8x hover, the three uncertainty cases), copies each .params file to
 fcu/presets/tuned/ and writes docs/results/tune/<controller>-paper-test2.{json,png}.
 
-    python benchmarks/tuned.py                 # every controller, about 4-5 minutes each here
+    python benchmarks/tuned.py                 # every controller, 3-5 minutes each here
     python benchmarks/tuned.py anftsmc bs
 """
 

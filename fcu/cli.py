@@ -24,7 +24,7 @@ from sim.disturbance import KINDS, Disturbance
 from sim.errors import ConfigError
 
 from .control.closed_loop import LOG_UNITS, L
-from .control.controller import CONTROLLERS, Status
+from .control.controller import CONTROLLER_NAMES, CONTROLLERS, Status
 from .control.params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet
 from .presets import PRESETS, preset_values
 
@@ -171,8 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
         "tune",
         help="tune a controller's gains on a scenario the paper's way (ACO_R, or differential evolution)",
         description="Search a controller's gains (fcu.lab.tune.SPACES) on a scenario's uncertainty cases with its "
-        "disturbance, minimising the paper's cost (ISE plus the maximum overshoot, summed over x, y, z, psi and the "
-        "cases; weights 1) under constraints (rotor limit, tilt at most 50 deg, no failsafe, no divergence). Prints "
+        "disturbance, minimising the paper's cost (ISE plus the maximum overshoot: per axis its worst case, weighted "
+        "by Table 3's figures, summed over x, y, z, psi) under constraints (rotor limit, tilt at most 50 deg, no "
+        "failsafe, no divergence); --seed seeds the optimiser as well as the gusts and noise. Prints "
         "the cost and the ISE before and after; writes the tuned gains as a QGroundControl .params file (for "
         "--params, serve --params and quadgcs params load), a convergence plot and, with --json, the figures.",
     )
@@ -239,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_flight_options(p: argparse.ArgumentParser) -> None:
-    """The options of a headless flight, shared by ``fly`` and ``compare``."""
+    """The options of a headless flight, shared by ``fly``, ``compare`` and ``tune``."""
     p.add_argument("scenario", help=f"one of: {', '.join(scenario_mod.SCENARIOS)}")
     p.add_argument(
         "--uncertainty", type=_uncertainties, default=None, metavar="LIST",
@@ -462,7 +463,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if Status.SAMPLE_INVALID in r.status_seen:
             console.print(f"[red]warning[/]: case {case_label(r.uncertainty)}: invalid sensor samples were received"
                           + (", the failsafe engaged" if Status.FAILSAFE in r.status_seen else ""))
-    controller = next(name for name, number in CONTROLLERS.items() if number == int(params["CTL_TYPE"]))
+    controller = CONTROLLER_NAMES[int(params["CTL_TYPE"])]
     summary = {
         "scenario": scenario.name,
         "description": scenario.description,
@@ -570,23 +571,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    import tomllib
-
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
+    from sim.report import AXES
+
     from .lab import campaign as camp
 
     console = Console(highlight=False)
-    data: dict = {}
-    if args.spec is not None:
-        try:
-            data = tomllib.loads(args.spec.read_text())
-        except OSError as exc:
-            raise ConfigError(f"campaign spec {args.spec}: cannot read it ({exc.strerror or exc})") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"campaign spec {args.spec}: not TOML: {exc}") from None
+    data = camp.read_spec_file(args.spec) if args.spec is not None else {}
     draw = dict(data.get("draw", {}))
     for key, value in (("flights", args.flights), ("seed", args.seed), ("chunk", args.chunk),
                        ("duration_s", args.duration), ("gains", args.gains)):
@@ -615,7 +609,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     for name in sorted({r["controller"] for r in rows}):
         mine = [r for r in rows if r["controller"] == name]
         stats = {a: (float(np.median([r[f"ise_{a}"] for r in mine])),
-                     float(np.percentile([r[f"ise_{a}"] for r in mine], 95))) for a in ("x", "y", "z", "psi")}
+                     float(np.percentile([r[f"ise_{a}"] for r in mine], 95))) for a in AXES}
         rate = sum(r["success"] for r in mine) / len(mine)
         per[name] = {"flights": len(mine), "success_rate": rate,
                      "ise_median": {a: m for a, (m, _) in stats.items()},

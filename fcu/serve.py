@@ -12,7 +12,7 @@ import sys
 from sim import scenarios
 from sim.errors import ConfigError
 
-from .control.controller import CONTROLLERS
+from .control.controller import CONTROLLER_NAMES, CONTROLLERS
 from .control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
 from .mavlink import flightlog, signing
 from .mavlink.links import Link, UdpOutLink, parse_link
@@ -104,8 +104,7 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     base = DEFAULTS.replace(SHP_ENABLE=0) if scenario else DEFAULTS
     if args.controller is not None:
         base = base.replace(CTL_TYPE=CONTROLLERS[args.controller])
-    name = next(n for n, number in CONTROLLERS.items() if number == int(base["CTL_TYPE"]))
-    base = base.replace(**preset_values(args.gains, name))
+    base = base.replace(**preset_values(args.gains, CONTROLLER_NAMES[int(base["CTL_TYPE"])]))
     params = load_params_file(args.params, base) if args.params else base
     if args.controller is not None:  # the option names the controller, whatever the file says
         params = params.replace(CTL_TYPE=CONTROLLERS[args.controller])

@@ -53,7 +53,7 @@ class M(enum.IntEnum):
     T_LATE = 12  # input: the settling time after which MAX_ERR_LATE counts
     NONFINITE = 13  # 1 once the state stopped being finite
     T_FLOWN = 14  # the duration accumulated (s)
-    HAVE_U = 15  # 1 once a previous wrench is held
+    HAVE_PREV = 15  # 1 once a previous tick is held: its wrench and reference (below)
     U1_PREV = 16  # the previous commanded wrench: U1, U_phi, U_theta, U_psi
     UPHI_PREV = 17
     UTHETA_PREV = 18
@@ -63,19 +63,18 @@ class M(enum.IntEnum):
     TV_UTHETA = 22
     TV_UPSI = 23
     OS_STEP = 24  # input: a reference step larger than this (m or rad) re-arms the overshoot
-    HAVE_REF = 25  # 1 once a previous reference row is held
-    REF_PREV_X = 26  # the previous reference: x, y, z, psi
-    REF_PREV_Y = 27
-    REF_PREV_Z = 28
-    REF_PREV_PSI = 29
-    OS_SIGN_X = 30  # the sign of the error the vehicle approaches from (0: none yet)
-    OS_SIGN_Y = 31
-    OS_SIGN_Z = 32
-    OS_SIGN_PSI = 33
-    OS_X = 34  # the overshoot: the furthest past the reference, against that sign
-    OS_Y = 35
-    OS_Z = 36
-    OS_PSI = 37
+    REF_PREV_X = 25  # the previous reference: x, y, z, psi
+    REF_PREV_Y = 26
+    REF_PREV_Z = 27
+    REF_PREV_PSI = 28
+    OS_SIGN_X = 29  # the sign of the error the vehicle approaches from (0: none yet)
+    OS_SIGN_Y = 30
+    OS_SIGN_Z = 31
+    OS_SIGN_PSI = 32
+    OS_X = 33  # the overshoot: the furthest past the reference, against that sign
+    OS_Y = 34
+    OS_Z = 35
+    OS_PSI = 36
 
 
 N_M = len(M)
@@ -126,17 +125,16 @@ def accumulate(m, x, ref, w_cmd, vp, t, dt):
     w3 = min(max(w_cmd[2], w_min), w_max)
     w4 = min(max(w_cmd[3], w_min), w_max)
     u = wrench_from_squares(w1 * w1, w2 * w2, w3 * w3, w4 * w4, vp[VP.B], vp[VP.D], vp[VP.L])
-    if m[M.HAVE_U] != 0.0:
+    if m[M.HAVE_PREV] != 0.0:
         for i in range(4):
             m[_TV_U1 + i] += abs(u[i] - m[_U1_PREV + i])
     for i in range(4):
         m[_U1_PREV + i] = u[i]
-    m[M.HAVE_U] = 1.0
     _overshoot(m, 0, ref[R.X], ex, False)
     _overshoot(m, 1, ref[R.Y], ey, False)
     _overshoot(m, 2, ref[R.Z], ez, False)
     _overshoot(m, 3, ref[R.PSI], epsi, True)
-    m[M.HAVE_REF] = 1.0
+    m[M.HAVE_PREV] = 1.0
     m[M.T_FLOWN] += dt
     if t >= m[M.T_LATE]:
         err = math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -153,7 +151,7 @@ def _overshoot(m, axis, r, e, angle):
     step = r - m[_REF_PREV + axis]
     if angle:
         step = wrap_pi(step)
-    if (m[M.HAVE_REF] == 0.0 or abs(step) > m[M.OS_STEP]) and abs(e) > m[M.OS_STEP]:
+    if (m[M.HAVE_PREV] == 0.0 or abs(step) > m[M.OS_STEP]) and abs(e) > m[M.OS_STEP]:
         m[_OS_SIGN + axis] = 1.0 if e > 0.0 else -1.0
     m[_REF_PREV + axis] = r
     past = -m[_OS_SIGN + axis] * e

@@ -154,10 +154,9 @@ def test_the_command_refuses_bad_input_without_a_traceback(tmp_path):
 
 
 def test_the_documented_example_spec_flies():
-    import tomllib
     from pathlib import Path
 
-    data = tomllib.loads((Path(__file__).resolve().parents[1] / "docs" / "campaign.toml").read_text())
+    data = camp.read_spec_file(Path(__file__).resolve().parents[1] / "docs" / "campaign.toml")
     spec = camp.spec_from({**data, "flights": 6, "duration_s": 1.0})
     rows = camp.fly_chunk(spec.to_dict(), list(range(6)))
     assert len(rows) == 6 and all(r["state_finite"] for r in rows)

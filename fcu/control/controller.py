@@ -183,6 +183,7 @@ class AttitudeInput(enum.IntFlag):
 #: paper compares with (fcu.control.laws)
 CONTROLLERS = {"anftsmc": 0, "px4": 1, "bs": laws.CTL_BS, "ismc": laws.CTL_ISMC, "2smc": laws.CTL_2SMC,
                "gftsmc": laws.CTL_GFTSMC}
+CONTROLLER_NAMES = {number: name for name, number in CONTROLLERS.items()}  # CTL_TYPE -> name
 _CTL_CASCADE = CONTROLLERS["px4"]
 _CTL_LAWS = laws.CTL_BS  # this and above: fcu.control.laws
 _CTL_2SMC = laws.CTL_2SMC

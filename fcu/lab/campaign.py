@@ -51,6 +51,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from sim import scenarios as scenario_mod
 from sim.disturbance import KINDS, Disturbance
 from sim.errors import ConfigError
+from sim.report import AXES
 
 #: What a flight is drawn over, with the value it takes when the spec says nothing
 DRAW_DEFAULTS: dict[str, object] = {
@@ -65,7 +66,6 @@ DRAW_DEFAULTS: dict[str, object] = {
     "rotor_limit": 1.8,
     "motor_tau_s": 0.0,
 }
-_TEXT_KEYS = {"controller": None, "scenario": None, "disturbance": KINDS}
 _TOP_KEYS = {"flights", "seed", "chunk", "duration_s", "gains", "draw", "success_error_m"}
 
 
@@ -122,7 +122,7 @@ def _check_draw(key: str, value: object) -> None:
         raise _fail(f"draw.{key}", "an empty list")
     for v in values:
         if allowed is not None:
-            if v not in allowed:
+            if not isinstance(v, str) or v not in allowed:
                 raise _fail(f"draw.{key}", f"{v!r} is not one of: {', '.join(allowed)}")
         elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise _fail(f"draw.{key}", f"{v!r} is not a finite number")
@@ -166,14 +166,14 @@ def spec_from(data: Mapping[str, object]) -> Spec:
                 float(success))
 
 
-def read_spec(path: str | Path) -> Spec:
+def read_spec_file(path: str | Path) -> dict[str, object]:
+    """A spec file's TOML, not yet checked (options may still be laid over it: :func:`spec_from`)."""
     try:
-        data = tomllib.loads(Path(path).read_text())
+        return tomllib.loads(Path(path).read_text())
     except OSError as exc:
         raise ConfigError(f"campaign spec {path}: cannot read it ({exc.strerror or exc})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"campaign spec {path}: not TOML: {exc}") from None
-    return spec_from(data)
 
 
 def _draw_one(rng: np.random.Generator, value: object) -> object:
@@ -282,20 +282,14 @@ def chunks(spec: Spec) -> list[list[int]]:
     return [list(range(a, min(a + spec.chunk, spec.flights))) for a in range(0, spec.flights, spec.chunk)]
 
 
-def _warm(threads: int = 1) -> str:
+def _warm() -> None:
     """On a worker: one numba thread (the worker processes share the cores) and kernels loaded."""
-    import os
-
     import numba
 
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    from sim import scenarios as sc
-
-    from ..control.params import DEFAULTS
     from .flight import fly_batch
 
-    fly_batch([sc.get("hover")], DEFAULTS, duration_s=0.01)
-    return str(os.getpid())
+    numba.set_num_threads(1)
+    fly_batch([scenario_mod.get("hover")], duration_s=0.01)
 
 
 def _part_path(out: Path, index: int) -> Path:
@@ -388,21 +382,17 @@ def run_campaign(spec: Spec, out: Path, *, scheduler: str | None = None, workers
     table = pa.concat_tables([pq.read_table(_part_path(out, k)) for k in range(len(tasks))], promote_options="default")
     path = out / "flights.parquet"
     pq.write_table(table, path)
-    steps = _steps(spec) * sum(len(tasks[k]) for k in todo)
+    flown = {i for k in todo for i in tasks[k]}
+    steps = sum(_steps(spec, name) for i, name in zip(table.column("flight").to_pylist(),
+                                                       table.column("scenario").to_pylist()) if i in flown)
     return CampaignResult(table, path, len(todo), elapsed, steps)
 
 
-def _steps(spec: Spec) -> int:
-    """Vehicle-steps of one flight (the first scenario's duration at 1 kHz; a mix of
-    scenarios counts as the first's)."""
+def _steps(spec: Spec, scenario: str) -> int:
+    """Vehicle-steps of one flight of ``scenario`` (its duration, or the spec's, at 1 kHz)."""
     from .flight import DT_S
 
-    first = spec.draw["scenario"]
-    first = first[0] if isinstance(first, list) else first
-    if isinstance(first, Mapping):
-        first = next(iter(first["values"]))
-    duration = spec.duration_s or scenario_mod.get(str(first)).duration_s
-    return int(round(duration / DT_S))
+    return int(round((spec.duration_s or scenario_mod.get(scenario).duration_s) / DT_S))
 
 
 class _WarmPlugin(WorkerPlugin):
@@ -427,7 +417,7 @@ def summary_plots(table, out: Path) -> list[Path]:
     controllers = sorted(set(data["controller"]))
     files = []
     fig, axes = plt.subplots(1, 4, figsize=(14, 4))
-    for ax, axis in zip(axes, ("x", "y", "z", "psi")):
+    for ax, axis in zip(axes, AXES):
         values = [[v for v, c in zip(data[f"ise_{axis}"], data["controller"]) if c == name and math.isfinite(v)]
                   for name in controllers]
         ax.boxplot([np.log10(np.maximum(v, 1e-9)) if v else [np.nan] for v in values], tick_labels=controllers)
@@ -461,5 +451,5 @@ def summary_plots(table, out: Path) -> list[Path]:
     return files
 
 
-__all__ = ["DRAW_DEFAULTS", "CampaignResult", "Spec", "chunks", "dask_client", "draw_flight", "fly_chunk", "read_spec",
-           "run_campaign", "spec_from", "summary_plots"]
+__all__ = ["DRAW_DEFAULTS", "CampaignResult", "Spec", "chunks", "dask_client", "draw_flight", "fly_chunk",
+           "read_spec_file", "run_campaign", "spec_from", "summary_plots"]

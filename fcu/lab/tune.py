@@ -1,7 +1,7 @@
 """The tuner (``quadfcu tune CONTROLLER SCENARIO``): the paper's method, a controller's gains
 searched by ant colony optimisation for continuous domains (ACO_R; differential evolution
-as the second optimiser) on the paper's cost, ISE plus the maximum overshoot, summed over
-the uncertainty cases of the scenario with its disturbance.
+as the second optimiser) on the paper's cost, ISE plus the maximum overshoot, over the
+uncertainty cases of the scenario with its disturbance.
 
 The paper gives neither the weights of its cost nor which gains it searched, so both are
 declared here:
@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.report import AXES
 from sim.scenarios import PAPER_TABLE3, Scenario
 
 from ..control.controller import CONTROLLERS, Status
@@ -49,7 +50,6 @@ PENALTY = 1e4
 #: ACO_R's first archive is drawn about the starting gains, this fraction of each searched
 #: coordinate's range (a log range for most) its standard deviation
 START_SPREAD = 0.1
-AXES = ("x", "y", "z", "psi")
 #: The cost's axis weights: Table 3's x over Table 3's axis (each axis alike at the paper's figures)
 AXIS_WEIGHTS = tuple(round(PAPER_TABLE3["x"] / PAPER_TABLE3[a], 4) for a in AXES)
 
@@ -283,5 +283,5 @@ def plot_convergence(results: Sequence[TuneResult], path: Path) -> Path:
     return path
 
 
-__all__ = ["AXES", "PENALTY", "SPACES", "Cost", "Gain", "TuneResult", "dask_evaluator", "evaluate_batch", "params_text",
+__all__ = ["PENALTY", "SPACES", "Cost", "Gain", "TuneResult", "dask_evaluator", "evaluate_batch", "params_text",
            "plot_convergence", "tune"]
