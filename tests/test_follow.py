@@ -113,7 +113,9 @@ def test_quadgcs_follow_streams_a_moving_target_that_the_vehicle_follows(tmp_pat
 
     prflt = tmp_path / "follow.params"
     prflt.write_text("COM_DISARM_PRFLT 0\nFLW_TGT_DST 6\n")
-    with vehicle("--params", prflt) as (url, _):
+    # 3x real time, not the module's 5x: the target is streamed on the wall clock, and at 5x under a
+    # full suite's load a fresh-clone run ended 6.34 m behind it (alone it ends 6.02 m behind at 5x)
+    with vehicle("--speed", "3", "--params", prflt) as (url, _):
         assert gcs("arm", "--connect", url).rc == 0
         assert gcs("takeoff", "--altitude", "3", "--wait", "--connect", url).rc == 0
         r = gcs("follow", "--speed", "3", "--heading", "90", "--duration", "25", "--connect", url)
