@@ -42,9 +42,11 @@ FORCE_MAGIC = 21196
 STATUSTEXT_CHUNK = 50
 #: the state CSV of ``--log``: one row per 10 ms of simulated time (100 Hz)
 STATE_LOG_INTERVAL_S = 0.01
-#: PARAM_VALUEs of a requested list sent per poll (every 10 ms of lock-step, at most every
-#: 1 ms of wall-clock flight)
+#: A requested parameter list goes out PARAM_BURST PARAM_VALUEs at a time, one burst per
+#: PARAM_BURST_INTERVAL_S of the protocol clock (wall-clock seconds when running on the wall
+#: clock, simulated seconds in lock-step): 2,500 a second
 PARAM_BURST = 25
+PARAM_BURST_INTERVAL_S = 0.01
 #: a COMMAND_LONG retry (confirmation > 0, the same bytes) within this long is acknowledged again, not redone
 RETRY_WINDOW_S = 3.0
 #: COMMAND_INT has no confirmation field: the same bytes from the same source within this long count
@@ -180,6 +182,7 @@ class MavlinkServer:
         self.log: FlightLog | None = None  # --log: the true state every STATE_LOG_INTERVAL_S of simulated time
         self._state_row_slot: int | None = None  # the 10 ms slot of the last state row
         self._param_lists: dict[int, tuple[Link, Iterator[int]]] = {}  # a list being sent, per link
+        self._next_param_burst_s = -math.inf  # on the protocol clock
         self._handlers = {
             "HEARTBEAT": self._heartbeat,
             "PARAM_REQUEST_LIST": self._param_request_list,
@@ -459,13 +462,18 @@ class MavlinkServer:
                               with_defaults)
 
     def _param_request_list(self, link: Link, msg) -> None:
-        """The whole list, paced: :data:`PARAM_BURST` a poll (see :meth:`_send_param_lists`)."""
+        """The whole list, paced (see :meth:`_send_param_lists`)."""
         self._param_lists[id(link)] = (link, iter(range(len(self._params))))
 
     def _send_param_lists(self) -> None:
-        """The next few of each requested parameter list. Sent at once, a list of a few
-        hundred PARAM_VALUEs overflows a UDP receive buffer before the ground station reads
-        it (PX4 paces its list to the link's bandwidth too)."""
+        """The next burst of each requested parameter list, when one is due. Sent at once, a
+        list of a few hundred PARAM_VALUEs overflows a UDP receive buffer before the ground
+        station reads it, and so did a burst every millisecond of a wall-clock run (PX4 paces
+        its list to the link's bandwidth too)."""
+        now = self._protocol_clock_s()
+        if now < self._next_param_burst_s:
+            return
+        self._next_param_burst_s = now + PARAM_BURST_INTERVAL_S
         for key, (link, pending) in list(self._param_lists.items()):
             for _ in range(PARAM_BURST):
                 index = next(pending, None)
