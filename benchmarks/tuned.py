@@ -1,9 +1,10 @@
 """Regenerate the tuned presets (``--gains tuned``) and their figures: runs ``quadfcu tune
 CONTROLLER paper-test2`` for every controller of the table with the default budget and seed
-(rotor limit 1.8x hover, the three uncertainty cases), copies each .params file to
-fcu/presets/tuned/ and writes docs/results/tune/<controller>-paper-test2.{json,png}.
+(rotor limit 1.8x hover, the three uncertainty cases, each flown again with sensor noise),
+copies each .params file to fcu/presets/tuned/ and writes
+docs/results/tune/<controller>-paper-test2.{json,png}.
 
-    python benchmarks/tuned.py                 # every controller, 3-5 minutes each here
+    python benchmarks/tuned.py                 # every controller, 7-9 minutes each here
     python benchmarks/tuned.py anftsmc bs
 """
 

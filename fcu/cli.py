@@ -173,7 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Search a controller's gains (fcu.lab.tune.SPACES) on a scenario's uncertainty cases with its "
         "disturbance, minimising the paper's cost (ISE plus the maximum overshoot: per axis its worst case, weighted "
         "by Table 3's figures, summed over x, y, z, psi) under constraints (rotor limit, tilt at most 50 deg, no "
-        "failsafe, no divergence); --seed seeds the optimiser as well as the gusts and noise. Prints "
+        "failsafe, no divergence), which every case must also keep when flown again with sensor noise "
+        "(--robust-noise); --seed seeds the optimiser as well as the gusts and noise. Prints "
         "the cost and the ISE before and after; writes the tuned gains as a QGroundControl .params file (for "
         "--params, serve --params and quadgcs params load), a convergence plot and, with --json, the figures.",
     )
@@ -185,6 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
                       "differential evolution")
     tune.add_argument("--budget", type=_positive_int, default=3000, metavar="N",
                       help="candidate gain sets to fly, each on every case (default 3000)")
+    tune.add_argument("--robust-noise", type=_non_negative, default=1.0, metavar="K",
+                      help="fly every case a second time with sensor noise K (the scale of --noise); those flights "
+                      "must keep the constraints, their ISE does not count (default 1; 0: no such flights)")
     tune.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                       help="fly each generation on a local Dask cluster of N worker processes (the campaign "
                       "engine; default: the batch kernel in this process, on every core)")
@@ -300,14 +304,7 @@ def _scenario_from(args: argparse.Namespace):
     if args.motor_tau or args.noise:
         import dataclasses
 
-        vehicle = dataclasses.replace(
-            vehicle,
-            motor_tau_s=args.motor_tau,
-            noise_pos_m=0.01 * args.noise,
-            noise_vel_m_s=0.02 * args.noise,
-            noise_att_rad=math.radians(0.2) * args.noise,
-            noise_rate_rad_s=math.radians(1.0) * args.noise,
-        )
+        vehicle = dataclasses.replace(vehicle.with_sensor_noise(args.noise), motor_tau_s=args.motor_tau)
     return scenario.replace(vehicle=vehicle)
 
 
@@ -497,7 +494,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from sim.report import AXES, case_label
 
     from .lab.flight import fly_scenario
-    from .lab.tune import params_text, plot_convergence, tune
+    from .lab.tune import Cost, params_text, plot_convergence, tune
 
     console = Console(highlight=False)
     scenario = _scenario_from(args)
@@ -527,7 +524,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
                 evaluate = dask_evaluator(client, args.duration)
             try:
                 result = tune(args.controller, cases, base, method=args.method, budget=args.budget, seed=args.seed,
-                              duration_s=args.duration, progress=progress, evaluate=evaluate)
+                              cost=Cost(noise=args.robust_noise), duration_s=args.duration, progress=progress,
+                              evaluate=evaluate)
             except ValueError as exc:  # the optimiser's refusal (a budget too small): a message, not a traceback
                 raise ConfigError(f"tune: {exc}") from None
     elapsed = time.perf_counter() - t0

@@ -162,6 +162,17 @@ class Vehicle:
             omega_max_rad_s=f32(max_over_hover * hover),
         )
 
+    def with_sensor_noise(self, scale: float) -> Vehicle:
+        """This airframe with seeded sensor noise ``scale`` x (1 cm, 2 cm/s, 0.2 deg, 1 deg/s)
+        standard deviations (position, velocity, attitude, rates); 0: the true state."""
+        return dataclasses.replace(
+            self,
+            noise_pos_m=0.01 * scale,
+            noise_vel_m_s=0.02 * scale,
+            noise_att_rad=math.radians(0.2) * scale,
+            noise_rate_rad_s=math.radians(1.0) * scale,
+        )
+
     def to_array(self) -> np.ndarray:
         """The flat float64 array the compiled plant reads (layout :class:`VP`)."""
         a = np.empty(N_VP)

@@ -7,7 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fcu.lab.bounds import bang_bang_step_ise, max_yaw_torque_nm, step_ise_lower_bound, yaw_ise_bounds
+from fcu.lab.bounds import (
+    bang_bang_step_ise,
+    climb_ise_lower_bound,
+    max_yaw_torque_nm,
+    step_ise_lower_bound,
+    yaw_ise_bounds,
+)
 from sim.vehicle import PAPER_VEHICLE
 
 
@@ -49,3 +55,24 @@ def test_flight_test_2s_two_half_radian_steps_cost_at_least_0_058():
     for k in (-0.3, 0.3):
         scaled, _ = yaw_ise_bounds(PAPER_VEHICLE.with_rotor_limits(1.8).with_uncertainty(k), (0.5, -0.5))
         assert scaled == pytest.approx(low, rel=0.02)
+
+
+def test_flight_test_2s_climb_costs_at_least_what_the_rotors_thrust_allows():
+    """The take-off of flight test 2 (0.4 m from rest, the reference rising above it): at +30 %
+    the rotors (1.8x hover) give 14.6 m/s^2 of climb, and no flight of the proposed
+    controller, whatever its gains, costs less than the bound."""
+    from fcu.control.params import DEFAULTS
+    from fcu.lab.flight import fly_scenario
+    from fcu.presets import preset_values
+    from sim import scenarios
+
+    limited = PAPER_VEHICLE.with_rotor_limits(1.8)
+    bounds = [climb_ise_lower_bound(limited.with_uncertainty(k), 0.4) for k in (-0.3, 0.0, 0.3)]
+    assert bounds == pytest.approx([0.0128, 0.0163, 0.0199], abs=1e-4)
+    assert climb_ise_lower_bound(PAPER_VEHICLE, 0.4) == 0.0  # unlimited rotors
+    base = scenarios.get("paper-test2").replace(vehicle=limited, duration_s=2.0)
+    for k, bound in zip((-0.3, 0.3), bounds[::2]):
+        scenario = base.replace(uncertainty=k)
+        for params in (DEFAULTS.matching(limited), DEFAULTS.matching(limited).replace(**preset_values("tuned",
+                                                                                                      "anftsmc"))):
+            assert bound < fly_scenario(scenario, params).ise["z"] < 3 * bound

@@ -25,7 +25,8 @@ def _limited(s):
 @pytest.mark.parametrize("ctl_type", sorted(CONTROLLERS.values()), ids=sorted(CONTROLLERS, key=CONTROLLERS.get))
 def test_compiled_equals_plain_over_a_switching_flight(ctl_type):
     scenario = _limited(switching_scenario(5.0))
-    params = DEFAULTS.matching(scenario.vehicle).replace(CTL_TYPE=ctl_type)
+    # the hover-thrust estimator on: it runs in the air and holds on the ground
+    params = DEFAULTS.matching(scenario.vehicle).replace(CTL_TYPE=ctl_type, HTE_WN=30.0)
     fast = fly_scenario(scenario, params)
     slow = fly_scenario(scenario, params, compiled=False)
     # the flight exercises what it should: yaw cut by the mixer (the integral frozen), the ground; for
@@ -55,6 +56,9 @@ def _random_controller_state(rng, cp):
     cs[CS.THETA_D] = rng.uniform(-0.3, 0.3)
     cs[CS.TICK] = rng.integers(0, 1000)
     cs[CS.VI_X : CS.LAW_RATE_PSI + 1] = rng.uniform(-0.5, 0.5, CS.LAW_RATE_PSI - CS.VI_X + 1)
+    cs[CS.HTE_VZ] = rng.uniform(-1.0, 1.0)
+    cs[CS.HTE_GAIN] = rng.uniform(0.6, 1.6)
+    cs[CS.U1_ACH] = rng.uniform(0.0, 15.0)
     mode = int(rng.integers(0, 4))  # the attitude input: off, attitude, thrust, both
     if mode:
         controller.command_attitude(cp, cs, mode, *rng.uniform(-0.5, 0.5, 2), *rng.uniform(-1.0, 1.0, 2),
@@ -82,6 +86,8 @@ def test_tick_by_tick_from_random_states():
             params = params.replace(CTL_TYPE=1, MC_ROLLRATE_D=0.02, MPC_Z_VEL_D_ACC=0.1)  # the cascade, D terms on
         elif case % 3 == 2:  # the comparison's laws in turn, BS with its integral on
             params = params.replace(CTL_TYPE=2 + (case // 3) % 4, BS_XY_LAM=0.5, BS_RP_LAM=2.0)
+        if case % 4 == 3:
+            params = params.replace(HTE_WN=40.0, HTE_ZETA=0.8)
         cp = params.to_array()
         cs = _random_controller_state(rng, cp)
         sample = np.empty(N_S)

@@ -54,10 +54,13 @@ def test_a_short_run_with_a_fixed_seed_lowers_its_cost_and_repeats(controller):
 def test_a_candidate_that_breaks_a_constraint_ranks_after_every_one_that_does_not():
     cost = Cost()
     good = {"state_finite": True, "max_tilt_rad": 0.3, "max_position_error_after_settle_m": 0.1,
+            "time_at_rotor_limit_s": 0.5,
             "ise": dict.fromkeys(("x", "y", "z", "psi"), 50.0), "overshoot": dict.fromkeys(("x", "y", "z", "psi"), 1.0)}
     tilted = {**good, "max_tilt_rad": math.radians(55.0), "ise": dict.fromkeys(("x", "y", "z", "psi"), 0.01)}
     assert cost.flight(tilted, Status.ARMED)[1] == "tilt 55 deg"
     assert cost.flight(good, Status.ARMED | Status.FAILSAFE)[1] == "failsafe"
+    slammed = {**good, "time_at_rotor_limit_s": 3.5}  # rotors between their limits on noise
+    assert cost.flight(slammed, Status.ARMED)[1] == "rotors at a limit for 3.5 s"
     assert cost.candidate([(good, Status.ARMED)]) == pytest.approx(51.0 * sum(cost.weights))
     # per axis the worst case counts: a better second case changes nothing, a worse one all
     better = {**good, "ise": dict.fromkeys(("x", "y", "z", "psi"), 1.0)}
@@ -68,6 +71,21 @@ def test_a_candidate_that_breaks_a_constraint_ranks_after_every_one_that_does_no
     assert cost.candidate([(tilted, Status.ARMED)]) > PENALTY > cost.candidate([(good, Status.ARMED)] * 3)
     diverged = {**good, "state_finite": False}
     assert cost.candidate([(diverged, Status.ARMED)]) >= PENALTY
+    # the noisy flights (after the first ``scored``) are constraints only: their ISE does not count,
+    # their breaking a constraint does
+    assert cost.candidate([(good, Status.ARMED), (worse_z, Status.ARMED)], scored=1) == cost.candidate(
+        [(good, Status.ARMED)])
+    assert cost.candidate([(good, Status.ARMED), (tilted, Status.ARMED)], scored=1) > PENALTY
+
+
+def test_every_case_is_flown_again_with_sensor_noise():
+    cases = _cases()
+    flown = Cost().cases(cases)
+    assert flown[:2] == cases and len(flown) == 4
+    for quiet, noisy in zip(cases, flown[2:]):
+        assert noisy.vehicle == quiet.vehicle.with_sensor_noise(1.0) and noisy.vehicle.noise_vel_m_s == 0.02
+        assert noisy.uncertainty == quiet.uncertainty
+    assert Cost(noise=0.0).cases(cases) == cases
 
 
 def test_quadfcu_tune_writes_params_that_fly_flies_to_its_figures(tmp_path):

@@ -58,6 +58,7 @@ rho_coefficients = _dyn.rho_coefficients
 wrap_pi = _dyn.wrap_pi
 position_demand = _pos.position_demand
 collective_thrust = _pos.collective_thrust
+hover_thrust_step = _pos.hover_thrust_step
 axis_torque = _att.axis_torque
 adapt = _att.adapt
 filter_step = _cf.filter_step
@@ -153,6 +154,10 @@ class CS(enum.IntEnum):
     LAW_RATE_PHI = 76
     LAW_RATE_THETA = 77
     LAW_RATE_PSI = 78
+    #: the hover-thrust estimator (HTE_WN > 0): its vertical velocity (m/s, z-up) and its
+    #: thrust gain VEH_MASS / m (1 at arming)
+    HTE_VZ = 79
+    HTE_GAIN = 80
 
 
 N_CS = max(int(m) for m in CS) + 1
@@ -256,6 +261,8 @@ def arm(cp, cs, sample, home_z, landed):
     _reset_cascade(cs, sample)
     cs[CS.NABLA_Z] = cp[P.VEH_G]
     cs[CS.PSI_D] = sample[S.PSI]
+    cs[CS.HTE_VZ] = sample[S.VZ]
+    cs[CS.HTE_GAIN] = 1.0
 
 
 @kernel
@@ -332,7 +339,7 @@ def _sample_valid(sample):
 
 
 @kernel
-def _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi, dt):
+def _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi, dt, acc_max):
     """The cascade's position P and velocity PID (fcu.control.cascade), then the shared
     safety and decoupling. The integrals grow while the demand is not cut by the tilt limit."""
     vsx, vsy = limit_horizontal(cp[P.MPC_XY_P] * (rx - sample[S.PX]) + rvx,
@@ -346,7 +353,7 @@ def _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, 
     cs[CS.V_PREV_X] = sample[S.VX]
     cs[CS.V_PREV_Y] = sample[S.VY]
     cs[CS.V_PREV_Z] = sample[S.VZ]
-    demand = demand_from_nabla(cp, ax, ay, az + cp[P.VEH_G], psi)
+    demand = demand_from_nabla(cp, ax, ay, az + cp[P.VEH_G], psi, acc_max)
     if demand.nabla_x_m_s2 == ax and demand.nabla_y_m_s2 == ay:  # (anti-windup: not cut by the tilt limit)
         cs[CS.VI_X] += ex * dt
         cs[CS.VI_Y] += ey * dt
@@ -356,7 +363,7 @@ def _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, 
 
 
 @kernel
-def _law_position(ctl, cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi, dt):
+def _law_position(ctl, cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi, dt, acc_max):
     """One of the comparison's laws (fcu.control.laws) on x, y and z, then the shared safety
     and decoupling; each axis' state advances where the demand was not cut."""
     b_xy, b_z, _, _ = group_bases(ctl)
@@ -364,7 +371,7 @@ def _law_position(ctl, cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample,
     ay, rate_y = law_axis(ctl, cp, b_xy, ry - sample[S.PY], rvy - sample[S.VY], ray, 0.0, cs[CS.LAW_Y])
     az, rate_z = law_axis(ctl, cp, b_z, rz - sample[S.PZ], rvz - sample[S.VZ], raz, 0.0, cs[CS.LAW_Z])
     g = cp[P.VEH_G]
-    demand = demand_from_nabla(cp, ax, ay, az + g, psi)
+    demand = demand_from_nabla(cp, ax, ay, az + g, psi, acc_max)
     if ctl == _CTL_2SMC:  # the state is the control: it goes on from the demand delivered
         cs[CS.LAW_X] = demand.nabla_x_m_s2 + rate_x * dt
         cs[CS.LAW_Y] = demand.nabla_y_m_s2 + rate_y * dt
@@ -491,11 +498,14 @@ def tick(cp, cs, sample, ref, dt, w_out):
         cs[CS.ATT_PHI] = min(max(cs[CS.ATT_PHI] + cs[CS.ATT_DPHI] * dt, -limit), limit)
         cs[CS.ATT_THETA] = min(max(cs[CS.ATT_THETA] + cs[CS.ATT_DTHETA] * dt, -limit), limit)
 
-    # --- land detector -------------------------------------------------------------
+    # --- land detector (its weight from the hover-thrust estimate, when on) ---------
+    mass = cp[P.VEH_MASS]
+    if cp[P.HTE_WN] > 0.0:
+        mass /= cs[CS.HTE_GAIN]
     home = cs[CS.HOME_Z]
     ref_on_ground = rz - home <= cp[P.LND_ALT_MAX] and rvz <= 0.0
     if att & _AI_THRUST:  # a commanded collective: on the ground while it is low
-        ref_on_ground = cs[CS.ATT_U1] <= cp[P.LND_THR_FRAC] * cp[P.VEH_MASS] * cp[P.VEH_G]
+        ref_on_ground = cs[CS.ATT_U1] <= cp[P.LND_THR_FRAC] * mass * cp[P.VEH_G]
     lifting_off = False
     if cs[CS.ON_GROUND] != 0.0:
         if not ref_on_ground:
@@ -512,7 +522,7 @@ def tick(cp, cs, sample, ref, dt, w_out):
         )
         # low thrust: the last commanded collective is below LND_THR_FRAC of the weight (a
         # vehicle hovering just above the ground is not landed however still it is)
-        low_thrust = cs[CS.U1] <= cp[P.LND_THR_FRAC] * cp[P.VEH_MASS] * cp[P.VEH_G]
+        low_thrust = cs[CS.U1] <= cp[P.LND_THR_FRAC] * mass * cp[P.VEH_G]
         if still and ref_on_ground and low_thrust:
             cs[CS.LAND_TIMER] += dt
             if cs[CS.LAND_TIMER] >= cp[P.LND_TIME]:
@@ -528,27 +538,40 @@ def tick(cp, cs, sample, ref, dt, w_out):
         cs[CS.NABLA_X] = 0.0
         cs[CS.NABLA_Y] = 0.0
         cs[CS.NABLA_Z] = cp[P.VEH_G]
+        cs[CS.HTE_VZ] = sample[S.VZ]
         idle = min(max(cp[P.MIX_W_IDLE], cp[P.MIX_W_MIN]), cp[P.MIX_W_MAX])
         _output_equal(cp, cs, idle, w_out)
         cs[CS.STATUS] = status
         return status
 
+    # --- hover-thrust estimator: the mass eq 66 uses ------------------------------
+    if cp[P.HTE_WN] > 0.0:
+        if sample[S.PZ] - home <= cp[P.LND_ALT_MAX] or lifting_off:
+            cs[CS.HTE_VZ] = sample[S.VZ]  # the ground may carry part of the weight: hold
+        else:
+            accel_model = cs[CS.U1_ACH] * math.cos(sample[S.PHI]) * math.cos(sample[S.THETA]) / cp[P.VEH_MASS]
+            cs[CS.HTE_VZ], cs[CS.HTE_GAIN] = hover_thrust_step(
+                cs[CS.HTE_VZ], cs[CS.HTE_GAIN], sample[S.VZ], accel_model, cp[P.HTE_WN], cp[P.HTE_ZETA],
+                cp[P.VEH_G], dt)
+            mass = cp[P.VEH_MASS] / cs[CS.HTE_GAIN]
+
     # --- position stage (at POS_RATE_HZ), U1 every tick ----------------------------
     divider = max(1, int(round(1.0 / (cp[P.POS_RATE_HZ] * dt))))
     if k % divider == 0 or lifting_off:
+        acc_max = 4.0 * cp[P.VEH_B] * cp[P.MIX_W_MAX] * cp[P.MIX_W_MAX] / mass
         psi_dec = psi if cp[P.DEC_YAW_MEAS] != 0.0 else cs[CS.PSI_D]
         ctl = int(cp[P.CTL_TYPE])
         if ctl == _CTL_CASCADE:
             demand = _cascade_position(cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi_dec,
-                                       divider * dt)
+                                       divider * dt, acc_max)
         elif ctl >= _CTL_LAWS:
             demand = _law_position(ctl, cp, cs, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz, sample, psi_dec,
-                                   divider * dt)
+                                   divider * dt, acc_max)
         else:
             demand = position_demand(
                 cp, rx, ry, rz, rvx, rvy, rvz, rax, ray, raz,
                 sample[S.PX], sample[S.VX], sample[S.PY], sample[S.VY], sample[S.PZ], sample[S.VZ],
-                psi_dec, cs[CS.LAW_Z],
+                psi_dec, cs[CS.LAW_Z], acc_max,
             )
             # POS_Z_KI's integral, frozen while the vertical demand sits on its floor
             if cp[P.POS_Z_KI] != 0.0 and not (cp[P.SAF_ENABLE] != 0.0 and demand.nabla_z_m_s2 <= cp[P.SAF_NZ_MIN]):
@@ -564,7 +587,7 @@ def tick(cp, cs, sample, ref, dt, w_out):
     if att & _AI_THRUST:
         u1 = cs[CS.ATT_U1]
     else:
-        u1 = collective_thrust(cp, cs[CS.NABLA_Z], sample[S.PHI], sample[S.THETA])
+        u1 = collective_thrust(cp, mass, cs[CS.NABLA_Z], sample[S.PHI], sample[S.THETA])
 
     # --- command filter ----------------------------------------------------------
     if cp[P.CF_ENABLE] != 0.0:

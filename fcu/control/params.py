@@ -324,6 +324,11 @@ SPECS: tuple[ParamSpec, ...] = tuple(
         *_law_specs(),
         _f("POS_Z_KI", 0.0, "1/s^3", 0.0, 100.0, "z: integral gain added to the BSMC's nabla_z, KI int(z_d - z) dt "
            "(0: the paper's law, which holds a steady offset under a mass error)", "eq 66"),
+        _f("HTE_WN", 0.0, "rad/s", 0.0, 200.0, "hover-thrust estimator: natural frequency at hover; eq 66 then "
+           "uses the estimated mass (0: off, VEH_MASS as the paper)", "eq 66"),
+        _f("HTE_ZETA", 1.0, "-", 0.1, 5.0, "hover-thrust estimator: damping ratio"),
+        _i("SAF_THR_PRIO", 1, "bool", 0, 1, "large-error safety: the horizontal demand gets only what the rotors' "
+           "most thrust (4 VEH_B MIX_W_MAX^2) leaves after the vertical one (0: the tilt limit alone)", "eqs 15-16"),
     ]
 )
 

@@ -1,5 +1,6 @@
 """What no controller can beat: the least ISE a yaw step can cost, given the yaw torque the
-four rotors can give while they carry the vehicle's weight.
+four rotors can give while they carry the vehicle's weight (and, the same way, the least a
+climb from rest can cost, given the rotors' most thrust: :func:`climb_ise_lower_bound`).
 
 The yaw torque is the mixer's (eq 9): ``U_psi = d (w1^2 - w2^2 + w3^2 - w4^2)`` while
 ``b (w1^2 + w2^2 + w3^2 + w4^2) = m g`` holds the height. With each ``w_i^2`` between
@@ -56,4 +57,15 @@ def yaw_ise_bounds(vehicle: Vehicle, steps_rad: Sequence[float]) -> tuple[float,
             sum(bang_bang_step_ise(s, accel) for s in steps_rad))
 
 
-__all__ = ["bang_bang_step_ise", "max_yaw_torque_nm", "step_ise_lower_bound", "yaw_ise_bounds"]
+def climb_ise_lower_bound(vehicle: Vehicle, climb_m: float) -> float:
+    """No controller's z ISE for a climb of ``climb_m`` from rest is below this: the same
+    bound as a yaw step's, with the most upward acceleration the rotors give,
+    ``a = 4 b w_max^2 / m - g`` (all the thrust vertical); 0 for unlimited rotors. A
+    reference that keeps rising (flight test 2's) only adds to it."""
+    b = vehicle.thrust_coeff_n_s2
+    accel = 4.0 * b * vehicle.omega_max_rad_s ** 2 / vehicle.mass_kg - vehicle.gravity_m_s2
+    return 0.0 if math.isinf(accel) else step_ise_lower_bound(climb_m, accel)
+
+
+__all__ = ["bang_bang_step_ise", "climb_ise_lower_bound", "max_yaw_torque_nm", "step_ise_lower_bound",
+           "yaw_ise_bounds"]

@@ -15,8 +15,10 @@ declared here:
   controller stands; with equal weights the x axis, whose ISE is the largest, buys its
   gains with z and psi;
 * constraints count: a flight that enters the failsafe, tilts beyond ``tilt_max_rad``
-  (50 deg), stops being finite or ends more than ``diverged_m`` (5 m) from its reference is
-  infeasible, and an infeasible candidate costs :data:`PENALTY` plus its flights' costs
+  (50 deg), stops being finite, ends more than ``diverged_m`` (5 m) from its reference or
+  holds a rotor at a limit for more than ``saturated_max_s`` (3 s) is infeasible, and so is
+  one of the same cases flown again with sensor noise (``noise``: those flights count as
+  constraints only); an infeasible candidate costs :data:`PENALTY` plus its flights' costs
   (capped), so that every feasible candidate ranks before every infeasible one;
 * the rotors are limited (1.8x hover unless told), as a real airframe's are;
 * each controller's search space (:data:`SPACES`) ties the gains of x to y and of roll to
@@ -78,7 +80,11 @@ def _law_space(prefix: str, fields: Sequence[tuple[str, float, float, bool]]) ->
                  for group in ("XY", "Z", "RP", "YAW") for field, lo, hi, log in fields)
 
 
-#: What the tuner searches, per controller
+#: What the tuner searches for every controller: the shared parts' settings (the
+#: hover-thrust estimator of eq 66, which all six use)
+SHARED_SPACE = (Gain(("HTE_WN",), 0.0, 100.0, log=False),)
+
+#: What the tuner searches, per controller (each with :data:`SHARED_SPACE` after its own)
 SPACES: dict[str, tuple[Gain, ...]] = {
     "anftsmc": (
         *(_tied("POS_{}_" + g, "XY", lo, hi) for g, lo, hi in (("K1", 0.5, 60.0), ("K2", 0.01, 60.0),
@@ -89,7 +95,7 @@ SPACES: dict[str, tuple[Gain, ...]] = {
                                                                 ("NU", 0.3, 200.0))),
         *(Gain((f"ATT_Y_{g}",), lo, hi) for g, lo, hi in (("ALPHA", 1.0, 200.0), ("BETA", 0.1, 200.0),
                                                           ("NU", 0.3, 200.0))),
-        Gain(("ATT_Y_GAM1",), 0.01, 100.0), Gain(("ATT_Y_A1_MAX",), 1.0, 1000.0),
+        Gain(("ATT_Y_GAM1",), 0.01, 100.0), Gain(("ATT_Y_A1_MAX",), 1.0, 1000.0), Gain(("ATT_Y_RHO",), 0.001, 1.0),
     ),
     "px4": (
         Gain(("MPC_XY_P",), 0.2, 8.0), Gain(("MPC_Z_P",), 0.2, 8.0),
@@ -108,6 +114,7 @@ SPACES: dict[str, tuple[Gain, ...]] = {
     "gftsmc": _law_space("GFT", (("ALPHA", 0.3, 150.0, True), ("BETA", 0.01, 100.0, True),
                                  ("PHI", 0.3, 300.0, True), ("GAMMA", 0.01, 300.0, True))),
 }
+SPACES = {name: (*space, *SHARED_SPACE) for name, space in SPACES.items()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +124,14 @@ class Cost:
     weights: tuple[float, float, float, float] = AXIS_WEIGHTS
     tilt_max_rad: float = math.radians(50.0)
     diverged_m: float = 5.0
+    #: the most time a flight may spend with a rotor at a limit (s): 5 % of flight test 2; its
+    #: take-off takes about 0.5 s. Gains that slam the rotors between their limits on sensor
+    #: noise are not fit to fly, however well they track
+    saturated_max_s: float = 3.0
+    #: every case is flown a second time with this sensor noise (the scale of ``--noise``:
+    #: 1 cm, 2 cm/s, 0.2 deg, 1 deg/s at 1); those flights must keep the constraints too,
+    #: their ISE does not count (0: no such flights)
+    noise: float = 1.0
 
     def flight(self, metrics: dict, status_seen: Status) -> tuple[list[float], str]:
         """One flight's weighted ISE plus overshoot per axis, and what constraint it broke
@@ -130,17 +145,28 @@ class Cost:
             broken = f"tilt {math.degrees(metrics['max_tilt_rad']):.0f} deg"
         elif metrics["max_position_error_after_settle_m"] > self.diverged_m:
             broken = "diverged"
+        elif metrics["time_at_rotor_limit_s"] > self.saturated_max_s:
+            broken = f"rotors at a limit for {metrics['time_at_rotor_limit_s']:.1f} s"
         if not metrics["state_finite"]:
             return [PENALTY] * len(AXES), broken
         values = [w * (metrics["ise"][a] + metrics["overshoot"][a]) for w, a in zip(self.weights, AXES)]
         return [min(v, PENALTY) if math.isfinite(v) else PENALTY for v in values], broken
 
-    def candidate(self, flights: Sequence[tuple[dict, Status]]) -> float:
+    def candidate(self, flights: Sequence[tuple[dict, Status]], scored: int | None = None) -> float:
         """A candidate's cost over its flights (the uncertainty cases): per axis the worst
-        case, summed over the axes; PENALTY more if any flight broke a constraint."""
+        case, summed over the axes; PENALTY more if any flight broke a constraint. Only the
+        first ``scored`` flights (all by default) count towards the sum; the rest (the noisy
+        ones) are constraints only."""
         costs = [self.flight(m, s) for m, s in flights]
-        total = sum(max(c[i] for c, _ in costs) for i in range(len(AXES)))
+        n = len(costs) if scored is None else scored
+        total = sum(max(c[i] for c, _ in costs[:n]) for i in range(len(AXES)))
         return total + PENALTY if any(b for _, b in costs) else total
+
+    def cases(self, cases: Sequence[Scenario]) -> list[Scenario]:
+        """The flights of one candidate: the cases, then (with ``noise``) each again with
+        sensor noise."""
+        noisy = [c.replace(vehicle=c.vehicle.with_sensor_noise(self.noise)) for c in cases] if self.noise else []
+        return [*cases, *noisy]
 
 
 #: candidates' parameters and the cases' scenarios in; per candidate, per case: (metrics, status)
@@ -224,26 +250,30 @@ def tune(controller: str, cases: Sequence[Scenario], base: ParamSet, *, method: 
     box = _box(space)
     base = base.replace(CTL_TYPE=CONTROLLERS[controller])
     x0 = np.clip([base[g.names[0]] for g in space], box.lower, box.upper)
-    run = evaluate or (lambda candidates, scenarios: evaluate_batch(candidates, scenarios, duration_s))
+    run_all = evaluate or (lambda candidates, scenarios: evaluate_batch(candidates, scenarios, duration_s))
+    flown = cost.cases(cases)
+    n = len(cases)
+
+    def run(candidates: Sequence[ParamSet]) -> list[tuple[float, list[tuple[dict, Status]]]]:
+        """Each candidate's cost and its scored flights."""
+        return [(cost.candidate(f, n), f[:n]) for f in run_all(candidates, flown)]
+
     spent = 0
 
     def cost_batch(points: np.ndarray) -> np.ndarray:
         nonlocal spent
-        flights = run([_apply(base, space, p) for p in points], cases)
-        costs = np.array([cost.candidate(f) for f in flights])
+        costs = np.array([c for c, _ in run([_apply(base, space, p) for p in points])])
         spent += len(points)
         if progress is not None:
             progress(spent, float(costs.min()))
         return costs
 
     start = _apply(base, space, x0)
-    start_flights = run([start], cases)[0]
-    start_cost = cost.candidate(start_flights)
+    start_cost, start_flights = run([start])[0]
     options = {"start_spread": START_SPREAD} if method == "aco-r" else {}
     found = optimise.METHODS[method](cost_batch, box, budget, seed=seed, x0=x0, **options)
     best = _apply(base, space, found.x)
-    best_flights = run([best], cases)[0]
-    best_cost = cost.candidate(best_flights)
+    best_cost, best_flights = run([best])[0]
     if best_cost > start_cost:  # nothing better found: the start stands
         best, best_cost, best_flights = start, start_cost, start_flights
     return TuneResult(controller, method, seed, space, start, start_cost, best, best_cost, found.history,
