@@ -8,7 +8,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fcu.control.attitude import adapt, axis_torque, varpi
+from fcu.control import attitude
+from fcu.control.attitude import adapt, branch_coefficients
+
+
+def varpi(e, e_dot, pq, rho):
+    """Eqs 31 and 36 with eqs 33-34's constants, as the controller computes them."""
+    return attitude.varpi(e, e_dot, pq, rho, *branch_coefficients(pq, rho))
+
+
+def axis_torque(e, e_dot, ref_acc, drift, inertia, alpha, beta, pq, rho, nu, a1, a2, a3):
+    """Eq 49 with eqs 33-34's constants, as the controller computes them."""
+    return attitude.axis_torque(e, e_dot, ref_acc, drift, inertia, alpha, beta, pq, rho,
+                                *branch_coefficients(pq, rho), nu, a1, a2, a3)
 
 #: (p, q, rho): Table 2's values first, then other odd p < q and thresholds
 CASES = [(3, 5, 0.05), (1, 3, 0.05), (3, 7, 0.1), (5, 7, 0.01), (7, 9, 0.3), (1, 5, 0.5), (5, 9, 1e-3)]

@@ -33,26 +33,32 @@ kernel = jit_for(globals())
 
 
 @kernel
-def varpi(e, e_dot, p_over_q, rho):
-    """Eqs 31 and 36: the switching function and its time derivative."""
+def branch_coefficients(p_over_q, rho):
+    """Eqs 33-34: l1 and l2 of varpi's branch inside |e| <= rho (constants of the gains,
+    which the controller keeps between ticks)."""
+    rho_pq = rho**p_over_q
+    return (2.0 - p_over_q) * rho_pq / rho, (p_over_q - 1.0) * rho_pq / (rho * rho)
+
+
+@kernel
+def varpi(e, e_dot, p_over_q, rho, l1, l2):
+    """Eqs 31 and 36: the switching function and its time derivative (``l1``, ``l2`` from
+    :func:`branch_coefficients`)."""
     ae = abs(e)
     if ae > rho:
         mag = ae**p_over_q
         value = mag if e >= 0.0 else -mag
         slope = p_over_q * mag / ae  # p/q |e|^(p/q - 1)
     else:
-        rho_pq = rho**p_over_q
-        l1 = (2.0 - p_over_q) * rho_pq / rho  # eq 33
-        l2 = (p_over_q - 1.0) * rho_pq / (rho * rho)  # eq 34
         value = l1 * e + l2 * e * ae
         slope = l1 + 2.0 * l2 * ae
     return value, slope * e_dot
 
 
 @kernel
-def axis_torque(e, e_dot, ref_acc, drift, inertia, alpha, beta, p_over_q, rho, nu, a1, a2, a3):
+def axis_torque(e, e_dot, ref_acc, drift, inertia, alpha, beta, p_over_q, rho, l1, l2, nu, a1, a2, a3):
     """Eqs 30, 49-51 for one axis: the torque (N m) and the sliding variable sigma."""
-    w, w_dot = varpi(e, e_dot, p_over_q, rho)
+    w, w_dot = varpi(e, e_dot, p_over_q, rho, l1, l2)
     sigma = e_dot + alpha * e + beta * w
     xi_hat = a1 + a2 * abs(e) + a3 * e_dot * e_dot
     torque = inertia * (

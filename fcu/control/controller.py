@@ -60,6 +60,7 @@ position_demand = _pos.position_demand
 collective_thrust = _pos.collective_thrust
 hover_thrust_step = _pos.hover_thrust_step
 axis_torque = _att.axis_torque
+branch_coefficients = _att.branch_coefficients
 adapt = _att.adapt
 filter_step = _cf.filter_step
 mix = _mix.mix
@@ -158,6 +159,11 @@ class CS(enum.IntEnum):
     #: thrust gain VEH_MASS / m (1 at arming)
     HTE_VZ = 79
     HTE_GAIN = 80
+    #: per attitude axis (roll, pitch, yaw: 6 entries each) the ANFTSMC's p, q and rho the
+    #: constants below were computed from, then p/q and eqs 33-34's l1 and l2: a power and
+    #: four divisions per axis a tick saved while the gains stay as they are
+    ATT_CONST = 81
+    ATT_CONST_END = 98
 
 
 N_CS = max(int(m) for m in CS) + 1
@@ -203,6 +209,7 @@ _ST_YAW = int(Status.YAW_CUT)
 _ST_RP = int(Status.ROLL_PITCH_CUT)
 _ST_SHIFT = int(Status.COLLECTIVE_SHIFTED)
 _A_HAT = int(CS.A_HAT)
+_ATT_CONST = int(CS.ATT_CONST)
 _VI_X = int(CS.VI_X)
 _LAST_INTEGRAL = int(CS.LAW_RATE_PSI)
 _W1 = int(CS.W1)
@@ -221,10 +228,20 @@ _O_AMAX = ATT_OFFSET["A1_MAX"]
 @kernel
 def _axis(cp, cs, base, axis, e, e_dot, ref_acc, drift, inertia):
     a = _A_HAT + 3 * axis
+    c = _ATT_CONST + 6 * axis
+    p = cp[base + _O_P]
+    q = cp[base + _O_Q]
+    rho = cp[base + _O_RHO]
+    if cs[c] != p or cs[c + 1] != q or cs[c + 2] != rho:  # new gains (or a fresh state)
+        cs[c] = p
+        cs[c + 1] = q
+        cs[c + 2] = rho
+        cs[c + 3] = p / q
+        cs[c + 4], cs[c + 5] = branch_coefficients(cs[c + 3], rho)
     return axis_torque(
         e, e_dot, ref_acc, drift, inertia,
-        cp[base + _O_ALPHA], cp[base + _O_BETA], cp[base + _O_P] / cp[base + _O_Q],
-        cp[base + _O_RHO], cp[base + _O_NU], cs[a], cs[a + 1], cs[a + 2],
+        cp[base + _O_ALPHA], cp[base + _O_BETA], cs[c + 3], rho, cs[c + 4], cs[c + 5],
+        cp[base + _O_NU], cs[a], cs[a + 1], cs[a + 2],
     )
 
 
