@@ -174,7 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
         "disturbance, minimising the paper's cost (ISE plus the maximum overshoot: per axis its worst case, weighted "
         "by Table 3's figures, summed over x, y, z, psi) under constraints (rotor limit, tilt at most 50 deg, no "
         "failsafe, no divergence), which every case must also keep when flown again with sensor noise "
-        "(--robust-noise); --seed seeds the optimiser as well as the gusts and noise. Prints "
+        "(--robust-noise); --seed seeds the optimiser and the gusts (the sensor noise of case j has seed j for "
+        "every candidate). Prints "
         "the cost and the ISE before and after; writes the tuned gains as a QGroundControl .params file (for "
         "--params, serve --params and quadgcs params load), a convergence plot and, with --json, the figures.",
     )
@@ -388,7 +389,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     flown = compare(scenario, args.controllers, cases, lambda name: _params_from(args, scenario, name),
                     log_every=max(1, int(round(1.0 / (args.log_rate * DT_S)))), setpoint_rate_hz=args.setpoint_rate,
-                    duration_s=args.duration)
+                    duration_s=args.duration, noise_seed=args.seed)
     elapsed = time.perf_counter() - t0
     paper = PAPER_TABLE3_ALL if scenario.paper_ise is not None and scenario.name == "paper-test2" else None
     console.print(f"[bold]{scenario.name}[/]: {scenario.description}")
@@ -439,7 +440,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     for u in cases:
         t0 = time.perf_counter()
         r = fly_scenario(scenario.replace(uncertainty=u), params, setpoint_rate_hz=args.setpoint_rate,
-                         log_every=log_every, duration_s=args.duration)
+                         log_every=log_every, duration_s=args.duration, noise_seed=args.seed)
         sim_time += time.perf_counter() - t0
         results.append(r)
     console.print(f"[bold]{scenario.name}[/]: {scenario.description}")

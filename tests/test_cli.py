@@ -147,3 +147,18 @@ def test_compare_flies_every_controller_beside_table_3(tmp_path):
     assert sorted(p.name for p in tmp_path.glob("paper-test2_nominal_*.png"))  # the overlaid plots
     bad = run("compare", "hover", "--controllers", "anftsmc,pid", "--out", str(tmp_path))
     assert bad.returncode == 2 and "unknown controller 'pid'" in bad.stderr
+
+
+def test_fly_seed_seeds_the_sensor_noise(tmp_path):
+    """--seed is the sensor noise's seed as its help says: the same seed flies the same
+    flight, another seed another one."""
+    def ise(seed: str) -> dict:
+        js = tmp_path / f"fly-{seed}.json"
+        proc = run("fly", "hover", "--noise", "1", "--seed", seed, "--duration", "2", "--no-plots", "--no-csv",
+                   "--out", str(tmp_path / seed), "--json", str(js))
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(js.read_text())["cases"][0]["ise"]
+
+    first = ise("3")
+    assert ise("3") == first
+    assert ise("4") != first

@@ -42,9 +42,9 @@ def test_it_finds_the_mass_and_takes_away_the_paper_laws_offset(uncertainty):
 
 def test_with_sensor_noise_it_stays_near_the_mass():
     result = fly_scenario(_hover(0.3, noise=1.0), DEFAULTS.replace(HTE_WN=10.0))
-    gain = result.log[result.log[:, L.T] >= 4.0, L.U1]  # the collective carries the estimate
+    u1 = result.log[result.log[:, L.T] >= 4.0, L.U1]  # the collective carries the estimate
     weight = 1.3 * DEFAULTS["VEH_MASS"] * DEFAULTS["VEH_G"]
-    assert np.mean(gain) == pytest.approx(weight, rel=0.01)
+    assert np.mean(u1) == pytest.approx(weight, rel=0.01)
     assert result.final_controller[CS.HTE_GAIN] == pytest.approx(1.0 / 1.3, rel=0.03)
     assert Status.FAILSAFE not in result.status_seen
 

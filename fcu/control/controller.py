@@ -163,7 +163,7 @@ class CS(enum.IntEnum):
     #: constants below were computed from, then p/q and eqs 33-34's l1 and l2: a power and
     #: four divisions per axis a tick saved while the gains stay as they are
     ATT_CONST = 81
-    ATT_CONST_END = 98
+    ATT_CONST_END = 98  # the last of the 18 (so that N_CS covers them)
 
 
 N_CS = max(int(m) for m in CS) + 1

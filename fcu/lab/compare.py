@@ -23,11 +23,13 @@ class Flown:
 
 def compare(scenario: Scenario, controllers: Sequence[str], cases: Sequence[float],
             params_for: Callable[[str], ParamSet], *, log_every: int = 10, setpoint_rate_hz: float | None = None,
-            duration_s: float | None = None) -> list[Flown]:
-    """Every controller on every uncertainty case, in that order."""
+            duration_s: float | None = None, noise_seed: int = 0) -> list[Flown]:
+    """Every controller on every uncertainty case, in that order (every flight with sensor-noise
+    seed ``noise_seed``)."""
     return [Flown(name, result) for name in controllers
             for result in fly_cases(scenario, cases, params_for(name), log_every=log_every,
-                                    setpoint_rate_hz=setpoint_rate_hz, duration_s=duration_s)]
+                                    setpoint_rate_hz=setpoint_rate_hz, duration_s=duration_s,
+                                    noise_seed=noise_seed)]
 
 
 def tables(title: str, flown: Sequence[Flown], paper: dict[str, dict[str, float]] | None):
