@@ -23,6 +23,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim.errors import ConfigError
 
+from . import wire
+
 MAX_DATAGRAM = 65535
 
 
@@ -75,11 +77,16 @@ class Link:
         return True
 
     # messages --------------------------------------------------------------------
-    def send(self, msg: mavlink.MAVLink_message) -> None:
+    def send(self, msg: mavlink.MAVLink_message | wire.Packed) -> None:
+        """Send a pymavlink message, or a payload packed once for every link (the streams:
+        :mod:`fcu.mavlink.wire`), framed with this link's sequence number and signing."""
         if not self.can_send:
             return
         try:
-            self.codec.send(msg)
+            if type(msg) is wire.Packed:
+                wire.send(self.codec, msg)
+            else:
+                self.codec.send(msg)
         except OSError:
             return  # a peer that went away; UDP is best effort
         self.stats.sent += 1

@@ -175,7 +175,7 @@ class MavlinkServer:
         # (source system, source component, command, COMMAND_INT?) -> (packed fields, result, simulated time)
         self._recent_commands: dict[tuple[int, int, int, bool], tuple[bytes, int, float]] = {}
         self._statustext_id = 0
-        self._after_ack: list[mavlink.MAVLink_message] = []
+        self._after_ack: list[telemetry.Message] = []
         self._stopping = False
         self._lock = threading.RLock()  # lock-step callers and the keep-alive thread
         self._keepalive: threading.Thread | None = None

@@ -25,8 +25,13 @@ from ..vehicle.navigator import MissionState
 from ..vehicle.plans import PlanType
 from ..vehicle.simvehicle import SimVehicle
 from .extensions import MissionCurrent
+from .wire import KINDS as K
+from .wire import Packed
 
 M = mavlink
+#: what a builder makes: a payload packed once for every link (fcu.mavlink.wire), or a
+#: pymavlink message where one carries extension fields the dialect lacks (MISSION_CURRENT)
+Message = Packed | mavlink.MAVLink_message
 # sensor bits PX4 reports (present, enabled, healthy)
 SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -113,7 +118,7 @@ def base_mode(ctx: Context) -> int:
     return bits
 
 
-def heartbeat(ctx: Context) -> mavlink.MAVLink_message:
+def heartbeat(ctx: Context) -> Message:
     v = ctx.vehicle
     autopilot = M.MAV_AUTOPILOT_PX4 if ctx.flavor is Flavor.PX4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
     if v.commander.terminated:
@@ -124,7 +129,7 @@ def heartbeat(ctx: Context) -> mavlink.MAVLink_message:
         status = M.MAV_STATE_ACTIVE
     else:
         status = M.MAV_STATE_STANDBY
-    return M.MAVLink_heartbeat_message(
+    return K.HEARTBEAT(
         M.MAV_TYPE_QUADROTOR, autopilot, base_mode(ctx), custom_mode(ctx.flavor, v.commander.mode), status, 3
     )
 
@@ -136,35 +141,35 @@ def _attitude_frd(v: SimVehicle):
     return roll, pitch, yaw, p, q, r
 
 
-def attitude(ctx: Context) -> mavlink.MAVLink_message:
+def attitude(ctx: Context) -> Message:
     roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
-    return M.MAVLink_attitude_message(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
+    return K.ATTITUDE(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
-def attitude_quaternion(ctx: Context) -> mavlink.MAVLink_message:
+def attitude_quaternion(ctx: Context) -> Message:
     roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
     w, x, y, z = frames.quaternion_frd(roll, pitch, yaw)
-    return M.MAVLink_attitude_quaternion_message(ctx.time_boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
+    return K.ATTITUDE_QUATERNION(ctx.time_boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
 
 
-def local_position_ned(ctx: Context) -> mavlink.MAVLink_message:
+def local_position_ned(ctx: Context) -> Message:
     v = ctx.vehicle
     n, e, d = ctx.ned(v.estimated_position_m)
     vn, ve, vd = frames.ned_from_nwu(*v.estimated_velocity_m_s)
-    return M.MAVLink_local_position_ned_message(ctx.time_boot_ms, n, e, d, vn, ve, vd)
+    return K.LOCAL_POSITION_NED(ctx.time_boot_ms, n, e, d, vn, ve, vd)
 
 
 def _cdeg(value: float) -> int:
     return int(round(value * 1e7))
 
 
-def global_position_int(ctx: Context) -> mavlink.MAVLink_message:
+def global_position_int(ctx: Context) -> Message:
     v = ctx.vehicle
     lat, lon, alt = ctx.lla(v.estimated_position_m)
     rel = v.position_m[2] - v.commander.home_m[2]
     vn, ve, vd = frames.ned_from_nwu(*v.estimated_velocity_m_s)
     hdg = int(round(frames.heading_ned_deg(v.attitude_rad[2]) * 100.0)) % 36000
-    return M.MAVLink_global_position_int_message(
+    return K.GLOBAL_POSITION_INT(
         ctx.time_boot_ms, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), int(round(rel * 1000)),
         _clip16(vn * 100), _clip16(ve * 100), _clip16(vd * 100), hdg,
     )
@@ -174,22 +179,22 @@ def _clip16(value: float) -> int:
     return max(-32768, min(32767, int(round(value))))
 
 
-def gps_raw_int(ctx: Context) -> mavlink.MAVLink_message:
+def gps_raw_int(ctx: Context) -> Message:
     v = ctx.vehicle
     lat, lon, alt = ctx.lla(v.estimated_position_m)
     vn, ve, _ = frames.ned_from_nwu(*v.estimated_velocity_m_s)
     speed = math.hypot(vn, ve)
     cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if speed > 0.2 else 65535
     if v.commander.failures.off(FailureUnit.SENSOR_GPS):  # an injected GPS failure: no fix
-        return M.MAVLink_gps_raw_int_message(ctx.time_usec, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 0,
+        return K.GPS_RAW_INT(ctx.time_usec, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 0,
                                              65535, 0, 0, 0, 0, 0, 0, 0)
-    return M.MAVLink_gps_raw_int_message(
+    return K.GPS_RAW_INT(
         ctx.time_usec, M.GPS_FIX_TYPE_3D_FIX, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)),
         80, 120, int(round(speed * 100)), cog, 12, int(round(alt * 1000)), 500, 800, 100, 0, 0,
     )
 
 
-def sys_status(ctx: Context) -> mavlink.MAVLink_message:
+def sys_status(ctx: Context) -> Message:
     b = ctx.vehicle.battery
     health = SENSORS if not ctx.vehicle.failsafe else SENSORS & ~M.MAV_SYS_STATUS_AHRS
     failures = ctx.vehicle.commander.failures
@@ -204,33 +209,33 @@ def sys_status(ctx: Context) -> mavlink.MAVLink_message:
             health &= ~bit
     if failures.motors_off():
         health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    return M.MAVLink_sys_status_message(
+    return K.SYS_STATUS(
         SENSORS, SENSORS, health, 200, int(b.voltage_v * 1000), int(b.current_a * 100),
         int(round(b.remaining * 100)), 0, 0, 0, 0, 0, 0, 0, 0, 0,
     )
 
 
-def extended_sys_state(ctx: Context) -> mavlink.MAVLink_message:
+def extended_sys_state(ctx: Context) -> Message:
     landed: Landed = ctx.vehicle.commander.landed
-    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, int(landed))
+    return K.EXTENDED_SYS_STATE(M.MAV_VTOL_STATE_UNDEFINED, int(landed))
 
 
-def home_position(ctx: Context) -> mavlink.MAVLink_message:
+def home_position(ctx: Context) -> Message:
     home = ctx.vehicle.commander.home_m
     lat, lon, alt = ctx.lla(home)
     n, e, d = ctx.ned(home)
     q = frames.quaternion_frd(0.0, 0.0, -ctx.vehicle.commander.home_yaw_rad)
-    return M.MAVLink_home_position_message(
+    return K.HOME_POSITION(
         _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), n, e, d, list(q), 0.0, 0.0, 0.0, ctx.time_usec
     )
 
 
-def battery_status(ctx: Context) -> mavlink.MAVLink_message:
+def battery_status(ctx: Context) -> Message:
     b = ctx.vehicle.battery
     n = int(ctx.vehicle.params["BAT1_N_CELLS"])
     cell_mv = int(b.voltage_v * 1000 / n)
     cells = [cell_mv if i < n else 65535 for i in range(10)]
-    return M.MAVLink_battery_status_message(
+    return K.BATTERY_STATUS(
         0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, cells, int(b.current_a * 100),
         int(b.consumed_mah), -1, int(round(b.remaining * 100)), 0, M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0],
         0, 0,
@@ -253,14 +258,14 @@ def _imu(ctx: Context) -> tuple[tuple[float, float, float], tuple[float, float, 
     return force, rates, alt, 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
 
 
-def highres_imu(ctx: Context) -> mavlink.MAVLink_message:
+def highres_imu(ctx: Context) -> Message:
     (fx, fy, fz), (p, q, r), alt, pressure_hpa = _imu(ctx)
-    return M.MAVLink_highres_imu_message(
+    return K.HIGHRES_IMU(
         ctx.time_usec, fx, fy, fz, p, q, r, *MAG_GAUSS, pressure_hpa, 0.0, alt, TEMPERATURE_C, 0x1FFF, 0
     )
 
 
-def raw_imu(ctx: Context) -> mavlink.MAVLink_message:
+def raw_imu(ctx: Context) -> Message:
     """RAW_IMU as ArduPilot fills it: the specific force in milli-g, the body rates in mrad/s,
     the magnetometer in milligauss (FRD)."""
     force, rates, _, _ = _imu(ctx)
@@ -268,48 +273,48 @@ def raw_imu(ctx: Context) -> mavlink.MAVLink_message:
     acc = [_clip16(f / g * 1000.0) for f in force]
     gyro = [_clip16(w * 1000.0) for w in rates]
     mag = [_clip16(b * 1000.0) for b in MAG_GAUSS]
-    return M.MAVLink_raw_imu_message(ctx.time_usec, *acc, *gyro, *mag, 0, int(TEMPERATURE_C * 100))
+    return K.RAW_IMU(ctx.time_usec, *acc, *gyro, *mag, 0, int(TEMPERATURE_C * 100))
 
 
-def scaled_pressure(ctx: Context) -> mavlink.MAVLink_message:
+def scaled_pressure(ctx: Context) -> Message:
     """SCALED_PRESSURE: the barometer's static pressure (hPa) and temperature (cdegC)."""
     _, _, _, pressure_hpa = _imu(ctx)
-    return M.MAVLink_scaled_pressure_message(ctx.time_boot_ms, pressure_hpa, 0.0, int(TEMPERATURE_C * 100), 0)
+    return K.SCALED_PRESSURE(ctx.time_boot_ms, pressure_hpa, 0.0, int(TEMPERATURE_C * 100), 0)
 
 
-def vfr_hud(ctx: Context) -> mavlink.MAVLink_message:
+def vfr_hud(ctx: Context) -> Message:
     v = ctx.vehicle
     vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
     _, _, alt = ctx.lla(v.position_m)
     u1 = float(v.cs[CS.U1])  # the commanded thrust, N: as a fraction of full scale, as attitude setpoints give it
     throttle = int(round(100 * max(0.0, min(1.0, u1 / full_thrust_n(v.params))))) if v.armed else 0
     heading = int(round(frames.heading_ned_deg(v.attitude_rad[2]))) % 360
-    return M.MAVLink_vfr_hud_message(math.hypot(vn, ve), math.hypot(vn, ve), heading, throttle, alt, -vd)
+    return K.VFR_HUD(math.hypot(vn, ve), math.hypot(vn, ve), heading, throttle, alt, -vd)
 
 
-def servo_output_raw(ctx: Context) -> mavlink.MAVLink_message:
+def servo_output_raw(ctx: Context) -> Message:
     """Rotor outputs as PWM (1000 us at rest, 2000 us at full scale), motor order
     1 front, 2 left, 3 rear, 4 right (the paper's)."""
     v = ctx.vehicle
     w_full = full_scale_rotor_speed_rad_s(v.vehicle)
     pwm = [1000 + int(round(1000 * max(0.0, min(1.0, w / w_full)))) for w in v.rotor_speeds_rad_s]
-    return M.MAVLink_servo_output_raw_message(ctx.time_usec & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
+    return K.SERVO_OUTPUT_RAW(ctx.time_usec & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
 
 
-def position_target_local_ned(ctx: Context) -> mavlink.MAVLink_message:
+def position_target_local_ned(ctx: Context) -> Message:
     v = ctx.vehicle
     ref = v.ref  # laid out as sim.state.R, world NWU
     n, e, d = ctx.ned((float(ref[R.X]), float(ref[R.Y]), float(ref[R.Z])))
     vn, ve, vd = frames.ned_from_nwu(float(ref[R.VX]), float(ref[R.VY]), float(ref[R.VZ]))
     an, ae, ad = frames.ned_from_nwu(float(ref[R.AX]), float(ref[R.AY]), float(ref[R.AZ]))
     yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[R.PSI]))[2]
-    return M.MAVLink_position_target_local_ned_message(
+    return K.POSITION_TARGET_LOCAL_NED(
         ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw,
         frames.yaw_flu_from_ned(float(ref[R.DPSI])),  # the flip is its own inverse
     )
 
 
-def position_target_global_int(ctx: Context) -> mavlink.MAVLink_message:
+def position_target_global_int(ctx: Context) -> Message:
     """POSITION_TARGET_GLOBAL_INT: the same reference as POSITION_TARGET_LOCAL_NED, its point
     as latitude, longitude (1e-7 deg) and altitude AMSL (MAV_FRAME_GLOBAL_INT)."""
     v = ctx.vehicle
@@ -318,13 +323,13 @@ def position_target_global_int(ctx: Context) -> mavlink.MAVLink_message:
     vn, ve, vd = frames.ned_from_nwu(float(ref[R.VX]), float(ref[R.VY]), float(ref[R.VZ]))
     an, ae, ad = frames.ned_from_nwu(float(ref[R.AX]), float(ref[R.AY]), float(ref[R.AZ]))
     yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[R.PSI]))[2]
-    return M.MAVLink_position_target_global_int_message(
+    return K.POSITION_TARGET_GLOBAL_INT(
         ctx.time_boot_ms, M.MAV_FRAME_GLOBAL_INT, 0, _cdeg(lat), _cdeg(lon), alt, vn, ve, vd, an, ae, ad, yaw,
         frames.yaw_flu_from_ned(float(ref[R.DPSI])),
     )
 
 
-def attitude_target(ctx: Context) -> mavlink.MAVLink_message:
+def attitude_target(ctx: Context) -> Message:
     """ATTITUDE_TARGET: the attitude the attitude stage tracks, whichever input is active
     (the command filter's roll and pitch and the desired yaw, as a FRD-to-NED quaternion),
     its body rates, and the collective as a fraction of full scale."""
@@ -335,7 +340,7 @@ def attitude_target(ctx: Context) -> mavlink.MAVLink_message:
     p, q_rate, r = frames.body_rates_frd(phi, theta, psi, float(cs[CS.CF_DPHI]), float(cs[CS.CF_DTHETA]),
                                          float(v.ref[R.DPSI]))
     thrust = max(0.0, min(1.0, float(cs[CS.U1]) / full_thrust_n(v.params))) if v.armed else 0.0
-    return M.MAVLink_attitude_target_message(ctx.time_boot_ms, 0, q, p, q_rate, r, thrust)
+    return K.ATTITUDE_TARGET(ctx.time_boot_ms, 0, q, p, q_rate, r, thrust)
 
 
 #: EKF_STATUS_REPORT's flags (ArduPilot's EKF_STATUS_FLAGS): attitude, velocities, relative and
@@ -344,36 +349,36 @@ _EKF_ALL = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 256 | 512
 _EKF_POSITION = 8 | 16 | 256 | 512
 
 
-def ahrs(ctx: Context) -> mavlink.MAVLink_message | None:
+def ahrs(ctx: Context) -> Message | None:
     """AHRS (ArduPilot's dialect): the DCM estimator's state. The simulated vehicle's
     attitude is known exactly: no gyro drift estimate, full accelerometer weight, no
     renormalisation and no error."""
     if not ctx.vehicle.commander.ardupilot:
         return None
-    return ardupilotmega.MAVLink_ahrs_message(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    return K.AHRS(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 
 
-def ahrs2(ctx: Context) -> mavlink.MAVLink_message | None:
+def ahrs2(ctx: Context) -> Message | None:
     """AHRS2 (ArduPilot's dialect): the second estimator's attitude (rad, FRD/NED) and
     position (m AMSL; degE7), here the same estimate as ATTITUDE and GLOBAL_POSITION_INT."""
     if not ctx.vehicle.commander.ardupilot:
         return None
     roll, pitch, yaw, _p, _q, _r = _attitude_frd(ctx.vehicle)
     lat, lon, alt = ctx.lla(ctx.vehicle.estimated_position_m)
-    return ardupilotmega.MAVLink_ahrs2_message(roll, pitch, yaw, alt, _cdeg(lat), _cdeg(lon))
+    return K.AHRS2(roll, pitch, yaw, alt, _cdeg(lat), _cdeg(lon))
 
 
-def ekf_status_report(ctx: Context) -> mavlink.MAVLink_message | None:
+def ekf_status_report(ctx: Context) -> Message | None:
     """EKF_STATUS_REPORT (ArduPilot's dialect; DroneKit's ``ekf_ok`` and ``is_armable`` read it):
     every estimate healthy, or, with the position estimate invalid (an injected GPS loss),
     none of the horizontal position ones."""
     if not ctx.vehicle.commander.ardupilot:
         return None
     flags = _EKF_ALL if ctx.vehicle.commander.position_valid else _EKF_ALL & ~_EKF_POSITION
-    return ardupilotmega.MAVLink_ekf_status_report_message(flags, 0.02, 0.02, 0.02, 0.02, 0.0, 0.0)
+    return K.EKF_STATUS_REPORT(flags, 0.02, 0.02, 0.02, 0.02, 0.0, 0.0)
 
 
-def rc_channels(ctx: Context) -> mavlink.MAVLink_message:
+def rc_channels(ctx: Context) -> Message:
     """RC_CHANNELS: the last sticks as channels 1-4 (roll, pitch, throttle, yaw, us); none
     yet: no channels (count 0, every channel UINT16_MAX)."""
     cmd = ctx.vehicle.commander
@@ -381,13 +386,13 @@ def rc_channels(ctx: Context) -> mavlink.MAVLink_message:
     unused = 65535
     if cmd.ardupilot:  # the radio's 18 channels as overridden (ArduPilot SITL's idle radio otherwise)
         channels = cmd.rc.channels(ctx.vehicle.t_s, ctx.vehicle.params["RC_OVERRIDE_TIME"])
-        return M.MAVLink_rc_channels_message(ctx.time_boot_ms, len(channels), *channels, 255)
+        return K.RC_CHANNELS(ctx.time_boot_ms, len(channels), *channels, 255)
     if sticks is None:
-        return M.MAVLink_rc_channels_message(ctx.time_boot_ms, 0, *([unused] * 18), 0)
-    return M.MAVLink_rc_channels_message(ctx.time_boot_ms, 4, *sticks.pwm(), *([unused] * 14), 255)
+        return K.RC_CHANNELS(ctx.time_boot_ms, 0, *([unused] * 18), 0)
+    return K.RC_CHANNELS(ctx.time_boot_ms, 4, *sticks.pwm(), *([unused] * 14), 255)
 
 
-def mission_current(ctx: Context) -> mavlink.MAVLink_message:
+def mission_current(ctx: Context) -> Message:
     """MISSION_CURRENT with its MAVLink 2 extensions: the item flown, the total (ArduPilot:
     without home), the mission's state and mode, and the three plan ids (PX4 flavor)."""
     cmd = ctx.vehicle.commander
@@ -400,7 +405,7 @@ def mission_current(ctx: Context) -> mavlink.MAVLink_message:
                           plans.opaque_id(PlanType.FENCE), plans.opaque_id(PlanType.RALLY))
 
 
-def orbit_execution_status(ctx: Context) -> mavlink.MAVLink_message | None:
+def orbit_execution_status(ctx: Context) -> Message | None:
     """ORBIT_EXECUTION_STATUS while orbiting (None otherwise: nothing is sent): the signed
     radius (m, > 0 clockwise) and the centre (1e-7 deg, altitude AMSL)."""
     cmd = ctx.vehicle.commander
@@ -408,15 +413,15 @@ def orbit_execution_status(ctx: Context) -> mavlink.MAVLink_message | None:
     if cmd.mode is not Mode.ORBIT or orbit is None:
         return None
     lat, lon, alt = ctx.lla((orbit.center_m[0], orbit.center_m[1], orbit.altitude_m))
-    return M.MAVLink_orbit_execution_status_message(ctx.time_usec, orbit.radius_m, M.MAV_FRAME_GLOBAL,
+    return K.ORBIT_EXECUTION_STATUS(ctx.time_usec, orbit.radius_m, M.MAV_FRAME_GLOBAL,
                                                     int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
 
 
-def system_time(ctx: Context) -> mavlink.MAVLink_message:
-    return M.MAVLink_system_time_message(int(ctx.unix_clock() * 1e6), ctx.time_boot_ms)
+def system_time(ctx: Context) -> Message:
+    return K.SYSTEM_TIME(int(ctx.unix_clock() * 1e6), ctx.time_boot_ms)
 
 
-def autopilot_version(ctx: Context) -> mavlink.MAVLink_message:
+def autopilot_version(ctx: Context) -> Message:
     caps = (
         M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -433,13 +438,13 @@ def autopilot_version(ctx: Context) -> mavlink.MAVLink_message:
            | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_FTP)
     )
     uid = struct.unpack("<Q", b"quadfcu1")[0]
-    return M.MAVLink_autopilot_version_message(
+    return K.AUTOPILOT_VERSION(
         caps, FLIGHT_SW_VERSION[ctx.flavor], 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
     )
 
 
 #: a builder returns None when its message has nothing to say now (ORBIT_EXECUTION_STATUS outside an orbit)
-BUILDERS: dict[str, Callable[[Context], mavlink.MAVLink_message | None]] = {
+BUILDERS: dict[str, Callable[[Context], Message | None]] = {
     "HEARTBEAT": heartbeat,
     "ATTITUDE": attitude,
     "ATTITUDE_QUATERNION": attitude_quaternion,

@@ -1,0 +1,154 @@
+"""MAVLink 2 packets framed without a pymavlink message object per message.
+
+The periodic streams are most of what a vehicle sends. pymavlink builds an object per
+message, packs its payload, then frames it in Python; here a message type's payload layout
+(its ``struct``, wire order, id, CRC extra) is read once from pymavlink's generated class
+(:class:`Kind`), a stream's payload is packed once per send time whatever the number of
+links (:class:`Packed`), and each link frames it (:func:`frame`) with its own sequence
+number and, when it signs, its own signature. The bytes are pymavlink's own: trailing
+zeros of the payload cut (MAVLink 2 truncation, at least one byte kept), the CRC-16/MCRF4XX
+over the header, payload and CRC extra, and the signature of the MAVLink signing spec
+(link id, 48-bit timestamp, the first 6 bytes of SHA-256 over key, header, payload, CRC,
+link id and timestamp), the codec's sequence and signing timestamp advanced as its ``send``
+would advance them (a test compares every stream's bytes with pymavlink's encoder, signed
+and unsigned).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from operator import itemgetter
+
+from pymavlink.dialects.v20 import ardupilotmega
+from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.generator.mavcrc import x25crc
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGN_HEAD = struct.Struct("<BQ")
+_STX_V2 = 253
+_IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+
+
+class Kind:
+    """One message type's packer, made from its pymavlink class (of any dialect).
+
+    Calling it with the fields in the order of the class's constructor gives a
+    :class:`Packed`; array fields (but char arrays, which are one ``bytes``) as sequences."""
+
+    __slots__ = ("_flat", "_pack", "_wire", "cls", "crc_extra", "msgid", "name")
+
+    def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
+        self.cls = cls
+        self.name: str = cls.msgname
+        self.msgid: int = cls.id
+        self.crc_extra: int = cls.crc_extra
+        self._pack = cls.unpacker.pack  # the payload's struct, in wire order
+        order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
+        # array fields whose elements are packed one by one (a char array is one 's' item)
+        arrays = [j for j, n in enumerate(cls.array_lengths) if n and cls.native_format[j + 1] != ord("c")]  # [0]: "<"
+        self._wire = None if order == list(range(len(order))) else itemgetter(*order)
+        self._flat = tuple(arrays)
+
+    def __call__(self, *fields) -> Packed:
+        return Packed(self, self.payload(fields))
+
+    def payload(self, fields: tuple) -> bytes:
+        """The packed payload of ``fields`` (constructor order), not yet truncated."""
+        if self._wire is not None:
+            fields = self._wire(fields)
+            if len(self.cls.ordered_fieldnames) == 1:
+                fields = (fields,)
+        if self._flat:
+            out: list = []
+            for j, value in enumerate(fields):
+                if j in self._flat:
+                    out.extend(value)
+                else:
+                    out.append(value)
+            fields = out
+        return self._pack(*fields)
+
+
+class Packed:
+    """A message's payload, packed once, to be framed by every link that sends it. It stands
+    in for a pymavlink message where one is sent or logged: ``get_type`` and ``get_msgbuf``
+    (the last frame made of it, which a flight log records after each send)."""
+
+    __slots__ = ("_msgbuf", "kind", "payload")
+
+    def __init__(self, kind: Kind, payload: bytes) -> None:
+        self.kind = kind
+        self.payload = payload
+        self._msgbuf = b""
+
+    def get_type(self) -> str:
+        return self.kind.name
+
+    def get_msgId(self) -> int:
+        return self.kind.msgid
+
+    def get_msgbuf(self) -> bytes:
+        return self._msgbuf
+
+    def message(self, codec: mavlink.MAVLink) -> mavlink.MAVLink_message:
+        """The pymavlink message these bytes decode to (framed with ``codec``'s identity)."""
+        return codec.decode(bytearray(frame_with(codec.srcSystem, codec.srcComponent, 0, None, self)))
+
+
+class Kinds:
+    """Every message type of a pymavlink dialect as a :class:`Kind`, by its MAVLink name
+    (``KINDS.ATTITUDE(...)``), each made once, when first asked for."""
+
+    def __init__(self, dialect) -> None:
+        self._dialect = dialect
+
+    def __getattr__(self, name: str) -> Kind:
+        cls = getattr(self._dialect, f"MAVLink_{name.lower()}_message", None)
+        if cls is None or not name.isupper():
+            raise AttributeError(f"no MAVLink message {name!r} in {self._dialect.__name__}")
+        kind = Kind(cls)
+        setattr(self, name, kind)
+        return kind
+
+
+#: the dialect the emulator speaks (ArduPilot's includes common)
+KINDS = Kinds(ardupilotmega)
+
+
+def frame_with(system: int, component: int, seq: int, signing, packed: Packed) -> bytes:
+    """One MAVLink 2 packet of ``packed`` from ``system``/``component`` with sequence number
+    ``seq``; signed with ``signing`` (pymavlink's ``MAVLinkSigning``: its key, link id and
+    timestamp, which it advances by one) unless it is None or does not sign."""
+    kind = packed.kind
+    payload = packed.payload.rstrip(b"\x00") or packed.payload[:1]
+    signed = signing is not None and signing.sign_outgoing
+    msgid = kind.msgid
+    buf = bytearray(_HEADER.pack(_STX_V2, len(payload), _IFLAG_SIGNED if signed else 0, 0, seq, system, component,
+                                 msgid & 0xFFFF, msgid >> 16))
+    buf += payload
+    crc = x25crc(buf[1:])
+    crc.accumulate(bytes((kind.crc_extra,)))
+    buf += _CRC.pack(crc.crc)
+    if signed:
+        buf += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
+        buf += hashlib.sha256(signing.secret_key + buf).digest()[:6]
+        signing.timestamp += 1
+    data = bytes(buf)
+    packed._msgbuf = data
+    return data
+
+
+def send(codec: mavlink.MAVLink, packed: Packed) -> None:
+    """What ``codec.send`` does with a message, for ``packed``: frame it as the codec's next
+    packet (:func:`frame_with`), write it to the codec's file, then advance its sequence
+    number and counters (not if the write raised)."""
+    data = frame_with(codec.srcSystem, codec.srcComponent, codec.seq, codec.signing, packed)
+    codec.file.write(data)
+    codec.seq = (codec.seq + 1) % 256
+    codec.total_packets_sent += 1
+    codec.total_bytes_sent += len(data)
+
+
+__all__ = ["KINDS", "Kind", "Kinds", "Packed", "frame_with", "send"]

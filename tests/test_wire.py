@@ -1,0 +1,101 @@
+"""The streams' encoder (fcu.mavlink.wire) makes pymavlink's bytes: every message of the
+dialects the emulator speaks, random fields (some zero, so that MAVLink 2 truncation cuts
+the payload), unsigned and signed, the codec's sequence number and signing timestamp
+advanced as pymavlink's own send advances them."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as apm
+
+from fcu.mavlink import wire
+from fcu.mavlink.telemetry import BUILDER_IDS
+
+_INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
+               "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
+               "uint64_t": (0, 2**64 - 1)}
+_CLASSES = sorted({m for m in apm.mavlink_map.values()}, key=lambda c: c.id)
+
+
+def _value(rng: random.Random, kind: str, zero: bool):
+    if kind in ("float", "double"):
+        return 0.0 if zero else rng.choice([rng.uniform(-1e4, 1e4), 0.25, -3.5, 1.0e-30])
+    low, high = _INT_RANGES[kind]
+    return 0 if zero else rng.randint(low, high)
+
+
+def _fields(cls, rng: random.Random, zero_share: float) -> list:
+    """Random constructor arguments for ``cls``: char arrays as bytes, other arrays as lists."""
+    out = []
+    for name, kind in zip(cls.fieldnames, cls.fieldtypes):
+        n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
+        zero = rng.random() < zero_share
+        if kind == "char":
+            size = n or 1
+            text = bytes(rng.randint(32, 126) for _ in range(rng.randint(0, size)))
+            out.append(b"" if zero else text)
+        elif n:
+            out.append([_value(rng, kind, zero or rng.random() < zero_share) for _ in range(n)])
+        else:
+            out.append(_value(rng, kind, zero))
+    return out
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.packets: list[bytes] = []
+
+    def write(self, data) -> None:
+        self.packets.append(bytes(data))
+
+
+def _codec(sign: bool, seq: int):
+    sink = _Sink()
+    codec = apm.MAVLink(sink, srcSystem=7, srcComponent=1)
+    codec.seq = seq
+    if sign:
+        codec.signing.secret_key = bytes(range(32))
+        codec.signing.link_id = 3
+        codec.signing.timestamp = 123_456_789_000
+        codec.signing.sign_outgoing = True
+    return codec, sink
+
+
+def test_every_stream_of_the_emulator_is_among_the_classes_compared():
+    ids = {c.id for c in _CLASSES}
+    assert set(BUILDER_IDS) <= ids and len(_CLASSES) > 200
+
+
+@pytest.mark.parametrize("sign", [False, True], ids=["unsigned", "signed"])
+def test_every_message_frames_to_pymavlinks_bytes(sign):
+    rng = random.Random(11)
+    compared = 0
+    for cls in _CLASSES:
+        kind = wire.Kind(cls)
+        for zero_share in (0.0, 0.5, 1.0):
+            fields = _fields(cls, rng, zero_share)
+            ours, ours_sink = _codec(sign, seq=rng.randint(0, 255))
+            theirs, theirs_sink = _codec(sign, seq=ours.seq)
+            packed = kind(*fields)
+            for _ in range(2):  # twice: the sequence number (and the signing timestamp) moves on
+                theirs.send(cls(*fields))
+                wire.send(ours, packed)
+            assert ours_sink.packets == theirs_sink.packets, (cls.msgname, zero_share)
+            assert packed.get_msgbuf() == ours_sink.packets[-1]
+            assert (ours.seq, ours.total_packets_sent, ours.total_bytes_sent) == (
+                theirs.seq, theirs.total_packets_sent, theirs.total_bytes_sent)
+            assert ours.signing.timestamp == theirs.signing.timestamp
+            compared += 1
+    assert compared == 3 * len(_CLASSES)
+
+
+def test_a_packed_message_decodes_to_its_fields():
+    codec, _ = _codec(False, 0)
+    att = wire.Kind(apm.MAVLink_attitude_message)(1234, 0.5, -0.25, 3.0, 0.0, 0.0, 0.125)
+    msg = att.message(codec)
+    assert msg.get_type() == "ATTITUDE" and msg.time_boot_ms == 1234 and msg.pitch == -0.25 and msg.yawspeed == 0.125
+    status = wire.Kind(apm.MAVLink_sys_status_message)(1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)
+    decoded = status.message(codec)  # wire order differs from the constructor's (battery_remaining)
+    assert [getattr(decoded, n) for n in apm.MAVLink_sys_status_message.fieldnames] == list(range(1, 17))
