@@ -22,7 +22,7 @@ from operator import itemgetter
 
 from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
-from pymavlink.generator.mavcrc import x25crc
+from pymavlink.generator.mavcrc import mcrf4xx, x25crc
 
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
@@ -31,19 +31,28 @@ _STX_V2 = 253
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 
 
+def _crc(data: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX of ``data`` (pymavlink's: compiled through fastcrc when it is
+    installed, as it is with pymavlink)."""
+    if mcrf4xx is not None:
+        return mcrf4xx(data, 0xFFFF)
+    return x25crc(data).crc
+
+
 class Kind:
     """One message type's packer, made from its pymavlink class (of any dialect).
 
     Calling it with the fields in the order of the class's constructor gives a
     :class:`Packed`; array fields (but char arrays, which are one ``bytes``) as sequences."""
 
-    __slots__ = ("_flat", "_pack", "_wire", "cls", "crc_extra", "msgid", "name")
+    __slots__ = ("_flat", "_pack", "_wire", "cls", "crc_extra", "extra", "msgid", "name")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
         self.name: str = cls.msgname
         self.msgid: int = cls.id
         self.crc_extra: int = cls.crc_extra
+        self.extra = bytes((cls.crc_extra,))  # what the CRC takes after the payload
         self._pack = cls.unpacker.pack  # the payload's struct, in wire order
         order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
         # array fields whose elements are packed one by one (a char array is one 's' item)
@@ -125,17 +134,13 @@ def frame_with(system: int, component: int, seq: int, signing, packed: Packed) -
     payload = packed.payload.rstrip(b"\x00") or packed.payload[:1]
     signed = signing is not None and signing.sign_outgoing
     msgid = kind.msgid
-    buf = bytearray(_HEADER.pack(_STX_V2, len(payload), _IFLAG_SIGNED if signed else 0, 0, seq, system, component,
-                                 msgid & 0xFFFF, msgid >> 16))
-    buf += payload
-    crc = x25crc(buf[1:])
-    crc.accumulate(bytes((kind.crc_extra,)))
-    buf += _CRC.pack(crc.crc)
+    data = _HEADER.pack(_STX_V2, len(payload), _IFLAG_SIGNED if signed else 0, 0, seq, system, component,
+                        msgid & 0xFFFF, msgid >> 16) + payload
+    data += _CRC.pack(_crc(data[1:] + kind.extra))
     if signed:
-        buf += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
-        buf += hashlib.sha256(signing.secret_key + buf).digest()[:6]
+        data += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
+        data += hashlib.sha256(signing.secret_key + data).digest()[:6]
         signing.timestamp += 1
-    data = bytes(buf)
     packed._msgbuf = data
     return data
 
