@@ -62,6 +62,7 @@ class SimVehicle:
         self.sh = np.zeros(shaping.N_SH)
         self.target = np.zeros(shaping.N_TG)
         self.lim = np.zeros(shaping.N_LIM)
+        self._limits_for: tuple[ParamSet, tuple | None] | None = None  # what self.lim was written for
         self.ref = np.zeros(N_R)
         self.last_v = np.zeros(3)
         self.status = np.zeros(2, dtype=np.int64)
@@ -94,6 +95,13 @@ class SimVehicle:
 
     def _set_limits(self, target: Setpoint | None = None) -> None:
         p = self.params
+        # the limits change with the parameters (a new ParamSet) and the target's own limits
+        # only: written again then, not every 10 ms
+        key = None if target is None else (
+            target.max_climb_m_s, target.max_descent_m_s, target.manual, target.max_speed_xy_m_s)
+        if self._limits_for is not None and self._limits_for[0] is p and self._limits_for[1] == key:
+            return
+        self._limits_for = (p, key)
         lim = self.lim
         up = p["MPC_Z_VEL_MAX_UP"]
         down = p["MPC_Z_VEL_MAX_DN"]
@@ -129,23 +137,26 @@ class SimVehicle:
     def velocity_m_s(self) -> tuple[float, float, float]:
         return (float(self.x[X.VX]), float(self.x[X.VY]), float(self.x[X.VZ]))
 
-    def _estimate(self) -> np.ndarray:
-        """The state as the vehicle estimates it (a sample without noise): the truth, but with
-        an injected GPS fault (stuck, wrong) on the horizontal position and velocity."""
+    def _estimate(self) -> list[float]:
+        """The state as the vehicle estimates it (a sample without noise, as Python floats):
+        the truth, but with an injected GPS fault (stuck, wrong) on the horizontal position
+        and velocity."""
+        if self.vp[VP.GPS_FAULT] == 0.0:  # no fault: the truth (no kernel call per read)
+            return self.x[:N_S].tolist()
         s = self._estimated
         s[:] = self.x[:N_S]
         dynamics.gps_fault(self.vp, s)
-        return s
+        return s.tolist()
 
     @property
     def estimated_position_m(self) -> tuple[float, float, float]:
         s = self._estimate()
-        return (float(s[X.PX]), float(s[X.PY]), float(s[X.PZ]))
+        return (s[X.PX], s[X.PY], s[X.PZ])
 
     @property
     def estimated_velocity_m_s(self) -> tuple[float, float, float]:
         s = self._estimate()
-        return (float(s[X.VX]), float(s[X.VY]), float(s[X.VZ]))
+        return (s[X.VX], s[X.VY], s[X.VZ])
 
     @property
     def attitude_rad(self) -> tuple[float, float, float]:
@@ -178,20 +189,25 @@ class SimVehicle:
         return bool(self.cs[CS.FAILSAFE] != 0.0)
 
     def vehicle_state(self) -> VehicleState:
-        landed = self.x[X.PZ] <= self.vehicle.ground_z_m + 1e-9 and abs(self.x[X.VZ]) < 1e-6
+        x = self.x.tolist()  # Python floats: one conversion, not one per field
+        s = self._estimate()  # the commander knows what the estimate says
+        ref = self.ref.tolist()
+        ground = self.vehicle.ground_z_m
+        armed = self.cs[CS.ARMED] != 0.0
+        landed = x[X.PZ] <= ground + 1e-9 and abs(x[X.VZ]) < 1e-6
         return VehicleState(
             t_s=self.t_s,
-            position_m=self.estimated_position_m,  # the commander knows what the estimate says
-            velocity_m_s=self.estimated_velocity_m_s,
-            yaw_rad=float(self.x[X.PSI]),
-            armed=self.armed,
-            on_ground=bool(self.cs[CS.ON_GROUND] != 0.0) if self.armed else bool(landed),
-            reference_m=(float(self.ref[R.X]), float(self.ref[R.Y]), float(self.ref[R.Z])),
-            reference_velocity_m_s=(float(self.ref[R.VX]), float(self.ref[R.VY]), float(self.ref[R.VZ])),
-            reference_acceleration_m_s2=(float(self.ref[R.AX]), float(self.ref[R.AY]), float(self.ref[R.AZ])),
-            roll_rad=float(self.x[X.PHI]),
-            pitch_rad=float(self.x[X.THETA]),
-            near_ground=bool(self.x[X.PZ] <= self.vehicle.ground_z_m + 0.2),
+            position_m=(s[X.PX], s[X.PY], s[X.PZ]),
+            velocity_m_s=(s[X.VX], s[X.VY], s[X.VZ]),
+            yaw_rad=x[X.PSI],
+            armed=bool(armed),
+            on_ground=bool(self.cs[CS.ON_GROUND] != 0.0) if armed else landed,
+            reference_m=(ref[R.X], ref[R.Y], ref[R.Z]),
+            reference_velocity_m_s=(ref[R.VX], ref[R.VY], ref[R.VZ]),
+            reference_acceleration_m_s2=(ref[R.AX], ref[R.AY], ref[R.AZ]),
+            roll_rad=x[X.PHI],
+            pitch_rad=x[X.THETA],
+            near_ground=x[X.PZ] <= ground + 0.2,
             battery_remaining=self.battery.remaining,
         )
 
