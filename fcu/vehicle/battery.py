@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 from ..control.params import ParamSet
 
@@ -34,6 +35,9 @@ class Battery:
     capacity_mah: float = 5000.0
     #: a reported level in place of the true one (an injected "battery wrong" failure), 0..1
     reported_override: float | None = None
+    _params: ParamSet | None = dataclasses.field(default=None, repr=False, compare=False)
+    _constants: tuple[float, float, float, float] = dataclasses.field(default=(0.0, 0.0, 0.0, 0.0), repr=False,
+                                                                      compare=False)
 
     def open_circuit_v(self, params: ParamSet) -> float:
         s = self.state_of_charge
@@ -49,14 +53,21 @@ class Battery:
         """The level reported (0..1): the state of charge, or an injected wrong level."""
         return self.state_of_charge if self.reported_override is None else self.reported_override
 
-    def update(self, rotor_thrusts_n: tuple[float, ...], weight_n: float, params: ParamSet, dt_s: float) -> None:
+    def update(self, rotor_thrusts_n: Sequence[float], weight_n: float, params: ParamSet, dt_s: float) -> None:
         """Draw ``dt_s`` of the power of rotors giving ``rotor_thrusts_n`` (N each)."""
-        self.capacity_mah = params["BAT1_CAPACITY"]
+        if self._params is not params:  # read once per parameter set, not every 10 ms
+            self._params = params
+            self._constants = (params["BAT1_CAPACITY"], params["BAT_P_AVIONICS"], params["BAT_P_HOVER"],
+                               params["BAT1_R_INTERNAL"] * params["BAT1_N_CELLS"])
+        capacity, p_avionics, p_hover, r = self._constants
+        self.capacity_mah = capacity
         share = weight_n / len(rotor_thrusts_n)
-        power = params["BAT_P_AVIONICS"] + sum(
-            params["BAT_P_HOVER"] / len(rotor_thrusts_n) * (max(t, 0.0) / share) ** 1.5 for t in rotor_thrusts_n)
+        per_rotor = p_hover / len(rotor_thrusts_n)
+        power = p_avionics
+        for t in rotor_thrusts_n:
+            if t > 0.0:
+                power += per_rotor * (t / share) ** 1.5
         ocv = self.open_circuit_v(params)
-        r = params["BAT1_R_INTERNAL"] * params["BAT1_N_CELLS"]
         disc = ocv * ocv - 4.0 * r * power
         if r <= 0.0:
             current = power / ocv if ocv > 0 else 0.0

@@ -263,7 +263,7 @@ class SimVehicle:
             self.t_s = self.ticks * DT_S
             self.commander.controller_failsafe(self.failsafe)
             b = self.vehicle.thrust_coeff_n_s2
-            thrusts = tuple(b * w * w for w in self.rotor_speeds_rad_s)
+            thrusts = [b * w * w for w in self.x[X.W1 : X.W4 + 1].tolist()]
             self.battery.update(thrusts, self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, n * DT_S)
             n_total -= n
 
