@@ -32,6 +32,13 @@ DT_S = closed_loop.DT_S
 GPS_WRONG_OFFSET_M = 20.0
 
 
+#: the target array's slots as plain ints (an IntEnum member costs a lookup per use)
+(_TG_POS_XY, _TG_POS_Z, _TG_VEL_XY, _TG_VEL_Z, _TG_YAW, _TG_YAW_RATE, _TG_X, _TG_Y, _TG_Z, _TG_VX, _TG_VY, _TG_VZ,
+ _TG_AX, _TG_AY, _TG_AZ, _TG_PSI, _TG_DPSI) = (int(shaping.TG[n]) for n in (
+    "POS_XY", "POS_Z", "VEL_XY", "VEL_Z", "YAW", "YAW_RATE", "X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "PSI",
+    "DPSI"))
+
+
 class SimVehicle:
     """One simulated quadrotor with its flight controller."""
 
@@ -309,33 +316,33 @@ class SimVehicle:
         elif self.cs[CS.ATT_MODE] != 0.0:  # back from the attitude input: position control from here
             controller.command_attitude(self.cp, self.cs, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
             shaping.reset(self.sh, *self.position_m, *self.velocity_m_s, float(self.x[X.PSI]))
-        tg = self.target
-        tg[:] = 0.0
+        tg = [0.0] * shaping.N_TG  # built as a list, written to the array at once
         px, py, pz = sp.position_m
         vx, vy, vz = sp.velocity_m_s
         # position and velocity may both be given: the velocity is then the feed-forward
         # (the shaper holds the position to first order with it when shaping is off)
         if px is not None and py is not None:
-            tg[shaping.TG.POS_XY] = 1.0
-            tg[shaping.TG.X] = px
-            tg[shaping.TG.Y] = py
+            tg[_TG_POS_XY] = 1.0
+            tg[_TG_X] = px
+            tg[_TG_Y] = py
         if vx is not None and vy is not None:
-            tg[shaping.TG.VEL_XY] = 1.0
-            tg[shaping.TG.VX] = vx
-            tg[shaping.TG.VY] = vy
+            tg[_TG_VEL_XY] = 1.0
+            tg[_TG_VX] = vx
+            tg[_TG_VY] = vy
         if pz is not None:
-            tg[shaping.TG.POS_Z] = 1.0
-            tg[shaping.TG.Z] = pz
+            tg[_TG_POS_Z] = 1.0
+            tg[_TG_Z] = pz
         if vz is not None:
-            tg[shaping.TG.VEL_Z] = 1.0
-            tg[shaping.TG.VZ] = vz
-        tg[shaping.TG.AX], tg[shaping.TG.AY], tg[shaping.TG.AZ] = sp.acceleration_m_s2
+            tg[_TG_VEL_Z] = 1.0
+            tg[_TG_VZ] = vz
+        tg[_TG_AX], tg[_TG_AY], tg[_TG_AZ] = sp.acceleration_m_s2
         if sp.yaw_rad is not None:
-            tg[shaping.TG.YAW] = 1.0
-            tg[shaping.TG.PSI] = sp.yaw_rad
+            tg[_TG_YAW] = 1.0
+            tg[_TG_PSI] = sp.yaw_rad
         elif sp.yaw_rate_rad_s is not None:
-            tg[shaping.TG.YAW_RATE] = 1.0
-            tg[shaping.TG.DPSI] = sp.yaw_rate_rad_s
+            tg[_TG_YAW_RATE] = 1.0
+            tg[_TG_DPSI] = sp.yaw_rate_rad_s
+        self.target[:] = tg
         self._set_limits(sp)
 
     def _attitude_input(self, sp: AttitudeSetpoint, manual: bool) -> Setpoint:
