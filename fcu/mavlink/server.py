@@ -96,6 +96,9 @@ class LinkStreams:
             if interval is not None:
                 self.interval_s[name] = interval
         self.next_s: dict[str, float] = {}
+        #: no stream of this link is due before this simulated time (s): the 10 ms tick skips
+        #: the table until then
+        self.earliest_s = -math.inf
 
     def set_interval(self, name: str, interval_s: float | None) -> None:
         if interval_s is None:
@@ -103,6 +106,7 @@ class LinkStreams:
         else:
             self.interval_s[name] = interval_s
         self.next_s.pop(name, None)
+        self.earliest_s = -math.inf  # due at once
 
     def default(self, name: str) -> None:
         self.set_interval(name, telemetry.interval_s(self.default_hz.get(name, 0.0)))
@@ -338,8 +342,11 @@ class MavlinkServer:
             self._send_all(telemetry.heartbeat(self.ctx))
             self._last_heartbeat_wall = time.monotonic()
             self._next_heartbeat_s = t + 1.0
-        cache: dict[str, mavlink.MAVLink_message] = {}
+        cache: dict[str, telemetry.Message | None] = {}
         for streams in self.streams:
+            if t + 1e-9 < streams.earliest_s:
+                continue
+            earliest = math.inf
             for name, interval in streams.interval_s.items():
                 due = streams.next_s.get(name, t)
                 if t + 1e-9 >= due:
@@ -349,7 +356,10 @@ class MavlinkServer:
                     if msg is not None:
                         streams.link.send(msg)
                     nxt = due + interval
-                    streams.next_s[name] = nxt if nxt > t else t + interval
+                    due = nxt if nxt > t else t + interval
+                    streams.next_s[name] = due
+                earliest = min(earliest, due)
+            streams.earliest_s = earliest
 
     def _announce(self) -> None:
         cmd = self.vehicle.commander
