@@ -1,10 +1,11 @@
 """Regenerate the tuned presets (``--gains tuned``) and their figures: runs ``quadfcu tune
-CONTROLLER paper-test2`` for every controller of the table with the default budget and seed
-(rotor limit 1.8x hover, the three uncertainty cases, each flown again with sensor noise),
-copies each .params file to fcu/presets/tuned/ and writes
+CONTROLLER paper-test2 --require paper`` for every controller of the table with the default
+budget and seed (rotor limit 1.8x hover, the three uncertainty cases, each flown again with
+sensor noise; the same hard requirements for every controller: Table 3's column for the
+proposed controller, psi 0.070), copies each .params file to fcu/presets/tuned/ and writes
 docs/results/tune/<controller>-paper-test2.{json,png}.
 
-    python benchmarks/tuned.py                 # every controller, 7-9 minutes each here
+    python benchmarks/tuned.py                 # every controller, 7-13 minutes each here
     python benchmarks/tuned.py anftsmc bs
 """
 
@@ -26,7 +27,8 @@ def run(names: list[str]) -> int:
     PRESETS.mkdir(parents=True, exist_ok=True)
     for name in names:
         stem = f"{name}-paper-test2"
-        args = ["tune", name, "paper-test2", "--out", str(OUT), "--json", str(OUT / f"{stem}.json")]
+        args = ["tune", name, "paper-test2", "--require", "paper", "--out", str(OUT),
+                "--json", str(OUT / f"{stem}.json")]
         print("quadfcu", " ".join(args[:3]), flush=True)
         rc = main(args)
         if rc:

@@ -88,6 +88,25 @@ def _non_negative(text: str) -> float:
     return _number(text, False)
 
 
+def _requirement(text: str) -> tuple[tuple[str, float], ...]:
+    """``--require``: 'paper' (Table 3's column for the proposed controller, psi 0.070) or
+    AXIS=ISE pairs, comma-separated, e.g. z=0.0272,psi=0.07."""
+    from sim.report import AXES
+
+    from .lab.tune import PAPER_REQUIREMENT
+
+    if text.strip() == "paper":
+        return PAPER_REQUIREMENT
+    out: dict[str, float] = {}
+    for part in text.split(","):
+        axis, sep, value = part.strip().partition("=")
+        if not sep or axis not in AXES:
+            raise argparse.ArgumentTypeError(
+                f"a requirement is AXIS=ISE with AXIS one of {', '.join(AXES)} (or the word 'paper'), got {part!r}")
+        out[axis] = _number(value, True)
+    return tuple(out.items())
+
+
 def _range(text: str) -> dict[str, object]:
     low, sep, high = text.partition(":")
     try:
@@ -190,6 +209,11 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--robust-noise", type=_non_negative, default=1.0, metavar="K",
                       help="fly every case a second time with sensor noise K (the scale of --noise); those flights "
                       "must keep the constraints, their ISE does not count (default 1; 0: no such flights)")
+    tune.add_argument("--require", type=_requirement, default=(), metavar="SPEC",
+                      help="hard requirements the search meets before it minimises the cost: the most ISE any "
+                      "case may have per axis, as AXIS=ISE pairs (z=0.0272,psi=0.07) or 'paper' (Table 3's "
+                      "column for the proposed controller, psi 0.070), as the shipped presets are tuned "
+                      "(default: none)")
     tune.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                       help="fly each generation on a local Dask cluster of N worker processes (the campaign "
                       "engine; default: the batch kernel in this process, on every core)")
@@ -495,7 +519,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from sim.report import AXES, case_label
 
     from .lab.flight import fly_scenario
-    from .lab.tune import Cost, params_text, plot_convergence, tune
+    from .lab.tune import FEASIBLE, INFEASIBLE, MISSES, Cost, params_text, plot_convergence, tune
 
     console = Console(highlight=False)
     scenario = _scenario_from(args)
@@ -525,8 +549,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
                 evaluate = dask_evaluator(client, args.duration)
             try:
                 result = tune(args.controller, cases, base, method=args.method, budget=args.budget, seed=args.seed,
-                              cost=Cost(noise=args.robust_noise), duration_s=args.duration, progress=progress,
-                              evaluate=evaluate)
+                              cost=Cost(noise=args.robust_noise, require=args.require), duration_s=args.duration,
+                              progress=progress, evaluate=evaluate)
             except ValueError as exc:  # the optimiser's refusal (a budget too small): a message, not a traceback
                 raise ConfigError(f"tune: {exc}") from None
     elapsed = time.perf_counter() - t0
@@ -534,6 +558,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
                   f"{args.rotor_limit:g}x hover): cost {result.start_cost:.4f} -> {result.best_cost:.4f} "
                   f"({result.improvement:.1%} lower), {result.evaluations} candidates by {args.method}, seed "
                   f"{args.seed}, in {elapsed:.0f} s")
+    if args.require:
+        spec = ", ".join(f"{a} {v:g}" for a, v in args.require)
+        console.print(f"requirements (the most ISE per axis in every case: {spec}): "
+                      + ("met" if result.best_standing == FEASIBLE else "[bold red]not met[/]"
+                         + (" (no candidate that keeps the constraints was found)"
+                            if result.best_standing == INFEASIBLE else "")))
+    elif result.best_standing == INFEASIBLE:
+        console.print("[bold red]no candidate that keeps the constraints was found[/]")
     table = Table(title="ISE (eq 79) before and after")
     table.add_column("gains")
     table.add_column("case")
@@ -559,6 +591,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
             "budget": args.budget, "evaluations": result.evaluations, "rotor_limit_over_hover": args.rotor_limit,
             "start_cost": result.start_cost, "best_cost": result.best_cost, "improvement": result.improvement,
             "history": result.history, "tuned": result.tuned_values(),
+            "require": dict(args.require),
+            "standing": {FEASIBLE: "feasible", MISSES: "misses a requirement",
+                         INFEASIBLE: "breaks a constraint"}[result.best_standing],
             "cases": [{"uncertainty": c.uncertainty, "gains": label, **m, "status_seen": _status_names(st)}
                       for label, flights in (("start", result.start_flights), ("tuned", result.best_flights))
                       for c, (m, st) in zip(cases, flights)],

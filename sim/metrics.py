@@ -29,6 +29,7 @@ import numpy as np
 
 from . import dynamics
 from .jit import dependency, jit_for
+from .report import WRENCH
 from .state import R, X
 from .vehicle import VP
 
@@ -191,5 +192,5 @@ def summary(m: np.ndarray) -> dict[str, object]:
         "overshoot": {a: float(m[_OS + i]) for i, a in enumerate(("x", "y", "z", "psi"))},
         # total variation of the commanded wrench per second (N/s, N m/s)
         "chattering": {name: float(m[_TV_U1 + i] / m[M.T_FLOWN]) if m[M.T_FLOWN] > 0 else 0.0
-                       for i, name in enumerate(("u1", "u_phi", "u_theta", "u_psi"))},
+                       for i, name in enumerate(WRENCH)},
     }

@@ -9,6 +9,8 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 AXES = ("x", "y", "z", "psi")
+#: The commanded wrench's channels, as the chattering figures name them (U1 N, torques N m)
+WRENCH = ("u1", "u_phi", "u_theta", "u_psi")
 
 
 def case_label(uncertainty: float) -> str:
@@ -59,7 +61,7 @@ def tables(title: str, cases: Sequence[tuple[str, Mapping[str, Any]]], paper: Ma
     if "chattering" in first:  # the commanded wrench's total variation per second
         rows += [("chattering U1 [N/s]", lambda m: f"{m['chattering']['u1']:.2f}"),
                  ("chattering U_phi/U_theta/U_psi [N m/s]",
-                  lambda m: "/".join(f"{m['chattering'][k]:.3f}" for k in ("u_phi", "u_theta", "u_psi")))]
+                  lambda m: "/".join(f"{m['chattering'][k]:.3f}" for k in WRENCH[1:]))]
     for name, fmt in rows:
         other.add_row(Text(name), *[fmt(m) for _, m in cases])  # plain text: "[m s]" is a unit, not markup
     return ise, other

@@ -81,3 +81,17 @@ def test_under_the_thrust_limit_the_climb_comes_first():
     z_at = [r.log[t <= 0.1][-1, L.Z] for r in (first, without)]
     assert z_at[0] > z_at[1] + 2e-3
     assert first.ise["z"] < without.ise["z"]
+
+
+def test_it_learns_from_the_moment_the_vehicle_leaves_the_ground():
+    """The ground carries weight only while the vehicle touches it: a take-off climbing off
+    the ground at once (flight test 2 at +30 % mass, rotors at their limit) is estimated
+    from its first centimetre, not only above the land detector's LND_ALT_MAX (5 cm), the
+    first 0.1 s of a climb whose z ISE is mostly spent there."""
+    s = scenarios.get("paper-test2").replace(uncertainty=0.3, duration_s=0.03)
+    s = s.replace(vehicle=s.vehicle.with_rotor_limits(1.8))
+    p = DEFAULTS.matching(s.vehicle).replace(HTE_WN=60.0)
+    early = fly_scenario(s, p)
+    height = early.log[-1, L.Z] - s.initial_position_m[2]
+    assert 0.002 < height < p["LND_ALT_MAX"]  # off the ground, still below 5 cm
+    assert early.final_controller[CS.HTE_GAIN] < 0.99  # moving towards 1 / 1.3 already

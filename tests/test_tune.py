@@ -11,9 +11,10 @@ import pytest
 
 from fcu.control.controller import CONTROLLERS, Status
 from fcu.control.params import DEFAULTS, SPEC_BY_NAME
-from fcu.lab.tune import PENALTY, SPACES, Cost, tune
+from fcu.lab.tune import FEASIBLE, INFEASIBLE, MISSES, PAPER_REQUIREMENT, PENALTY, SPACES, Cost, tune
 from fcu.paramfile import read_params_file
 from sim import scenarios
+from sim.report import AXES
 
 from .test_cli import run
 from .test_quadgcs import gcs, vehicle
@@ -54,13 +55,23 @@ def test_a_short_run_with_a_fixed_seed_lowers_its_cost_and_repeats(controller):
 def test_a_candidate_that_breaks_a_constraint_ranks_after_every_one_that_does_not():
     cost = Cost()
     good = {"state_finite": True, "max_tilt_rad": 0.3, "max_position_error_after_settle_m": 0.1,
-            "time_at_rotor_limit_s": 0.5,
+            "time_at_rotor_limit_s": 0.5, "chattering": {"u1": 0.8, "u_phi": 0.2, "u_theta": 0.2, "u_psi": 0.05},
             "ise": dict.fromkeys(("x", "y", "z", "psi"), 50.0), "overshoot": dict.fromkeys(("x", "y", "z", "psi"), 1.0)}
     tilted = {**good, "max_tilt_rad": math.radians(55.0), "ise": dict.fromkeys(("x", "y", "z", "psi"), 0.01)}
     assert cost.flight(tilted, Status.ARMED)[1] == "tilt 55 deg"
     assert cost.flight(good, Status.ARMED | Status.FAILSAFE)[1] == "failsafe"
     slammed = {**good, "time_at_rotor_limit_s": 3.5}  # rotors between their limits on noise
     assert cost.flight(slammed, Status.ARMED)[1] == "rotors at a limit for 3.5 s"
+    # a law switching its thrust at the tick rate on a noise-free flight (the tuned 2-SMC's
+    # 377 N/s before this bound); on a noisy flight the noise's chattering is not bounded
+    chattering = {**good, "chattering": {**good["chattering"], "u1": 377.0}}
+    assert cost.flight(chattering, Status.ARMED)[1] == "u1 chatters at 377.0/s"
+    assert cost.flight(chattering, Status.ARMED, noise_free=False)[1] == ""
+    twitching = {**good, "chattering": {**good["chattering"], "u_theta": 2.5}}
+    assert cost.flight(twitching, Status.ARMED)[1] == "u_theta chatters at 2.5/s"
+    assert cost.candidate([(good, Status.ARMED), (chattering, Status.ARMED)], scored=1) == cost.candidate(
+        [(good, Status.ARMED)])
+    assert cost.candidate([(chattering, Status.ARMED), (good, Status.ARMED)], scored=1) > PENALTY
     assert cost.candidate([(good, Status.ARMED)]) == pytest.approx(51.0 * sum(cost.weights))
     # per axis the worst case counts: a better second case changes nothing, a worse one all
     better = {**good, "ise": dict.fromkeys(("x", "y", "z", "psi"), 1.0)}
@@ -76,6 +87,35 @@ def test_a_candidate_that_breaks_a_constraint_ranks_after_every_one_that_does_no
     assert cost.candidate([(good, Status.ARMED), (worse_z, Status.ARMED)], scored=1) == cost.candidate(
         [(good, Status.ARMED)])
     assert cost.candidate([(good, Status.ARMED), (tilted, Status.ARMED)], scored=1) > PENALTY
+
+
+def test_a_requirement_ranks_between_feasible_and_broken_and_leaves_the_cost_the_papers():
+    spec = Cost(require=(("z", 0.03), ("psi", 0.07)))
+    good = {"state_finite": True, "max_tilt_rad": 0.3, "max_position_error_after_settle_m": 0.1,
+            "time_at_rotor_limit_s": 0.5, "chattering": {"u1": 0.8, "u_phi": 0.2, "u_theta": 0.2, "u_psi": 0.05},
+            "ise": {"x": 0.06, "y": 0.012, "z": 0.025, "psi": 0.068}, "overshoot": dict.fromkeys(AXES, 0.01)}
+    high_z = {**good, "ise": {**good["ise"], "z": 0.031}}
+    tilted = {**good, "max_tilt_rad": math.radians(55.0)}
+    plain = Cost()
+    assert spec.judge([(good, Status.ARMED)]) == (plain.judge([(good, Status.ARMED)])[0], FEASIBLE)
+    total, standing = spec.judge([(good, Status.ARMED), (high_z, Status.ARMED)])
+    assert standing == MISSES and total == plain.judge([(good, Status.ARMED), (high_z, Status.ARMED)])[0]
+    assert spec.judge([(good, Status.ARMED), (high_z, Status.ARMED)], scored=1)[1] == FEASIBLE  # noisy: not scored
+    assert spec.judge([(tilted, Status.ARMED)])[1] == INFEASIBLE
+    ranked = [spec.candidate([(f, Status.ARMED)]) for f in (good, high_z, tilted)]
+    assert ranked[0] < PENALTY < ranked[1] < 2 * PENALTY < ranked[2]
+    assert plain.candidate([(high_z, Status.ARMED)]) < PENALTY  # no requirement: it is only worse
+    assert dict(PAPER_REQUIREMENT) == {"x": 0.0924, "y": 0.0187, "z": 0.0272, "psi": 0.070}
+
+
+def test_a_run_that_cannot_meet_its_requirement_says_so_and_reports_the_papers_cost():
+    cases = _cases(3.0)
+    base = DEFAULTS.matching(cases[0].vehicle)
+    free = tune("bs", cases, base, budget=40, seed=3)
+    bound = tune("bs", cases, base, budget=40, seed=3, cost=Cost(require=(("z", 1e-6),)))
+    assert free.best_standing == FEASIBLE and bound.best_standing == bound.start_standing == MISSES
+    assert bound.start_cost == free.start_cost < PENALTY  # the paper's cost, not the search's
+    assert bound.best_cost < bound.start_cost
 
 
 def test_every_case_is_flown_again_with_sensor_noise():
@@ -161,3 +201,20 @@ def test_generations_flown_on_dask_workers_give_the_same_run():
         there = tune("gftsmc", cases, base, budget=50, seed=1, evaluate=dask_evaluator(client, None))
     assert there.history == here.history and there.tuned_values() == here.tuned_values()
     assert there.best_cost == here.best_cost < here.start_cost
+
+
+def test_the_proposed_controllers_preset_meets_the_papers_requirement_in_every_case():
+    """The acceptance of the comparison: the shipped tuned preset of the proposed controller
+    (whose flights the test above checks against its report) has x, y, z and psi ISE within
+    Table 3's column (psi 0.070) in each uncertainty case of flight test 2, and its run
+    lowered the paper's cost by at least 25 % from Table 2's gains."""
+    from .flights import RESULTS
+
+    reported = json.loads((RESULTS / "tune" / "anftsmc-paper-test2.json").read_text())
+    tuned = [c for c in reported["cases"] if c["gains"] == "tuned"]
+    assert sorted(c["uncertainty"] for c in tuned) == [-0.3, 0.0, 0.3]
+    for case in tuned:
+        for axis, most in PAPER_REQUIREMENT:
+            assert case["ise"][axis] <= most, (case["uncertainty"], axis)
+    assert reported["standing"] == "feasible" and reported["require"] == dict(PAPER_REQUIREMENT)
+    assert reported["improvement"] >= 0.25

@@ -563,8 +563,10 @@ def tick(cp, cs, sample, ref, dt, w_out):
 
     # --- hover-thrust estimator: the mass eq 66 uses ------------------------------
     if cp[P.HTE_WN] > 0.0:
-        if sample[S.PZ] - home <= cp[P.LND_ALT_MAX] or lifting_off:
-            cs[CS.HTE_VZ] = sample[S.VZ]  # the ground may carry part of the weight: hold
+        # the ground may carry part of the weight while the vehicle is near it and not
+        # climbing away from it: hold (a take-off is learnt from its first centimetre)
+        if (sample[S.PZ] - home <= cp[P.LND_ALT_MAX] and sample[S.VZ] <= cp[P.LND_VEL_MAX]) or lifting_off:
+            cs[CS.HTE_VZ] = sample[S.VZ]
         else:
             accel_model = cs[CS.U1_ACH] * math.cos(sample[S.PHI]) * math.cos(sample[S.THETA]) / cp[P.VEH_MASS]
             cs[CS.HTE_VZ], cs[CS.HTE_GAIN] = hover_thrust_step(

@@ -8,6 +8,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 
+from sim.report import WRENCH
 from sim.scenarios import Scenario
 
 from ..control.controller import Status
@@ -53,7 +54,7 @@ def tables(title: str, flown: Sequence[Flown], paper: dict[str, dict[str, float]
         c = m["chattering"]
         label = case_label(f.result.uncertainty)
         ise.add_row(f.controller, label, *(f"{m['ise'][a]:.4f}" for a in AXES))
-        torques = "/".join(f"{c[k]:.3f}" for k in ("u_phi", "u_theta", "u_psi"))
+        torques = "/".join(f"{c[k]:.3f}" for k in WRENCH[1:])
         other.add_row(f.controller, label, f"{c['u1']:.2f}", torques, f"{math.degrees(m['max_tilt_rad']):.1f}",
                       "yes" if Status.FAILSAFE in f.result.status_seen else "no")
     for name, figures in (paper or {}).items():

@@ -125,9 +125,30 @@ def fly_batch(
     """Fly many vehicles at once on all cores. They share the reference of the first
     scenario (and its duration); each keeps its own airframe, uncertainty, disturbance
     and parameters, and its sensor-noise seed (``noise_seeds``, else its place in the batch)."""
+    loop = _kernels(compiled)[0]
+    xs, vps, dps, cps, css, refs, ms, seen = prepare_batch(
+        scenarios, params, setpoint_rate_hz=setpoint_rate_hz, settle_s=settle_s, duration_s=duration_s,
+        compiled=compiled, noise_seeds=noise_seeds)
+    loop.fly_batch(xs, vps, dps, cps, css, refs, DT_S, ms, seen)
+    return BatchResult([metrics_mod.summary(m) for m in ms], ms, xs, [Status(int(v)) for v in seen[:, 0]])
+
+
+def prepare_batch(
+    scenarios: Sequence[Scenario],
+    params: ParamSet | Sequence[ParamSet] = DEFAULTS,
+    *,
+    setpoint_rate_hz: float | None = None,
+    settle_s: float = 5.0,
+    duration_s: float | None = None,
+    compiled: bool = True,
+    noise_seeds: Sequence[int] | None = None,
+) -> tuple[np.ndarray, ...]:
+    """:func:`fly_batch`'s arrays, the batch kernel's arguments but ``dt``: the per-vehicle
+    plant states, vehicle, disturbance and parameter arrays, the armed controller states,
+    the shared reference table, the metrics and the status words."""
     if not scenarios:
         raise ValueError("fly_batch needs at least one scenario")
-    loop, ctl, dyn = _kernels(compiled)
+    _, ctl, dyn = _kernels(compiled)
     first = scenarios[0]
     duration = first.duration_s if duration_s is None else duration_s
     refs = tick_table(first.reference, duration, DT_S, setpoint_rate_hz)
@@ -139,16 +160,11 @@ def fly_batch(
     if len(seeds) != n:
         raise ValueError("give one noise seed per scenario")
     parts = [prepare(s, p, noise_seed=k) for k, s, p in zip(seeds, scenarios, param_list)]
-    xs = np.array([p[0] for p in parts])
-    vps = np.array([p[1] for p in parts])
-    dps = np.array([p[2] for p in parts])
-    cps = np.array([p[3] for p in parts])
-    css = np.array([p[4] for p in parts])
+    xs, vps, dps, cps, css = (np.array([p[i] for p in parts]) for i in range(5))
     sample = np.empty(N_S)
     for i, s in enumerate(scenarios):
         dyn.sense(xs[i], vps[i], sample)
         ctl.arm(cps[i], css[i], sample, s.vehicle.ground_z_m, s.starts_landed)
     ms = np.array([metrics_mod.new_metrics(settle_s) for _ in range(n)])
     seen = np.zeros((n, 1), dtype=np.int64)
-    loop.fly_batch(xs, vps, dps, cps, css, refs, DT_S, ms, seen)
-    return BatchResult([metrics_mod.summary(m) for m in ms], ms, xs, [Status(int(v)) for v in seen[:, 0]])
+    return xs, vps, dps, cps, css, refs, ms, seen

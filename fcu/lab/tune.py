@@ -18,8 +18,15 @@ declared here:
   (50 deg), stops being finite, ends more than ``diverged_m`` (5 m) from its reference or
   holds a rotor at a limit for more than ``saturated_max_s`` (3 s) is infeasible, and so is
   one of the same cases flown again with sensor noise (``noise``: those flights count as
-  constraints only); an infeasible candidate costs :data:`PENALTY` plus its flights' costs
-  (capped), so that every feasible candidate ranks before every infeasible one;
+  constraints only); so is a noise-free flight whose commanded wrench chatters beyond
+  ``chatter_max`` (total variation per second of U1 and of each torque); an infeasible
+  candidate costs twice :data:`PENALTY` plus its flights' costs (capped), so that every
+  feasible candidate ranks before every infeasible one;
+* requirements (``require``, none by default; ``--require paper`` for the shipped
+  presets): an ISE per axis that no noise-free case may exceed, a specification the search
+  must meet before it minimises the cost (a candidate that flies but misses one costs
+  :data:`PENALTY` more), as hard requirements are in optimisation-based control design.
+  The cost reported is the paper's alone;
 * the rotors are limited (1.8x hover unless told), as a real airframe's are;
 * each controller's search space (:data:`SPACES`) ties the gains of x to y and of roll to
   pitch, as Table 2 does, and searches each gain as its logarithm within a box around its
@@ -39,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.report import AXES
+from sim.report import AXES, WRENCH
 from sim.scenarios import PAPER_TABLE3, Scenario
 
 from ..control.controller import CONTROLLERS, Status
@@ -54,6 +61,12 @@ PENALTY = 1e4
 START_SPREAD = 0.1
 #: The cost's axis weights: Table 3's x over Table 3's axis (each axis alike at the paper's figures)
 AXIS_WEIGHTS = tuple(round(PAPER_TABLE3["x"] / PAPER_TABLE3[a], 4) for a in AXES)
+#: ``--require paper``: Table 3's column for the proposed controller, psi at 0.070 (two 0.5 rad
+#: yaw steps cost at least about 0.058 at hover thrust: :mod:`fcu.lab.bounds`), the
+#: specification the issue of the comparison sets the proposed controller's tuned preset
+PAPER_REQUIREMENT = (("x", PAPER_TABLE3["x"]), ("y", PAPER_TABLE3["y"]), ("z", PAPER_TABLE3["z"]), ("psi", 0.070))
+#: A candidate's standing: it meets everything; it flies but misses a requirement; it broke a constraint
+FEASIBLE, MISSES, INFEASIBLE = 0, 1, 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,10 +145,20 @@ class Cost:
     #: 1 cm, 2 cm/s, 0.2 deg, 1 deg/s at 1); those flights must keep the constraints too,
     #: their ISE does not count (0: no such flights)
     noise: float = 1.0
+    #: the most chattering a noise-free flight may have, the total variation per second of
+    #: U1 (N/s) and of U_phi, U_theta, U_psi (N m/s): ten times what the smooth laws' tuned
+    #: presets need on flight test 2 (U1 0.5-1.0 N/s, torques 0.04-0.6 N m/s). A law switching
+    #: its thrust at the tick rate tracks well on rotors that follow at once and on no real
+    #: ones. The noisy flights' chattering is the noise's (hundreds of N/s for every law) and
+    #: is not bounded
+    chatter_max: tuple[float, float, float, float] = (10.0, 2.0, 2.0, 2.0)
+    #: (axis, the most ISE any noise-free case may have) pairs: hard requirements (none: the
+    #: paper's search)
+    require: tuple[tuple[str, float], ...] = ()
 
-    def flight(self, metrics: dict, status_seen: Status) -> tuple[list[float], str]:
+    def flight(self, metrics: dict, status_seen: Status, noise_free: bool = True) -> tuple[list[float], str]:
         """One flight's weighted ISE plus overshoot per axis, and what constraint it broke
-        ('' for none)."""
+        ('' for none); ``noise_free``: the chattering bound applies."""
         broken = ""
         if not metrics["state_finite"]:
             broken = "not finite"
@@ -147,20 +170,34 @@ class Cost:
             broken = "diverged"
         elif metrics["time_at_rotor_limit_s"] > self.saturated_max_s:
             broken = f"rotors at a limit for {metrics['time_at_rotor_limit_s']:.1f} s"
+        elif noise_free and (over := [k for k, most in zip(WRENCH, self.chatter_max)
+                                      if metrics["chattering"][k] > most]):
+            broken = f"{over[0]} chatters at {metrics['chattering'][over[0]]:.1f}/s"
         if not metrics["state_finite"]:
             return [PENALTY] * len(AXES), broken
         values = [w * (metrics["ise"][a] + metrics["overshoot"][a]) for w, a in zip(self.weights, AXES)]
         return [min(v, PENALTY) if math.isfinite(v) else PENALTY for v in values], broken
 
-    def candidate(self, flights: Sequence[tuple[dict, Status]], scored: int | None = None) -> float:
-        """A candidate's cost over its flights (the uncertainty cases): per axis the worst
-        case, summed over the axes; PENALTY more if any flight broke a constraint. Only the
-        first ``scored`` flights (all by default) count towards the sum; the rest (the noisy
-        ones) are constraints only."""
-        costs = [self.flight(m, s) for m, s in flights]
-        n = len(costs) if scored is None else scored
+    def judge(self, flights: Sequence[tuple[dict, Status]], scored: int | None = None) -> tuple[float, int]:
+        """A candidate's cost over its flights (the uncertainty cases), per axis the worst
+        case summed over the axes, and its standing (:data:`FEASIBLE`, :data:`MISSES` a
+        requirement, :data:`INFEASIBLE`). Only the first ``scored`` flights (all by default)
+        count towards the sum and the requirements; the rest (the noisy ones) are
+        constraints only."""
+        n = len(flights) if scored is None else scored
+        costs = [self.flight(m, s, noise_free=i < n) for i, (m, s) in enumerate(flights)]
         total = sum(max(c[i] for c, _ in costs[:n]) for i in range(len(AXES)))
-        return total + PENALTY if any(b for _, b in costs) else total
+        if any(b for _, b in costs):
+            return total, INFEASIBLE
+        if any(m["ise"][axis] > most for m, _ in flights[:n] for axis, most in self.require):
+            return total, MISSES
+        return total, FEASIBLE
+
+    def candidate(self, flights: Sequence[tuple[dict, Status]], scored: int | None = None) -> float:
+        """What the search minimises: :meth:`judge`'s cost, PENALTY more per step of standing
+        below feasible (twice for a broken constraint), so that it ranks first."""
+        total, standing = self.judge(flights, scored)
+        return total + standing * PENALTY
 
     def cases(self, cases: Sequence[Scenario]) -> list[Scenario]:
         """The flights of one candidate: the cases, then (with ``noise``) each again with
@@ -213,6 +250,9 @@ class TuneResult:
     evaluations: int
     best_flights: list[tuple[dict, Status]]
     start_flights: list[tuple[dict, Status]]
+    #: :meth:`Cost.judge`'s standing of the start and of the best (FEASIBLE, MISSES, INFEASIBLE)
+    start_standing: int = FEASIBLE
+    best_standing: int = FEASIBLE
 
     @property
     def improvement(self) -> float:
@@ -255,8 +295,8 @@ def tune(controller: str, cases: Sequence[Scenario], base: ParamSet, *, method: 
     n = len(cases)
 
     def run(candidates: Sequence[ParamSet]) -> list[tuple[float, list[tuple[dict, Status]]]]:
-        """Each candidate's cost and its scored flights."""
-        return [(cost.candidate(f, n), f[:n]) for f in run_all(candidates, flown)]
+        """Each candidate's search cost (:meth:`Cost.candidate`) and its flights."""
+        return [(cost.candidate(f, n), f) for f in run_all(candidates, flown)]
 
     spent = 0
 
@@ -269,15 +309,17 @@ def tune(controller: str, cases: Sequence[Scenario], base: ParamSet, *, method: 
         return costs
 
     start = _apply(base, space, x0)
-    start_cost, start_flights = run([start])[0]
+    start_search, start_flights = run([start])[0]
     options = {"start_spread": START_SPREAD} if method == "aco-r" else {}
     found = optimise.METHODS[method](cost_batch, box, budget, seed=seed, x0=x0, **options)
     best = _apply(base, space, found.x)
-    best_cost, best_flights = run([best])[0]
-    if best_cost > start_cost:  # nothing better found: the start stands
-        best, best_cost, best_flights = start, start_cost, start_flights
+    best_search, best_flights = run([best])[0]
+    if best_search > start_search:  # nothing better found: the start stands
+        best, best_flights = start, start_flights
+    start_cost, start_standing = cost.judge(start_flights, n)
+    best_cost, best_standing = cost.judge(best_flights, n)
     return TuneResult(controller, method, seed, space, start, start_cost, best, best_cost, found.history,
-                      found.evaluations, best_flights, start_flights)
+                      found.evaluations, best_flights[:n], start_flights[:n], start_standing, best_standing)
 
 
 def params_text(result: TuneResult, comments: Sequence[str] = ()) -> str:
@@ -298,9 +340,14 @@ def plot_convergence(results: Sequence[TuneResult], path: Path) -> Path:
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in results:
-        n, c = zip(*r.history)
-        ax.step(n, c, where="post", label=f"{r.controller} ({r.method}, seed {r.seed})")
-        ax.axhline(r.start_cost, ls=":", lw=0.8, color=ax.lines[-1].get_color())
+        n, c = (np.array(v) for v in zip(*r.history))
+        standing = np.minimum(c // PENALTY, INFEASIBLE)  # the search cost's penalty steps
+        line = ax.step(n, c - standing * PENALTY, where="post", ls=":", lw=0.8)[0]
+        ok = standing == FEASIBLE  # solid where the best so far meets every constraint and requirement
+        if ok.any():
+            ax.step(n[ok], c[ok], where="post", color=line.get_color())
+        line.set_label(f"{r.controller} ({r.method}, seed {r.seed}; dotted: not yet feasible)")
+        ax.axhline(r.start_cost, ls=":", lw=0.8, color=line.get_color())
     ax.set_xlabel("candidates evaluated")
     ax.set_ylabel("best cost (weighted worst-case ISE + overshoot)")
     ax.set_yscale("log")
@@ -313,5 +360,5 @@ def plot_convergence(results: Sequence[TuneResult], path: Path) -> Path:
     return path
 
 
-__all__ = ["PENALTY", "SPACES", "Cost", "Gain", "TuneResult", "dask_evaluator", "evaluate_batch", "params_text",
-           "plot_convergence", "tune"]
+__all__ = ["FEASIBLE", "INFEASIBLE", "MISSES", "PAPER_REQUIREMENT", "PENALTY", "SPACES", "Cost", "Gain", "TuneResult",
+           "dask_evaluator", "evaluate_batch", "params_text", "plot_convergence", "tune"]
