@@ -409,7 +409,8 @@ def test_mission_upload_right_after_connecting_to_a_cold_started_vehicle(tmp_pat
     async def scenario():
         cold = {"QUADFCU_CACHE_DIR": str(tmp_path / "kernels")}
         with quadfcu_observed(speed=SPEED, env=cold) as (port, obs):
-            async with grpc_drone(port, timeout=60) as drone:  # returns once MAVSDK says connected
+            # the cold compile takes 21-56 s alone, by the machine, more beside other tests
+            async with grpc_drone(port, timeout=180) as drone:  # returns once MAVSDK says connected
                 lat, lon = offset(10.0, 0.0)
                 item = drone.types.RawItem(0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 1, 1,
                                            0.0, 0.0, 0.0, NAN, round(lat * 1e7), round(lon * 1e7), 5.0,
@@ -428,7 +429,7 @@ def test_mission_upload_right_after_connecting_to_a_cold_started_vehicle(tmp_pat
                                         f"came {gap:.1f} s of wall time after the first heartbeat") from None
                 assert len(await drone.mission_raw.download_mission()) == 1
 
-    run(scenario(), 120)
+    run(scenario(), 300)
 
 
 # --- the published examples, unchanged ------------------------------------------------------------------------

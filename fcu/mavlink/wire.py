@@ -85,12 +85,12 @@ class Packed:
     in for a pymavlink message where one is sent or logged: ``get_type`` and ``get_msgbuf``
     (the last frame made of it, which a flight log records after each send)."""
 
-    __slots__ = ("_msgbuf", "kind", "payload")
+    __slots__ = ("kind", "msgbuf", "payload")
 
     def __init__(self, kind: Kind, payload: bytes) -> None:
         self.kind = kind
         self.payload = payload
-        self._msgbuf = b""
+        self.msgbuf = b""  # the last frame made of it
 
     def get_type(self) -> str:
         return self.kind.name
@@ -99,7 +99,7 @@ class Packed:
         return self.kind.msgid
 
     def get_msgbuf(self) -> bytes:
-        return self._msgbuf
+        return self.msgbuf
 
     def message(self, codec: mavlink.MAVLink) -> mavlink.MAVLink_message:
         """The pymavlink message these bytes decode to (framed with ``codec``'s identity)."""
@@ -141,7 +141,7 @@ def frame_with(system: int, component: int, seq: int, signing, packed: Packed) -
         data += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
         data += hashlib.sha256(signing.secret_key + data).digest()[:6]
         signing.timestamp += 1
-    packed._msgbuf = data
+    packed.msgbuf = data
     return data
 
 
