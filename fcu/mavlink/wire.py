@@ -65,10 +65,8 @@ class Kind:
 
     def payload(self, fields: tuple) -> bytes:
         """The packed payload of ``fields`` (constructor order), not yet truncated."""
-        if self._wire is not None:
+        if self._wire is not None:  # reordered, so at least two fields: itemgetter gives a tuple
             fields = self._wire(fields)
-            if len(self.cls.ordered_fieldnames) == 1:
-                fields = (fields,)
         if self._flat:
             out: list = []
             for j, value in enumerate(fields):
