@@ -5,6 +5,16 @@ link, as in PX4). UDP datagrams are parsed from a clean parser state, so a trunc
 corrupted datagram can never spoil the next one; serial is a byte stream. Malformed
 packets, wrong CRCs, bad signatures and unknown message ids are dropped and counted.
 
+A flood cannot starve the control loop: each :meth:`Link.receive` reads at most
+:attr:`Link.read_budget` datagrams (``READ_BUDGET``; a serial link at most
+``SERIAL_READ_BYTES`` bytes), and what a sender faster than the vehicle leaves waiting stays in
+the kernel's receive buffer, which drops what does not fit. Linux counts those drops per socket
+and hands the count over with each datagram (``SO_RXQ_OVFL`` ancillary data, read with
+``recvmsg``): it becomes :attr:`LinkStats.overflow`, and its growth is reported as a STATUSTEXT
+warning on the link and a line on stderr, at once and then at most every
+``OVERFLOW_REPORT_INTERVAL_S`` of wall time while it keeps growing. Nothing is queued in the
+process, so memory stays bounded whatever arrives.
+
 Link specifications (``--link``):
 
 * ``udpout:HOST:PORT``  send to HOST:PORT from an ephemeral local port, receive what comes
@@ -17,6 +27,8 @@ from __future__ import annotations
 
 import dataclasses
 import socket
+import sys
+import time
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -26,6 +38,17 @@ from sim.errors import ConfigError
 from . import wire
 
 MAX_DATAGRAM = 65535
+#: datagrams one ``receive()`` reads from a UDP link at most (the rest wait for the next poll,
+#: and what the kernel's buffer cannot hold is dropped and counted in ``LinkStats.overflow``):
+#: about 2 ms of message handling at the most (commands and setpoints take 40-90 us each)
+READ_BUDGET = 24
+#: bytes one ``receive()`` reads from a serial link at most
+SERIAL_READ_BYTES = 2048
+#: a growing overflow count is reported at once, then at most this often (wall-clock seconds)
+OVERFLOW_REPORT_INTERVAL_S = 10.0
+#: Linux's SO_RXQ_OVFL (not every Python build names it); None where it does not exist
+SO_RXQ_OVFL: int | None = getattr(socket, "SO_RXQ_OVFL", 40 if sys.platform.startswith("linux") else None)
+_COUNT_MASK = 0xFFFFFFFF  # the kernel's drop counter is a wrapping 32-bit count
 
 
 @dataclasses.dataclass
@@ -35,6 +58,11 @@ class LinkStats:
     bad: int = 0  # malformed, truncated (a datagram ending inside a packet), bad CRC, bad or missing signature
     unknown: int = 0  # well-formed but an id this dialect does not know
     dropped_foreign: int = 0  # for another system
+    overflow: int = 0  # datagrams the kernel dropped unread: its receive buffer was full (a sender too fast)
+
+    def summary(self) -> str:
+        return (f"{self.received} received, {self.sent} sent, {self.bad} bad, {self.unknown} unknown, "
+                f"{self.dropped_foreign} for another system, {self.overflow} dropped on overflow")
 
 
 class _Writer:
@@ -52,10 +80,14 @@ class Link:
 
     kind = "link"
     datagrams = True
+    #: datagrams (a serial link: reads) one receive() takes at most; an instance may change it
+    read_budget = READ_BUDGET
 
     def __init__(self, name: str, system_id: int, component_id: int) -> None:
         self.name = name
         self.stats = LinkStats()
+        self._overflow_told = 0  # the overflow count last reported
+        self._overflow_told_at = -float("inf")  # and when (time.monotonic())
         self.codec = mavlink.MAVLink(_Writer(self._write), srcSystem=system_id, srcComponent=component_id)
         self.codec.robust_parsing = True
 
@@ -116,7 +148,31 @@ class Link:
                 # the datagram ended inside a packet (truncated): what is left can never complete
                 self.stats.bad += 1
                 self._reset_parser()
+        if self.stats.overflow != self._overflow_told:
+            self._report_overflow(final=False)
         return out
+
+    def _report_overflow(self, final: bool) -> None:
+        """Say that the overflow count grew: a STATUSTEXT warning on this link and a line on
+        stderr, the first time at once, then at most every OVERFLOW_REPORT_INTERVAL_S (``final``:
+        the total at close, on stderr only, if it grew since the last report)."""
+        now = time.monotonic()
+        if not final and now - self._overflow_told_at < OVERFLOW_REPORT_INTERVAL_S:
+            return
+        total = self.stats.overflow
+        grew = total - self._overflow_told
+        if grew <= 0:
+            return
+        self._overflow_told, self._overflow_told_at = total, now
+        if not final:
+            text = f"link overflow: {total} datagrams dropped"  # within one STATUSTEXT (50 characters)
+            self.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode(), 0, 0))
+        try:
+            print(f"{self.name}: {total} datagrams dropped unread ({grew} since the last report): the receive "
+                  f"buffer was full, a sender is faster than the vehicle reads; {self.stats.summary()}",
+                  file=sys.stderr, flush=True)
+        except (OSError, ValueError):  # stderr closed or gone: the counter still says it
+            pass
 
     def _reset_parser(self) -> None:
         c = self.codec
@@ -139,6 +195,15 @@ class _UdpLink(Link):
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.setblocking(False)
         self.sock.bind(bind)
+        # the kernel's drop count with each datagram (Linux); where it is refused, plain recvfrom
+        self._ancillary = 0
+        self._kernel_drops = 0
+        if SO_RXQ_OVFL is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+                self._ancillary = socket.CMSG_SPACE(4)
+            except OSError:
+                pass
 
     @property
     def local_port(self) -> int:
@@ -160,17 +225,34 @@ class _UdpLink(Link):
             pass
 
     def _read(self) -> list[bytes]:
+        """At most ``read_budget`` datagrams; the kernel's drop count (each datagram carries the
+        socket's count when it was queued, once there is one) goes into ``stats.overflow``."""
         chunks: list[bytes] = []
-        while True:
+        sock, ancillary, budget = self.sock, self._ancillary, self.read_budget
+        drops = None
+        while len(chunks) < budget:
             try:
-                data, peer = self.sock.recvfrom(MAX_DATAGRAM)
+                if ancillary:
+                    data, cmsgs, _flags, peer = sock.recvmsg(MAX_DATAGRAM, ancillary)
+                    if cmsgs:
+                        for level, kind, value in cmsgs:
+                            if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(value) >= 4:
+                                drops = int.from_bytes(value[:4], sys.byteorder)
+                else:
+                    data, peer = sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, ConnectionRefusedError):
-                return chunks
+                break
             if self.learn_peer:
                 self.remote = peer
             chunks.append(data)
+        if drops is not None and drops != self._kernel_drops:
+            self.stats.overflow += (drops - self._kernel_drops) & _COUNT_MASK
+            self._kernel_drops = drops
+        return chunks
 
     def close(self) -> None:
+        if self.stats.overflow != self._overflow_told:
+            self._report_overflow(final=True)
         self.sock.close()
 
 
@@ -215,7 +297,7 @@ class SerialLink(Link):
             pass
 
     def _read(self) -> list[bytes]:
-        data = self.port.read(self.port.in_waiting or 1)
+        data = self.port.read(min(self.port.in_waiting or 1, SERIAL_READ_BYTES))
         return [data] if data else []
 
     def close(self) -> None:
