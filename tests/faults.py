@@ -19,6 +19,7 @@ import hashlib
 import json
 import math
 import random
+import re
 import socket
 import struct
 import sys
@@ -443,6 +444,14 @@ class Crash:
     error: str
     traceback: str
     datagrams: tuple[bytes, ...]
+
+    @property
+    def where(self) -> str:
+        """The innermost frame in this project's code but the packer's (fcu/mavlink/wire.py):
+        ``fcu/mavlink/telemetry.py:172 (global_position_int)``."""
+        frames = [f for f in re.findall(r'File "[^"]*?((?:fcu|sim|groundstation)/[^"]+)", line (\d+), in (\w+)',
+                                        self.traceback) if f[0] != "fcu/mavlink/wire.py"]
+        return f"{frames[-1][0]}:{frames[-1][1]} ({frames[-1][2]})" if frames else "?"
 
 
 class FuzzRig:
