@@ -11,6 +11,12 @@ down; m, m/s), attitude as roll, pitch, yaw of the body forward-right-down frame
 body rates in rad/s, geodetic positions in degrees and metres above mean sea level.
 Every field name says its unit.
 
+A vehicle that restarts under a connected client is noticed: its time since boot
+(``time_boot_ms`` of its telemetry, SYSTEM_TIME's included) goes backwards. The client then
+counts the reboot (:attr:`Client.reboots`), tells the listeners of :meth:`Client.on_reboot`,
+drops the parameter values it had and reads the whole list again in the background
+(:attr:`Client.params_refreshing`; :meth:`Client.cached_params` gives what has come).
+
 Time comes from a :class:`Clock`. On the wall clock (:class:`WallClock`, the default) a
 background thread reads the link and sends the periodic messages (the ground station's
 heartbeat, setpoint streams). Driven by a lock-step clock (:mod:`groundstation.sitl`),
@@ -44,6 +50,13 @@ M = mavlink
 DEFAULT_URL = "udpin:0.0.0.0:14550"
 FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces arming/disarming
 LINK_TIMEOUT_S = 3.0  # no heartbeat for this long: the link is lost (QGroundControl's figure)
+#: the vehicle's time since boot going back by more than this is a reboot (reordered UDP
+#: datagrams step back by milliseconds, not by this)
+REBOOT_BACKSTEP_S = 0.5
+#: after a reboot the parameters are read again: the missing ones asked for again this often
+#: (the client's clock), this many times at most
+PARAM_REFRESH_RETRY_S = 1.0
+PARAM_REFRESH_TRIES = 10
 #: 2026-01-01T00:00:00Z: the UNIX time of t = 0 on a lock-step clock (logs and SYSTEM_TIME
 #: then repeat exactly from run to run).
 LOCKSTEP_EPOCH_S = 1767225600.0
@@ -420,6 +433,10 @@ class Client:
         self._next_heartbeat_s = self.clock.now()
         self._last_heartbeat_s: float | None = None
         self._vehicle_time: tuple[float, float] | None = None  # (vehicle time_boot s, clock s) of the last stamp
+        self._boot_s: float | None = None  # the autopilot's latest time since boot (reboot detection)
+        self.reboots = 0  # reboots of the vehicle seen since connecting
+        self._reboot_listeners: list[Callable[[float, float], None]] = []
+        self._param_refresh: list[float] | None = None  # a re-read after a reboot: [next retry, tries left]
         self._link_ok = False
         self._link_listeners: list[Callable[[bool], None]] = []
         self._text_chunk: tuple[int, int] | None = None  # (id, chunk_seq) of the last STATUSTEXT chunk
@@ -526,6 +543,8 @@ class Client:
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms is not None:
             self._vehicle_time = (boot_ms / 1000.0, now)
+            if self.target_system and msg.get_srcComponent() == self.target_component:
+                self._check_boot(boot_ms / 1000.0)
         getattr(self, "_on_" + kind.lower(), _ignore)(msg)
         for rec in self._recorders:
             rec.message(msg, self, outgoing=False)
@@ -573,6 +592,53 @@ class Client:
             texts.append((self.clock.now(), m.severity, m.text))
         self._text_chunk = (chunk_id, seq) if chunk_id else None
 
+    def _check_boot(self, boot_s: float) -> None:
+        """The autopilot's time since boot going backwards (by more than REBOOT_BACKSTEP_S) is a
+        new boot: counted, told, and the parameters read again."""
+        before = self._boot_s
+        self._boot_s = boot_s
+        if before is None or boot_s >= before - REBOOT_BACKSTEP_S:
+            if before is not None and boot_s < before:
+                self._boot_s = before  # a reordered datagram: keep the newest
+            return
+        self.reboots += 1
+        self.telemetry.status_texts.append(
+            (self.clock.now(), M.MAV_SEVERITY_NOTICE,
+             f"vehicle rebooted: time since boot {before:.1f} s -> {boot_s:.1f} s; reading the parameters again"))
+        self._params.clear()  # the old boot's values; a new one may have others
+        self._param_refresh = [self.clock.now(), float(PARAM_REFRESH_TRIES)]
+        self._refresh_params()
+        for listener in list(self._reboot_listeners):
+            listener(before, boot_s)
+
+    def _refresh_params(self) -> None:
+        """The parameter re-read after a reboot, one round: the whole list the first time and
+        while nothing came, then the missing indices; done when the list is complete."""
+        state = self._param_refresh
+        if state is None:
+            return
+        now = self.clock.now()
+        count = next(iter(self._params.values()))[3] if self._params else None
+        if count is not None and len(self._params) >= count:
+            self._param_refresh = None
+            return
+        if now + 1e-9 < state[0]:
+            return
+        if state[1] <= 0:
+            self._param_refresh = None
+            self.telemetry.status_texts.append(
+                (now, M.MAV_SEVERITY_WARNING, f"parameters after the reboot: {len(self._params)} of "
+                 f"{count if count is not None else '?'} read, giving up"))
+            return
+        state[0], state[1] = now + PARAM_REFRESH_RETRY_S, state[1] - 1
+        if count is None:
+            self._send(self.mav.param_request_list_encode(self.target_system, self.target_component))
+            return
+        have = {v[2] for v in self._params.values()}
+        for index in range(count):
+            if index not in have:
+                self._send(self.mav.param_request_read_encode(self.target_system, self.target_component, b"", index))
+
     def _on_command_ack(self, m: Any) -> None:
         self._acks.append(m)
 
@@ -589,6 +655,8 @@ class Client:
     def _due(self) -> float:
         """The clock time of the next periodic message."""
         due = self._next_heartbeat_s
+        if self._param_refresh is not None:
+            due = min(due, self._param_refresh[0])
         for s in self._streams:
             due = min(due, s.next_due())
         return due
@@ -606,6 +674,8 @@ class Client:
                 self._streams.remove(s)
         if self._link_ok and self._last_heartbeat_s is not None and now - self._last_heartbeat_s > LINK_TIMEOUT_S:
             self._set_link(False)
+        if self._param_refresh is not None:
+            self._refresh_params()
 
     def _service(self) -> None:
         with self._send_lock:
@@ -685,6 +755,22 @@ class Client:
     def on_link_change(self, listener: Callable[[bool], None]) -> None:
         """Call ``listener(True/False)`` when the link comes back or is lost."""
         self._link_listeners.append(listener)
+
+    def on_reboot(self, listener: Callable[[float, float], None]) -> None:
+        """Call ``listener(before_s, after_s)`` (the vehicle's time since boot before and after)
+        when the vehicle is seen to have rebooted."""
+        self._reboot_listeners.append(listener)
+
+    @property
+    def params_refreshing(self) -> bool:
+        """The parameters are being read again after a reboot (not yet all of them)."""
+        return self._param_refresh is not None
+
+    def cached_params(self) -> dict[str, float]:
+        """The parameter values the vehicle has sent since connecting (or since its last
+        reboot), decoded, by name: what :meth:`get_param`, :meth:`set_param`, :meth:`params`
+        and the re-read after a reboot brought."""
+        return {name: self._decode(v[0], v[1]) for name, v in sorted(list(self._params.items()))}
 
     def subscribe(self, kind: str | None, callback: Callable[[Any], None]) -> Callable[[], None]:
         """Call ``callback(msg)`` for every message of type ``kind`` (None: every message)
