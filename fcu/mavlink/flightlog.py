@@ -17,7 +17,13 @@ Every record and every row is flushed to the operating system as it is written (
 each), so a killed process (SIGKILL included) loses nothing already recorded; a power cut may
 still lose what the kernel had not written out (no fsync). Measured on a development machine:
 about 1.4 us per ``record`` and 11 us per ``state`` row, flush included (for scale,
-``codec.send`` of one ATTITUDE takes about 3.4 us unsigned, 6.4 us signed).
+``codec.send`` of one ATTITUDE takes about 3.4 us unsigned, 6.4 us signed). Buffering with a
+flush every 0.25-0.5 s of wall time would save about 0.5 us a record (1.2 -> 0.66 us measured
+on the 2-core machine) and lose up to that much of the log on a kill: not worth it. A record cut
+short (a full disk, a kill inside a ``write``) can only be the last one: :func:`read_tlog` and
+:func:`read_state_csv` give the whole records before it and say how much was torn off, and
+pymavlink's tlog reader (``mavutil.mavlink_connection(path)``, which ``quadgcs report`` uses)
+skips a torn last record by itself.
 
 Wiring (``quadfcu serve --log DIR``)::
 
@@ -41,6 +47,7 @@ keeps the exception in :attr:`FlightLog.error` and records nothing more.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import struct
@@ -70,6 +77,7 @@ COLUMNS = (
 HEADER = ",".join(COLUMNS)
 DIRECTIONS = ("in", "out")
 _TS = struct.Struct(">Q")
+_SIGNATURE_LEN = 13
 
 
 class FlightLog:
@@ -242,3 +250,80 @@ def detach(link: Link) -> None:
     """Stop recording ``link`` (the log itself stays open)."""
     for name in ("send", "receive", "_flightlog"):
         vars(link).pop(name, None)
+
+
+# -- reading ----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Tlog:
+    """What :func:`read_tlog` found: the whole records, and the bytes after them that are not
+    one (a record cut short at the end of the file; 0 for a file closed properly)."""
+
+    records: list[tuple[float, bytes]]  # (UNIX seconds, the raw MAVLink packet)
+    torn_bytes: int
+
+
+def read_tlog(path: str | os.PathLike[str]) -> Tlog:
+    """The records of a tlog (8-byte big-endian microseconds, then a MAVLink 1 or 2 packet, its
+    signature included), up to the first that is not whole: a torn last record is left out and
+    counted in ``torn_bytes``, never an error."""
+    data = Path(path).read_bytes()
+    records: list[tuple[float, bytes]] = []
+    i, end = 0, len(data)
+    while i + _TS.size + 2 <= end:
+        start = i + _TS.size
+        magic, n = data[start], data[start + 1]
+        if magic == mavlink.PROTOCOL_MARKER_V2:
+            if start + 3 > end:
+                break
+            size = mavlink.HEADER_LEN_V2 + n + 2
+            if data[start + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
+                size += _SIGNATURE_LEN
+        elif magic == mavlink.PROTOCOL_MARKER_V1:
+            size = mavlink.HEADER_LEN_V1 + n + 2
+        else:
+            break  # not a packet: the rest is not a record
+        if start + size > end:
+            break
+        (t_us,) = _TS.unpack_from(data, i)
+        records.append((t_us / 1e6, data[start : start + size]))
+        i = start + size
+    return Tlog(records, end - i)
+
+
+@dataclasses.dataclass(frozen=True)
+class StateRows:
+    """The rows of a state CSV as floats (``armed`` 0 or 1), in :data:`COLUMNS` order; ``torn``:
+    a last row cut short was left out."""
+
+    rows: list[tuple[float, ...]]
+    torn: bool
+    columns: tuple[str, ...] = COLUMNS
+
+
+def read_state_csv(path: str | os.PathLike[str]) -> StateRows:
+    """The rows of a ``--log`` state CSV. A last line without its newline, or with too few
+    fields, is a row cut short (a killed or full-disk writer): left out, ``torn`` set. A bad
+    line before the last, or a header that is not this module's, is a ValueError naming the
+    file and the line."""
+    text = Path(path).read_text(encoding="ascii", errors="replace")
+    lines = text.split("\n")
+    torn = lines[-1] != ""  # the last line was never finished
+    lines = lines[:-1]
+    if not lines:
+        if torn and HEADER.startswith(text):
+            return StateRows([], True)  # the header itself cut short
+        raise ValueError(f"{path}: not a state log (no header line)")
+    if lines[0] != HEADER:
+        raise ValueError(f"{path}: not a state log of this version (header {lines[0][:60]!r}...)")
+    rows: list[tuple[float, ...]] = []
+    for number, line in enumerate(lines[1:], start=2):
+        fields = line.split(",")
+        try:
+            if len(fields) != len(COLUMNS):
+                raise ValueError(f"{len(fields)} fields, expected {len(COLUMNS)}")
+            rows.append(tuple(float(v) for v in fields))
+        except ValueError as exc:
+            raise ValueError(f"{path} line {number}: {exc}") from None
+    return StateRows(rows, torn)
