@@ -11,7 +11,8 @@ takes off to hold, then measures for ``--seconds`` without the flood and for ``-
 it:
 
 * the simulated clock (time_boot_ms) against the wall clock (target: keeps up, within 0.5 %);
-* each stream's rate, from the arrival times of its messages (target: within 5 %);
+* each stream's rate, from the arrival times of its messages (target: within 5 %; with
+  ``--same-link`` but HOME_POSITION and ATTITUDE, which the flood's commands ask for);
 * the vehicle's resident memory (VmRSS) over the flood (target: bounded: no growth with time);
 * what the vehicle dropped and said so: its link's overflow count, from its STATUSTEXT warning
   to the flooder (or the ground station) and its stderr;
@@ -192,6 +193,9 @@ def main() -> int:
             rss.append(rss_kib(vehicle.pid))
         gcs.recording = False
         arrivals, clock = dict(gcs.arrivals), list(gcs.clock)
+        if args.same_link:  # the flood asks this link for these (REQUEST_MESSAGE, SET_MESSAGE_INTERVAL)
+            for kind in ("HOME_POSITION", "ATTITUDE"):
+                arrivals.pop(kind, None)
         flooded = window_from(arrivals, clock, time.monotonic() - t_flood)
         flood_out, _ = flooder.communicate(timeout=60)
         flood = json.loads(flood_out.strip().splitlines()[-1])

@@ -80,7 +80,7 @@ class Link:
 
     kind = "link"
     datagrams = True
-    #: datagrams (a serial link: reads) one receive() takes at most; an instance may change it
+    #: datagrams one receive() takes from a UDP link at most (READ_BUDGET); an instance may change it
     read_budget = READ_BUDGET
 
     def __init__(self, name: str, system_id: int, component_id: int) -> None:
