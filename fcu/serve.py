@@ -8,23 +8,31 @@ import argparse
 import math
 import signal
 import sys
+from pathlib import Path
 
 from sim import scenarios
 from sim.errors import ConfigError
 
 from .control.controller import CONTROLLER_NAMES, CONTROLLERS
 from .control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
+from .frames import global_from_local_ned, yaw_flu_from_ned
 from .mavlink import flightlog, signing
+from .mavlink.fleet import FleetServer
 from .mavlink.links import Link, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD, flavor_rates
 from .paramfile import read_params_file
 from .presets import PRESETS, preset_values
+from .vehicle.fleet import warm_up as warm_up_fleet
 from .vehicle.modes import Flavor
 from .vehicle.simvehicle import SimVehicle, warm_up
+from .vehicle.spawn import DEFAULT_SPACING_M, Spawn, grid, read_spawn_file
 
 GCS_PORT = 14550
 API_PORT = 14540
+GCS_LOCAL_PORT = 18570  # a fleet's vehicle N sends to the ground station from 18570+N (PX4's plan)
+API_LOCAL_PORT = 14580  # and to the API port from 14580+N
+MAX_COUNT = 200
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-default-links", action="store_true",
                    help=f"do not open the default links to 127.0.0.1:{GCS_PORT} and 127.0.0.1:{API_PORT}+N")
     p.add_argument("--instance", type=int, default=0, metavar="N",
-                   help="instance N: system id 1+N and API port 14540+N, as PX4 SITL does (default 0)")
+                   help="instance N: system id 1+N and API port 14540+N (14549 from N = 9 on), as PX4 SITL does "
+                   "(default 0)")
     p.add_argument("--flavor", choices=[f.value for f in Flavor], default="px4",
                    help="mode numbers and parameter encoding of PX4 (default) or ArduPilot")
     p.add_argument("--scenario", default=None,
@@ -56,6 +65,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the control laws (parameter CTL_TYPE, which a ground station may also set while "
                    "disarmed): anftsmc, the paper's BSMC-ANFTSMC (the default); px4, the PX4-style cascade; bs, "
                    "ismc, 2smc, gftsmc, the laws the paper compares with")
+    p.add_argument("--count", type=int, default=None, metavar="N",
+                   help=f"serve N vehicles (1-{MAX_COUNT}) from this process, systems 1+I..N+I for --instance I, on a "
+                   "grid (--spacing) or as --spawn says; PX4 multi-vehicle SITL's ports: ground link to 14550 from "
+                   "18570+I, API link to 14540+I (14549 from the tenth on) from 14580+I")
+    p.add_argument("--spacing", type=float, default=DEFAULT_SPACING_M, metavar="M",
+                   help=f"distance between neighbours of the spawn grid (default {DEFAULT_SPACING_M:g} m)")
+    p.add_argument("--spawn", default=None, metavar="FILE",
+                   help="spawn a fleet from a TOML file: a [[vehicle]] table each, with north_m, east_m, heading_deg, "
+                   "flavor, scenario, params (all optional)")
+    p.add_argument("--gcs-port", type=int, default=GCS_PORT, metavar="PORT",
+                   help=f"the port the ground link sends to (default {GCS_PORT})")
+    p.add_argument("--api-port", type=int, default=None, metavar="PORT",
+                   help="send vehicle I's API link to PORT+I (a port for every vehicle) instead of PX4's plan")
+    p.add_argument("--api-mode", choices=("onboard", "normal"), default="onboard",
+                   help="stream rates of the API link: PX4's onboard mode (the default, as PX4 SITL's MAVSDK link) or "
+                   "its normal mode (a ground station's)")
     p.add_argument("--gains", choices=PRESETS, default="paper",
                    help="gain preset of the controller: paper (the declared gains; default) or tuned (quadfcu "
                    "tune's on paper-test2); --params goes over it")
@@ -91,50 +116,169 @@ def load_params_file(path: str, base: ParamSet = DEFAULTS) -> ParamSet:
         raise ConfigError(f"--params {path}: {exc}") from None
 
 
-def build(args: argparse.Namespace) -> MavlinkServer:
-    if not 0 <= args.instance <= 200:
-        raise ConfigError(f"--instance {args.instance}: must be within 0-200")
-    if not (math.isfinite(args.speed) and args.speed > 0):
-        raise ConfigError(f"--speed {args.speed}: must be a number > 0")
-    system_id = 1 + args.instance
-    flavor = Flavor(args.flavor)
-    home = _home(args.home)
-    scenario = scenarios.get(args.scenario) if args.scenario else None
+def api_port(instance: int) -> int:
+    """The API (MAVSDK) port of PX4 SITL's instance ``instance``: 14540+N for the first
+    nine, then the shared 14549 (PX4 keeps the ports above free for other uses)."""
+    return API_PORT + min(instance, 9)
+
+
+def _base_params(args: argparse.Namespace, scenario, params_file: str | None) -> ParamSet:
+    """A vehicle's parameters: the defaults, unshaped with a scenario, the controller and
+    its gain preset, then a parameter file, then ``--controller`` over it."""
     # the paper's scenarios fly unshaped: SHP_ENABLE 0 with --scenario, unless --params sets it
     base = DEFAULTS.replace(SHP_ENABLE=0) if scenario else DEFAULTS
     if args.controller is not None:
         base = base.replace(CTL_TYPE=CONTROLLERS[args.controller])
     base = base.replace(**preset_values(args.gains, CONTROLLER_NAMES[int(base["CTL_TYPE"])]))
-    params = load_params_file(args.params, base) if args.params else base
+    params = load_params_file(params_file, base) if params_file else base
     if args.controller is not None:  # the option names the controller, whatever the file says
         params = params.replace(CTL_TYPE=CONTROLLERS[args.controller])
-    warm_up(params)  # the kernels compiled or loaded before any link is open
-    vehicle = SimVehicle(scenario, params=params) if scenario else SimVehicle(params=params)
-    links: list[tuple[Link, dict[str, float]]] = []
-    extra = [parse_link(spec, system_id, 1) for spec in args.link]
+    return params
+
+
+def _check(args: argparse.Namespace) -> None:
+    if not 0 <= args.instance <= 200:
+        raise ConfigError(f"--instance {args.instance}: must be within 0-200")
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise ConfigError(f"--speed {args.speed}: must be a number > 0")
+    if args.count is not None and not 1 <= args.count <= MAX_COUNT:
+        raise ConfigError(f"--count {args.count}: must be within 1-{MAX_COUNT}")
+    if args.api_port is not None and not 0 < args.api_port < 65536:
+        raise ConfigError(f"--api-port {args.api_port}: must be within 1-65535")
+    if not 0 < args.gcs_port < 65536:
+        raise ConfigError(f"--gcs-port {args.gcs_port}: must be within 1-65535")
+
+
+def _spawns(args: argparse.Namespace) -> list[Spawn] | None:
+    """The fleet's spawn points (None: one vehicle, served as before fleets existed)."""
+    if args.spawn is not None:
+        points = read_spawn_file(args.spawn)
+        if args.count is not None and args.count != len(points):
+            raise ConfigError(f"--count {args.count}: the spawn file {args.spawn} has {len(points)} vehicles")
+        return points
+    if args.count is None:
+        return None
+    return grid(args.count, args.spacing)
+
+
+def _links(args: argparse.Namespace, index: int, flavor: Flavor, fleet: bool) -> list[tuple[Link, dict[str, float]]]:
+    """The links of the fleet's vehicle ``index`` (instance ``--instance`` + index). A
+    fleet follows PX4 multi-vehicle SITL's port plan: the ground link to 14550 from local
+    port 18570+N, the API link to :func:`api_port` (or ``--api-port`` + index) from local
+    port 14580+N; a ``--link udpin`` listens on its port + index."""
+    instance = args.instance + index
+    system_id = 1 + instance
+
+    def link(spec: str) -> Link:
+        if fleet and index:
+            kind, _, rest = spec.partition(":")
+            where, _, port = rest.rpartition(":")
+            if kind == "udpin" and port.isdigit():
+                spec = f"udpin:{where}:{int(port) + index}"
+        return parse_link(spec, system_id, 1)
+
+    if fleet and any(spec.startswith("serial:") for spec in args.link):
+        raise ConfigError("--link serial: one device cannot serve a fleet; give udpout or udpin links")
+    extra = [link(spec) for spec in args.link]
     taken = {lk.remote for lk in extra if isinstance(lk, UdpOutLink) and lk.remote is not None}
+    api_rates = RATES_ONBOARD if args.api_mode == "onboard" else RATES_NORMAL
+    remote_api = args.api_port + index if args.api_port is not None else api_port(instance)
+    links: list[tuple[Link, dict[str, float]]] = []
     if not args.no_default_links:
-        for port, rates in ((GCS_PORT, flavor_rates(RATES_NORMAL, flavor)),
-                            (API_PORT + args.instance, flavor_rates(RATES_ONBOARD, flavor))):
-            if ("127.0.0.1", port) not in taken:
-                links.append((UdpOutLink("127.0.0.1", port, system_id, 1), rates))
+        for port, local, rates in ((args.gcs_port, GCS_LOCAL_PORT + instance, flavor_rates(RATES_NORMAL, flavor)),
+                                   (remote_api, API_LOCAL_PORT + instance, flavor_rates(api_rates, flavor))):
+            if ("127.0.0.1", port) in taken:
+                continue
+            try:  # one vehicle sends from an ephemeral port; a fleet's from PX4's fixed ones
+                links.append((UdpOutLink("127.0.0.1", port, system_id, 1, local if fleet else 0), rates))
+            except OSError as exc:
+                raise ConfigError(f"vehicle {system_id}: cannot bind local UDP port {local} ({exc.strerror or exc}): "
+                                  "is another fleet or PX4 SITL using these instances? Give --instance") from None
     links += [(lk, flavor_rates(RATES_NORMAL, flavor)) for lk in extra]
     if not links:
         raise ConfigError("no links: give --link or drop --no-default-links")
+    return links
+
+
+def _server(args: argparse.Namespace, index: int, spawn: Spawn | None,
+            home: tuple[float, float, float]) -> MavlinkServer:
+    """Vehicle ``index``: its parameters, plant, links, signing and log."""
+    system_id = 1 + args.instance + index
+    flavor = spawn.flavor if spawn is not None and spawn.flavor is not None else Flavor(args.flavor)
+    scenario_name = spawn.scenario if spawn is not None and spawn.scenario is not None else args.scenario
+    scenario = scenarios.get(scenario_name) if scenario_name else None
+    params_file = spawn.params if spawn is not None and spawn.params is not None else args.params
+    params = _base_params(args, scenario, params_file)
+    if index == 0:  # the kernels compiled or loaded before any link is open
+        warm_up_fleet(params) if spawn is not None else warm_up(params)
+    if scenario is not None:
+        vehicle = SimVehicle(scenario, params=params)
+    else:
+        vehicle = SimVehicle(params=params, yaw_rad=yaw_flu_from_ned(math.radians(spawn.heading_deg)) if spawn else 0.0)
+    if spawn is not None:  # the vehicle's home: its spawn point on the globe
+        home = global_from_local_ned(spawn.north_m, spawn.east_m, 0.0, *home)
+    links = _links(args, index, flavor, spawn is not None)
     if args.signing_key:
         key = signing.load_key(args.signing_key)
         for link_id, (link, _) in enumerate(links):
             signing.enable(link, key, link_id)
     server = MavlinkServer(vehicle, links, flavor, system_id=system_id, component_id=1, home_lla=home)
     if args.log:
-        server.log = flightlog.FlightLog(args.log)
+        server.log = flightlog.FlightLog(Path(args.log) / f"vehicle-{system_id}" if spawn is not None else args.log)
         for link, _ in links:
             flightlog.attach(link, server.log)
     return server
 
 
+def build(args: argparse.Namespace) -> MavlinkServer:
+    """One vehicle (``--count`` and ``--spawn`` not given)."""
+    _check(args)
+    return _server(args, 0, None, _home(args.home))
+
+
+def build_fleet(args: argparse.Namespace) -> FleetServer:
+    """The vehicles of ``--count`` or ``--spawn`` (one with neither), served on one clock."""
+    _check(args)
+    home = _home(args.home)
+    points = _spawns(args)
+    if points is not None and args.instance + len(points) - 1 > 200:
+        raise ConfigError(f"--instance {args.instance} with {len(points)} vehicles: the last instance would be "
+                          f"{args.instance + len(points) - 1}, above 200")
+    servers: list[MavlinkServer] = []
+    try:
+        if points is None:
+            servers.append(_server(args, 0, None, home))
+        else:
+            for index, spawn in enumerate(points):
+                servers.append(_server(args, index, spawn, home))
+    except BaseException:
+        for server in servers:
+            server.close()
+        raise
+    return FleetServer(servers, stagger=True)  # served in real time (or scaled): spread the work
+
+
 def run(args: argparse.Namespace) -> int:
-    server = build(args)
+    if args.count is None and args.spawn is None:
+        return _run_one(build(args), args)
+    fleet = build_fleet(args)
+    signal.signal(signal.SIGTERM, lambda *_: fleet.stop())
+    first, last = fleet.servers[0], fleet.servers[-1]
+    print(f"quadfcu serve: {len(fleet)} vehicles, systems {first.system_id}-{last.system_id}, speed {args.speed:g}x, "
+          f"links of the first {', '.join(link.name for link in first.links)}", flush=True)
+    try:
+        fleet.run(speed=args.speed, duration_s=args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        fleet.close()
+        for server in fleet.servers:
+            if server.log is not None:
+                server.log.close()
+    return 0
+
+
+def _run_one(server: MavlinkServer, args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: server.stop())
     names = ", ".join(link.name for link in server.links)
     print(f"quadfcu serve: system {server.system_id}, flavor {server.flavor.value}, speed {args.speed:g}x, "

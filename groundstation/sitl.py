@@ -82,6 +82,8 @@ class Sitl:
             port = self.client.local_port
             assert port is not None
             link = UdpOutLink("127.0.0.1", port, self.system_id, 1)
+            if lockstep:
+                link.read_budget = 1 << 20  # a step handles everything sent before it
             self.server = self._server = MavlinkServer(
                 self.vehicle, [(link, _rates(rates))], self.flavor,
                 system_id=self.system_id, home_lla=home_lla,

@@ -70,6 +70,7 @@ class Rig:
         self.gcs = Gcs()
         self.vehicle = vehicle or SimVehicle()
         self.link = UdpOutLink("127.0.0.1", self.gcs.port, system_id, 1)
+        self.link.read_budget = 1 << 20  # lock-step: a step handles everything sent before it
         self.server = MavlinkServer(self.vehicle, [(self.link, RATES_ONBOARD if rates is None else rates)], flavor,
                                     system_id=system_id)
         self.system_id = system_id

@@ -15,17 +15,9 @@ from pymavlink import mavutil
 
 from fcu.mavlink import flightlog
 from groundstation.client import Client, Setpoint
-from tests.faults import ROOT, Crash, Fuzzer, FuzzRig
+from tests.faults import ROOT, Fuzzer, FuzzRig
 from tests.lockstep import M
 from tests.mavclient import free_udp_port, stop
-
-
-def _known(crash: Crash) -> bool:
-    """The one crash the fuzz finds that is not fixed yet (its own strict xfail below): DO_SET_HOME
-    takes an altitude that HOME_POSITION's (and then GLOBAL_POSITION_INT's relative) int32
-    millimetres cannot carry."""
-    return "struct.error" in crash.traceback and ("in home_position" in crash.traceback
-                                                   or "in global_position_int" in crash.traceback)
 
 
 def _fuzz(key: bytes | None, packets: int, seed: int):
@@ -35,10 +27,8 @@ def _fuzz(key: bytes | None, packets: int, seed: int):
         assert rig.vehicle.armed and not rig.vehicle.on_ground
         fuzzer = Fuzzer(seed, key=key)
         rig.feed(fuzzer.packet()[1] for _ in range(packets))
-        unknown = [c for c in rig.errors if not _known(c)]
-        assert not unknown, unknown[0].traceback + "\n" + "\n".join(d.hex() for d in unknown[0].datagrams)
-        if rig.errors:  # the known crash: its absurd home replaced, as serve would never get here
-            rig.rig.command(M.MAV_CMD_DO_SET_HOME, 1)
+        errors = rig.errors
+        assert not errors, errors[0].traceback + "\n" + "\n".join(d.hex() for d in errors[0].datagrams)
         assert rig.nonfinite_steps == 0 and rig.finite()  # no NaN or infinity into or out of the mixer
         assert rig.airborne_ticks > 0.3 * rig.ticks  # it was fuzzed in flight
         stats = rig.rig.link.stats
@@ -56,7 +46,7 @@ def _fuzz(key: bytes | None, packets: int, seed: int):
 
 
 def test_fuzzed_packets_do_not_crash_a_flying_vehicle_nor_reach_its_mixer_as_nan():
-    fuzzer, stats = _fuzz(None, 5000, seed=5)  # (seed 5 meets the known crash once: see _known)
+    fuzzer, stats = _fuzz(None, 5000, seed=5)  # (seed 5 met the absurd home altitude, now denied)
     assert set(fuzzer.counts) >= {"mutated", "random_payload", "bad_crc", "truncated", "random_bytes", "several"}
     assert stats.dropped_foreign > 0
 
@@ -67,9 +57,6 @@ def test_fuzz_on_a_signing_link_with_bad_signatures():
     assert stats.bad > fuzzer.counts["bad_signature"]  # those, and every unsigned packet
 
 
-@pytest.mark.xfail(strict=True, reason="found by the fuzz: DO_SET_HOME takes any finite altitude, and the next "
-                   "HOME_POSITION cannot pack it (int32 mm): struct.error out of MavlinkServer.poll ends quadfcu "
-                   "serve. Needs a range check in server.py (not owned here); remove this mark and _known then")
 def test_a_home_altitude_beyond_what_home_position_carries_is_refused_not_a_crash():
     from tests.mavclient import served
 

@@ -35,6 +35,7 @@ def _send(sock: socket.socket, data: bytes, addr, count: int) -> int:
 
 def test_a_receive_reads_at_most_the_read_budget_and_the_rest_waits_for_the_next():
     rig = Rig()
+    rig.link.read_budget = links.READ_BUDGET  # a link's own (the lock-step rig lifts it)
     try:
         addr = ("127.0.0.1", rig.link.local_port)
         before = rig.link.stats.received

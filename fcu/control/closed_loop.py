@@ -181,9 +181,15 @@ def fly_target(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, statu
     ``ref`` receives the last reference row, ``last_v`` the velocity before the last
     plant step; ``status_seen`` the OR of the controller's and the shaper's status bits.
     """
-    sample = np.empty(N_S)
-    w = np.zeros(4)
-    work = np.empty(N_RIGID)
+    _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen, np.empty(N_S),
+                   np.zeros(4), np.empty(N_RIGID))
+
+
+@kernel
+def _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen, sample, w, work):
+    """:func:`fly_target` with its scratch arrays given (the sample, the rotor command, the
+    integrator's work space): a fleet allocates them once for all its vehicles."""
+    w[:] = 0.0
     seen = 0
     shaped = 0
     for k in range(n):
@@ -199,4 +205,17 @@ def fly_target(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, statu
     status_seen[1] = shaped
 
 
-__all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch", "fly_target"]
+@kernel
+def fly_targets(xs, vps, dps, cps, css, shs, targets, lims, t0, dt, n, refs, last_vs, statuses):
+    """:func:`fly_target` for every row of the per-vehicle arrays, one after the other on
+    one core (a fleet served in one process: one compiled call per step for all of it,
+    each vehicle flying exactly as it would alone)."""
+    sample = np.empty(N_S)
+    w = np.zeros(4)
+    work = np.empty(N_RIGID)
+    for i in range(xs.shape[0]):
+        _fly_target_in(xs[i], vps[i], dps[i], cps[i], css[i], shs[i], targets[i], lims[i], t0, dt, n, refs[i],
+                       last_vs[i], statuses[i], sample, w, work)
+
+
+__all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch", "fly_target", "fly_targets"]

@@ -9,6 +9,7 @@ vehicle's simulated time: streams, timeouts and ``time_boot_ms`` all run on it.
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import math
 import select
 import struct
@@ -85,28 +86,32 @@ def _used_fields_finite(msg, mask: int, groups) -> bool:
 
 class LinkStreams:
     """The stream table of one link: message name -> interval (s of simulated time, at
-    least :data:`telemetry.STREAM_TICK_S`: no stream is faster than 100 Hz)."""
+    least :data:`telemetry.STREAM_TICK_S`: no stream is faster than 100 Hz), and when each
+    falls due next (a heap: a 10 ms tick looks only at the streams due)."""
 
     def __init__(self, link: Link, rates_hz: dict[str, float]) -> None:
         self.link = link
         self.default_hz = dict(rates_hz)
         self.interval_s: dict[str, float] = {}
+        self._order = {name: i for i, name in enumerate(telemetry.BUILDERS)}  # ties go in the table's order
+        #: (due s, order, name, version): an entry whose version is not the stream's is stale
+        self.due: list[tuple[float, int, str, int]] = []
+        self._version: dict[str, int] = {}
         for name, hz in rates_hz.items():
-            interval = telemetry.interval_s(hz)
-            if interval is not None:
-                self.interval_s[name] = interval
-        self.next_s: dict[str, float] = {}
-        #: no stream of this link is due before this simulated time (s): the 10 ms tick skips
-        #: the table until then
-        self.earliest_s = -math.inf
+            self.set_interval(name, telemetry.interval_s(hz))
 
     def set_interval(self, name: str, interval_s: float | None) -> None:
+        """A stream's new interval (None: off), due at once."""
+        version = self._version.get(name, 0) + 1
+        self._version[name] = version
         if interval_s is None:
             self.interval_s.pop(name, None)
         else:
             self.interval_s[name] = interval_s
-        self.next_s.pop(name, None)
-        self.earliest_s = -math.inf  # due at once
+            heapq.heappush(self.due, (-math.inf, self._order.get(name, len(self._order)), name, version))
+
+    def current(self, name: str, version: int) -> bool:
+        return self._version.get(name) == version
 
     def default(self, name: str) -> None:
         self.set_interval(name, telemetry.interval_s(self.default_hz.get(name, 0.0)))
@@ -207,7 +212,7 @@ class MavlinkServer:
             "REQUEST_DATA_STREAM": self._request_data_stream,
             "FILE_TRANSFER_PROTOCOL": self._ftp,
         }
-        self._speed = 1.0  # of the simulated clock against the wall clock (1 in lock-step)
+        self.speed = 1.0  # of the simulated clock against the wall clock (1 in lock-step)
         self._lead_sysid: int | None = None  # ArduPilot's FOLLOW with FOLL_SYSID 0: the lead heard first
         # the parameter table of the flavor: the declared set, and in the ArduPilot flavor
         # Copter's names for some of them (fcu.vehicle.ardupilot)
@@ -232,15 +237,29 @@ class MavlinkServer:
         """Handle every message that has arrived; returns how many."""
         n = 0
         for link in self.links:
-            for msg in link.receive():
-                n += 1
-                self.handle(link, msg)
+            n += self.receive(link)
+        self.service(n)
+        return n
+
+    def receive(self, link: Link) -> int:
+        """Handle the messages that arrived on ``link``; returns how many. The vehicle's
+        commander updates at its next tick when one came (:meth:`SimVehicle.poke`)."""
+        n = 0
+        for msg in link.receive():
+            n += 1
+            self.handle(link, msg)
+        if n:
+            self.vehicle.poke()
+        return n
+
+    def service(self, received: int = 0) -> None:
+        """The work after receiving ``received`` messages: the mission protocol's timers,
+        parameter lists being sent, and a change a message made (armed, mode) told at once."""
         self.missions.poll()
         if self._param_lists:
             self._send_param_lists()
-        if n:
-            self._announce()  # a change a message made (armed, mode) is told at once
-        return n
+        if received:
+            self._announce()
 
     def step(self, seconds: float) -> None:
         """Lock-step: handle messages, fly ``seconds`` of simulated time in 10 ms chunks,
@@ -249,10 +268,10 @@ class MavlinkServer:
             self.poll()
             remaining = int(round(seconds / DT_S))
             while remaining > 0:
-                n = min(remaining, 10 - self.vehicle.ticks % 10)  # chunks end on the 10 ms grid
+                n = min(remaining, self.vehicle.ticks_to_slot_end())  # chunks end on the 10 ms grid
                 self.vehicle.advance(n * DT_S)
                 remaining -= n
-                self._after_advance()
+                self.after_advance()
                 self.poll()
 
     def send_heartbeat(self) -> None:
@@ -284,7 +303,7 @@ class MavlinkServer:
         clock times ``speed``; messages are handled within a millisecond."""
         wall0 = time.monotonic()
         sim0 = self.vehicle.t_s
-        self._speed = speed
+        self.speed = speed
         fds = [link.fileno() for link in self.links]
         while not self._stopping:
             now = time.monotonic()
@@ -294,18 +313,23 @@ class MavlinkServer:
             self.poll()
             while self.vehicle.t_s + 0.5 * DT_S < goal and not self._stopping:
                 # never past a 10 ms boundary, where streams and state rows fall due
-                ticks = max(1, min(10 - self.vehicle.ticks % 10, int((goal - self.vehicle.t_s) / DT_S)))
+                ticks = max(1, min(self.vehicle.ticks_to_slot_end(), int((goal - self.vehicle.t_s) / DT_S)))
                 self.vehicle.advance(ticks * DT_S)
-                self._after_advance()
+                self.after_advance()
                 self.poll()
-            if now - self._last_heartbeat_wall >= 1.0:  # the 1 Hz wall-clock floor
-                self._send_all(telemetry.heartbeat(self.ctx))
-                self._last_heartbeat_wall = now
+            self.heartbeat_floor(now)
             wait = max(0.0, min(0.001, (self.vehicle.t_s + DT_S - goal) / speed))
             try:
                 select.select(fds, [], [], wait)
             except (OSError, ValueError):
                 time.sleep(wait)
+
+    def heartbeat_floor(self, now: float) -> None:
+        """A heartbeat when a wall-clock second (``now``, monotonic) passed without one: the
+        floor under a slow simulated clock."""
+        if now - self._last_heartbeat_wall >= 1.0:
+            self._send_all(telemetry.heartbeat(self.ctx))
+            self._last_heartbeat_wall = now
 
     def stop(self) -> None:
         self._stopping = True
@@ -317,7 +341,7 @@ class MavlinkServer:
         for link in self.links:
             link.close()
 
-    def _after_advance(self) -> None:
+    def after_advance(self) -> None:
         self._announce()
         self._emit_streams()
         if self.log is not None:
@@ -343,23 +367,21 @@ class MavlinkServer:
             self._last_heartbeat_wall = time.monotonic()
             self._next_heartbeat_s = t + 1.0
         cache: dict[str, telemetry.Message | None] = {}
+        soon = t + 1e-9
         for streams in self.streams:
-            if t + 1e-9 < streams.earliest_s:
-                continue
-            earliest = math.inf
-            for name, interval in streams.interval_s.items():
-                due = streams.next_s.get(name, t)
-                if t + 1e-9 >= due:
-                    if name not in cache:
-                        cache[name] = telemetry.BUILDERS[name](self.ctx)
-                    msg = cache[name]
-                    if msg is not None:
-                        streams.link.send(msg)
-                    nxt = due + interval
-                    due = nxt if nxt > t else t + interval
-                    streams.next_s[name] = due
-                earliest = min(earliest, due)
-            streams.earliest_s = earliest
+            heap = streams.due
+            while heap and heap[0][0] <= soon:
+                due, order, name, version = heapq.heappop(heap)
+                if not streams.current(name, version):
+                    continue  # its interval changed since: a newer entry stands for it
+                if name not in cache:
+                    cache[name] = telemetry.BUILDERS[name](self.ctx)
+                msg = cache[name]
+                if msg is not None:
+                    streams.link.send(msg)
+                interval = streams.interval_s[name]
+                nxt = due + interval
+                heapq.heappush(heap, (nxt if nxt > t else t + interval, order, name, version))
 
     def _announce(self) -> None:
         cmd = self.vehicle.commander
@@ -413,7 +435,7 @@ class MavlinkServer:
             return
         try:
             handler(link, msg)
-        except (ValueError, OverflowError, ConfigError) as exc:  # garbage fields: refuse, never crash
+        except (ValueError, OverflowError, struct.error, ConfigError) as exc:  # garbage fields: refuse, never crash
             self.statustext(M.MAV_SEVERITY_WARNING, f"refused {msg.get_type()}: {exc}", link)
 
     # -- parameters ----------------------------------------------------------------------
@@ -561,6 +583,8 @@ class MavlinkServer:
         self._after_ack = []
         result = self._execute(link, command, params, frame)
         self._recent_commands[key] = (packed, result, now)
+        if len(self._recent_commands) > 64:  # many sources or commands: forget what no retry can match
+            self._recent_commands = {k: v for k, v in self._recent_commands.items() if now - v[2] < RETRY_WINDOW_S}
         self._ack(link, msg, command, result)
         for reply in self._after_ack:  # what a command asked for follows its ACK
             link.send(reply)
@@ -980,7 +1004,7 @@ class MavlinkServer:
     def _protocol_clock_s(self) -> float:
         """The mission protocol's clock: wall-clock seconds when running on the wall clock
         (simulated time over the speed-up), simulated seconds in lock-step."""
-        return self.vehicle.t_s / self._speed
+        return self.vehicle.t_s / self.speed
 
     def _mission_set_current(self, link: Link, msg) -> None:
         """MISSION_SET_CURRENT: answered with MISSION_CURRENT (the new item, or the old one

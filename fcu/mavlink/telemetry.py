@@ -308,8 +308,14 @@ def position_target_local_ned(ctx: Context) -> Message:
     vn, ve, vd = frames.ned_from_nwu(float(ref[R.VX]), float(ref[R.VY]), float(ref[R.VZ]))
     an, ae, ad = frames.ned_from_nwu(float(ref[R.AX]), float(ref[R.AY]), float(ref[R.AZ]))
     yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[R.PSI]))[2]
+    # in OFFBOARD the time the controller began to fly the current setpoint (PX4 gives its
+    # position controller's cycle time): how late a setpoint took effect, seen from outside
+    taken = v.commander.setpoint_taken_s
+    t_ms = ctx.time_boot_ms
+    if taken is not None and v.commander.mode is Mode.OFFBOARD:
+        t_ms = int(taken * 1000.0) & 0xFFFFFFFF
     return K.POSITION_TARGET_LOCAL_NED(
-        ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw,
+        t_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw,
         frames.yaw_flu_from_ned(float(ref[R.DPSI])),  # the flip is its own inverse
     )
 

@@ -55,6 +55,9 @@ GRAVITY_M_S2 = 9.81
 GF_NONE, GF_WARN, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
 #: entering hold faster than this (m/s), the vehicle brakes first and holds where it stops
 BRAKE_SPEED_M_S = 0.3
+#: a home (DO_SET_HOME, a mission's home item) at most this far (m, along each axis) from the
+#: vehicle: beyond it HOME_POSITION's altitude (int32 mm) could not carry it
+HOME_RANGE_M = 1.0e6
 
 
 class Landed(enum.IntEnum):
@@ -178,6 +181,10 @@ class Commander:
         self._landed_since: float | None = None
         self._offboard: Setpoint | None = None
         self._offboard_times: list[float] = []
+        self._setpoint_new = False  # an offboard setpoint arrived since the last update
+        #: the simulated time (s) the controller began to fly the latest offboard setpoint
+        #: (POSITION_TARGET_LOCAL_NED's time in OFFBOARD: the setpoint-to-controller latency seen from outside)
+        self.setpoint_taken_s: float | None = None
         self._stream_start = -math.inf
         self._rtl_phase = "climb"
         self._rtl_dest: tuple[float, float] | None = None  # where the return goes (home or a rally point)
@@ -606,7 +613,13 @@ class Commander:
         return self.set_mode(Mode.MISSION)
 
     def set_home(self, position_m: tuple[float, float, float] | None, by: str = "command") -> Outcome:
-        """MAV_CMD_DO_SET_HOME (and the mission item): home at ``position_m`` (None: here)."""
+        """MAV_CMD_DO_SET_HOME (and the mission item): home at ``position_m`` (None: here).
+        A home farther than HOME_RANGE_M from the vehicle (or not finite) is denied."""
+        if position_m is not None:
+            here = self._here()
+            if not (all(math.isfinite(c) for c in position_m)
+                    and max(abs(a - b) for a, b in zip(position_m, here)) <= HOME_RANGE_M):
+                return Outcome.denied(f"home refused: more than {HOME_RANGE_M / 1000:g} km from the vehicle")
         self.home_m = self._here() if position_m is None else position_m
         self.home_revision += 1
         self._say(6, f"home set by the {by}")
@@ -855,10 +868,12 @@ class Commander:
         if not _acceleration_only(setpoint) or (self._offboard is not None and not _acceleration_only(self._offboard)):
             self._acc_velocity = None  # a stream of acceleration-only setpoints integrates from its start
         self._offboard = setpoint
+        self._setpoint_new = True
         now = self._now()
         if not self._offboard_times or now - self._offboard_times[-1] > 1.0:
             self._stream_start = now  # a new stream
-        self._offboard_times = [t for t in self._offboard_times if now - t <= 1.0] + [now]
+        # the last two are all that streaming asks (two in the last second): a flood stays cheap
+        self._offboard_times = [*self._offboard_times[-1:], now]
 
     # -- the periodic update ------------------------------------------------------------
     def update(self, st: VehicleState) -> Setpoint:
@@ -922,6 +937,9 @@ class Commander:
         self._ground_link_loss()
         self._geofence_breach(st)
         self.target = self._speed_limited(self._target(st))
+        if self._setpoint_new and self.mode is Mode.OFFBOARD:
+            self.setpoint_taken_s = now  # the controller flies it from this tick on
+        self._setpoint_new = False
         return self.target
 
     def change_speed(self, kind: float, speed_m_s: float) -> Outcome:

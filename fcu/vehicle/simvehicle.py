@@ -30,6 +30,8 @@ from .failures import FailureType, FailureUnit, SimFailures
 DT_S = closed_loop.DT_S
 #: an injected "GPS wrong" fault puts the fix this far north (m) of the truth
 GPS_WRONG_OFFSET_M = 20.0
+#: the arrays the compiled loop (:func:`fcu.control.closed_loop.fly_target`) flies, in its order
+KERNEL_ARRAYS = ("x", "vp", "dp", "cp", "cs", "sh", "target", "lim", "ref", "last_v", "status")
 
 
 #: the target array's slots as plain ints (an IntEnum member costs a lookup per use)
@@ -37,6 +39,22 @@ GPS_WRONG_OFFSET_M = 20.0
  _TG_AX, _TG_AY, _TG_AZ, _TG_PSI, _TG_DPSI) = (int(shaping.TG[n]) for n in (
     "POS_XY", "POS_Z", "VEL_XY", "VEL_Z", "YAW", "YAW_RATE", "X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ", "PSI",
     "DPSI"))
+
+#: the slots read every 10 ms, as plain ints
+(_X_PX, _X_PY, _X_PZ, _X_VX, _X_VY, _X_VZ, _X_PHI, _X_THETA, _X_PSI) = (int(X[n]) for n in (
+    "PX", "PY", "PZ", "VX", "VY", "VZ", "PHI", "THETA", "PSI"))
+(_R_X, _R_Y, _R_Z, _R_VX, _R_VY, _R_VZ, _R_AX, _R_AY, _R_AZ) = (int(R[n]) for n in (
+    "X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ"))
+_CS_ARMED, _CS_ON_GROUND = int(CS.ARMED), int(CS.ON_GROUND)
+
+
+class Clock:
+    """The simulated clock, in 1 ms ticks: a vehicle's own, or the one a fleet's share."""
+
+    __slots__ = ("ticks",)
+
+    def __init__(self, ticks: int = 0) -> None:
+        self.ticks = ticks
 
 
 class SimVehicle:
@@ -47,7 +65,9 @@ class SimVehicle:
         scenario: Scenario | None = None,
         params: ParamSet = DEFAULTS,
         vehicle: Vehicle | None = None,
+        yaw_rad: float = 0.0,
     ) -> None:
+        """``yaw_rad``: the heading at spawn, without a scenario (a scenario gives its own)."""
         if scenario is not None:
             self.vehicle = scenario.plant_vehicle
             position = scenario.initial_position_m
@@ -57,7 +77,7 @@ class SimVehicle:
         else:
             self.vehicle = vehicle or PAPER_VEHICLE.with_rotor_limits(1.8)
             position = (0.0, 0.0, self.vehicle.ground_z_m)
-            attitude = (0.0, 0.0, 0.0)
+            attitude = (0.0, 0.0, dynamics.wrap_pi(yaw_rad))
             self.dp = NONE.to_array()
             nominal = self.vehicle
         untouched = all(params[k] == DEFAULTS[k] for k in ("MIX_W_MIN", "MIX_W_MAX"))
@@ -73,8 +93,12 @@ class SimVehicle:
         self.ref = np.zeros(N_R)
         self.last_v = np.zeros(3)
         self.status = np.zeros(2, dtype=np.int64)
-        self.t_s = 0.0
-        self.ticks = 0
+        self.clock = Clock()  # a fleet's vehicles share one (:meth:`bind`)
+        self._booked_ticks = 0  # the tick the battery and the failsafe were last booked at
+        self.poked = False  # the commander updates at the next tick, not at the next 10 ms
+        #: where the vehicle's 10 ms grid lies (0-9 ticks after each 10 ms of the clock): a
+        #: real-time fleet spreads its vehicles' work over the 10 ms (:class:`fcu.vehicle.fleet.VehicleFleet`)
+        self.phase_ticks = 0
         self.battery = Battery()
         self.battery.update((0.0, 0.0, 0.0, 0.0), self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, 0.0)
         self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
@@ -199,22 +223,23 @@ class SimVehicle:
         x = self.x.tolist()  # Python floats: one conversion, not one per field
         s = self._estimate()  # the commander knows what the estimate says
         ref = self.ref.tolist()
+        cs = self.cs
         ground = self.vehicle.ground_z_m
-        armed = self.cs[CS.ARMED] != 0.0
-        landed = x[X.PZ] <= ground + 1e-9 and abs(x[X.VZ]) < 1e-6
+        armed = cs.item(_CS_ARMED) != 0.0
+        pz = x[_X_PZ]
         return VehicleState(
-            t_s=self.t_s,
-            position_m=(s[X.PX], s[X.PY], s[X.PZ]),
-            velocity_m_s=(s[X.VX], s[X.VY], s[X.VZ]),
-            yaw_rad=x[X.PSI],
-            armed=bool(armed),
-            on_ground=bool(self.cs[CS.ON_GROUND] != 0.0) if armed else landed,
-            reference_m=(ref[R.X], ref[R.Y], ref[R.Z]),
-            reference_velocity_m_s=(ref[R.VX], ref[R.VY], ref[R.VZ]),
-            reference_acceleration_m_s2=(ref[R.AX], ref[R.AY], ref[R.AZ]),
-            roll_rad=x[X.PHI],
-            pitch_rad=x[X.THETA],
-            near_ground=x[X.PZ] <= ground + 0.2,
+            t_s=self.clock.ticks * DT_S,
+            position_m=(s[_X_PX], s[_X_PY], s[_X_PZ]),
+            velocity_m_s=(s[_X_VX], s[_X_VY], s[_X_VZ]),
+            yaw_rad=x[_X_PSI],
+            armed=armed,
+            on_ground=cs.item(_CS_ON_GROUND) != 0.0 if armed else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6,
+            reference_m=(ref[_R_X], ref[_R_Y], ref[_R_Z]),
+            reference_velocity_m_s=(ref[_R_VX], ref[_R_VY], ref[_R_VZ]),
+            reference_acceleration_m_s2=(ref[_R_AX], ref[_R_AY], ref[_R_AZ]),
+            roll_rad=x[_X_PHI],
+            pitch_rad=x[_X_THETA],
+            near_ground=pz <= ground + 0.2,
             battery_remaining=self.battery.remaining,
         )
 
@@ -256,23 +281,76 @@ class SimVehicle:
 
     # -- time --------------------------------------------------------------------------
     def advance(self, seconds: float) -> None:
-        """Fly ``seconds`` of simulated time (whole 1 ms ticks), the commander updating
-        every 10 ms."""
+        """Fly ``seconds`` of simulated time (whole 1 ms ticks). The commander updates on the
+        10 ms grid of simulated time, and at the next tick after :meth:`poke`."""
         n_total = int(round(seconds / DT_S))
         while n_total > 0:
-            n = min(n_total, 10)
-            self._update_commander()
+            n = min(n_total, self.ticks_to_slot_end())  # chunks end on the 10 ms grid
+            self.before_ticks()
             closed_loop.fly_target(
                 self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim,
                 self.t_s, DT_S, n, self.ref, self.last_v, self.status,
             )
-            self.ticks += n
-            self.t_s = self.ticks * DT_S
+            self.clock.ticks += n
+            self.after_ticks()
+            n_total -= n
+
+    def ticks_to_slot_end(self) -> int:
+        """Ticks (1-10) from now to the end of this 10 ms slot of the vehicle's grid."""
+        return 10 - (self.ticks - self.phase_ticks) % 10
+
+    def poke(self) -> None:
+        """Something changed what the commander decides (a setpoint, a command arrived):
+        it updates at the next tick rather than at the next 10 ms."""
+        self.poked = True
+
+    def kernel_arrays(self) -> dict[str, np.ndarray]:
+        """The arrays the compiled loop flies, by attribute name (a fleet stacks them into
+        rows of its own arrays and gives each vehicle its rows back: :meth:`bind`)."""
+        return {name: getattr(self, name) for name in KERNEL_ARRAYS}
+
+    def bind(self, rows: dict[str, np.ndarray], clock: Clock) -> None:
+        """Fly from ``rows`` from now on: views with the same shape, filled with this
+        vehicle's values here (every write of the vehicle is in place, so the views stay);
+        keep the time of ``clock``, which must be at this vehicle's tick."""
+        if clock.ticks != self.ticks:
+            raise ValueError(f"bind: the clock is at tick {clock.ticks}, the vehicle at {self.ticks}")
+        self.clock = clock
+        for name, row in rows.items():
+            own = getattr(self, name)
+            if row.shape != own.shape:
+                raise ValueError(f"bind: {name} has shape {row.shape}, not {own.shape}")
+            row[...] = own
+            setattr(self, name, row)
+
+    def before_ticks(self) -> None:
+        """The work before the compiled loop flies ticks: on the 10 ms grid, or when poked,
+        the commander's update and the target it gives."""
+        if (self.ticks - self.phase_ticks) % 10 == 0 or self.poked:
+            self.poked = False
+            self._update_commander()
+
+    def after_ticks(self) -> None:
+        """The work after the compiled loop flew (and the clock moved on): at the end of a
+        10 ms slot, the controller's failsafe told to the commander and the battery."""
+        ticks = self.clock.ticks
+        if (ticks - self.phase_ticks) % 10 == 0:
             self.commander.controller_failsafe(self.failsafe)
             b = self.vehicle.thrust_coeff_n_s2
             thrusts = [b * w * w for w in self.x[X.W1 : X.W4 + 1].tolist()]
-            self.battery.update(thrusts, self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, n * DT_S)
-            n_total -= n
+            self.battery.update(thrusts, self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params,
+                                (ticks - self._booked_ticks) * DT_S)
+            self._booked_ticks = ticks
+
+    @property
+    def ticks(self) -> int:
+        """1 ms ticks flown since the start."""
+        return self.clock.ticks
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time since the start (s)."""
+        return self.clock.ticks * DT_S
 
     def _update_commander(self) -> None:
         cmd = self.commander

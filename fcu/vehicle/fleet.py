@@ -1,0 +1,101 @@
+"""Many simulated vehicles on one clock, flown by one compiled call per 10 ms.
+
+Each :class:`~fcu.vehicle.simvehicle.SimVehicle` keeps its own commander, parameters,
+battery and failures; only the arrays the compiled loop flies move into rows of the
+fleet's arrays (:meth:`SimVehicle.bind`). Every 10 ms each vehicle's commander gives its
+target (Python, once per vehicle), then :func:`fcu.control.closed_loop.fly_targets`
+flies the chunk for all of them in one call, then each vehicle books the chunk. A
+vehicle flies exactly as it would alone: the same kernel, the same order of operations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..control import closed_loop
+from ..control.params import DEFAULTS, ParamSet
+from . import simvehicle
+from .simvehicle import DT_S, KERNEL_ARRAYS, Clock, SimVehicle
+
+
+class VehicleFleet:
+    """``vehicles`` stepped together (they must share the clock: all at the same tick).
+
+    ``stagger``: the vehicles' 10 ms grids are spread over the ten ticks of each 10 ms
+    (vehicle i's slots start i % 10 ticks after the clock's), so that the per-vehicle
+    work of a real-time fleet comes a tenth at a time rather than all at once, and a
+    message waits at most a tick for its vehicle. Lock-step fleets leave every grid on the
+    clock's (each vehicle then flies exactly as it would alone) and fly 10 ticks a call.
+    """
+
+    def __init__(self, vehicles: Sequence[SimVehicle], stagger: bool = False) -> None:
+        if not vehicles:
+            raise ValueError("a fleet needs at least one vehicle")
+        ticks = {v.ticks for v in vehicles}
+        if len(ticks) != 1:
+            raise ValueError(f"the vehicles of a fleet share one clock; they are at ticks {sorted(ticks)}")
+        self.vehicles = list(vehicles)
+        self.clock = Clock(ticks.pop())  # every vehicle's from here on
+        if stagger:
+            for i, vehicle in enumerate(self.vehicles):
+                vehicle.phase_ticks = i % 10
+        #: the vehicles whose 10 ms slots start at each tick of the clock's 10 (tick % 10)
+        self.starting: list[list[SimVehicle]] = [[] for _ in range(10)]
+        for vehicle in self.vehicles:
+            self.starting[vehicle.phase_ticks % 10].append(vehicle)
+        phases = [k for k in range(10) if self.starting[k]]
+        # from each tick of the 10: ticks to the next tick where some vehicle's slot starts
+        self._run = [min((p - k - 1) % 10 + 1 for p in phases) for k in range(10)]
+        first = self.vehicles[0].kernel_arrays()
+        # one C-contiguous array per kernel argument, a row per vehicle
+        self._arrays = {name: np.empty((len(self.vehicles), *a.shape), dtype=a.dtype) for name, a in first.items()}
+        for i, vehicle in enumerate(self.vehicles):
+            vehicle.bind({name: arrays[i] for name, arrays in self._arrays.items()}, self.clock)
+        self._args = [self._arrays[name] for name in KERNEL_ARRAYS]
+
+    def __len__(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def ticks(self) -> int:
+        return self.clock.ticks
+
+    @property
+    def t_s(self) -> float:
+        return self.clock.ticks * DT_S
+
+    def ticks_to_slot_end(self) -> int:
+        """Ticks from now to the next tick where some vehicle's 10 ms slot ends."""
+        return self._run[self.ticks % 10]
+
+    def advance(self, seconds: float) -> None:
+        """Fly every vehicle ``seconds`` of simulated time (whole 1 ms ticks), each
+        commander updating on its vehicle's 10 ms grid and at the next tick after a poke."""
+        n_total = int(round(seconds / DT_S))
+        xs, vps, dps, cps, css, shs, targets, lims, refs, last_vs, statuses = self._args
+        vehicles = self.vehicles
+        clock = self.clock
+        while n_total > 0:
+            k = clock.ticks % 10
+            n = min(n_total, self._run[k])  # chunks end where some vehicle's slot does
+            starting = self.starting[k]
+            for vehicle in starting:
+                vehicle.before_ticks()
+            if len(starting) < len(vehicles):  # the others only when poked (a setpoint, a command)
+                for vehicle in vehicles:
+                    if vehicle.poked:
+                        vehicle.before_ticks()
+            closed_loop.fly_targets(xs, vps, dps, cps, css, shs, targets, lims, clock.ticks * DT_S, DT_S, n, refs,
+                                    last_vs, statuses)
+            clock.ticks += n
+            for vehicle in self.starting[clock.ticks % 10]:  # their slots end where the next begin
+                vehicle.after_ticks()
+            n_total -= n
+
+
+def warm_up(params: ParamSet = DEFAULTS) -> None:
+    """:func:`fcu.vehicle.simvehicle.warm_up`, and the fleet's kernel on a scratch fleet."""
+    simvehicle.warm_up(params)
+    VehicleFleet([SimVehicle(params=params)]).advance(10 * DT_S)

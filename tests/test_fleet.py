@@ -1,0 +1,323 @@
+"""Many vehicles in one process: the batch-stepped fleet, lock-step and over real UDP
+(``quadfcu serve --count N``, ``--spawn FILE``), each vehicle independent."""
+
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from fcu.control.controller import CONTROLLERS
+from fcu.control.params import DEFAULTS
+from fcu.frames import local_ned_from_global
+from fcu.mavlink.fleet import FleetServer
+from fcu.mavlink.links import UdpOutLink
+from fcu.mavlink.server import MavlinkServer
+from fcu.mavlink.telemetry import RATES_NORMAL
+from fcu.vehicle.commander import Setpoint
+from fcu.vehicle.fleet import VehicleFleet
+from fcu.vehicle.modes import Mode
+from fcu.vehicle.simvehicle import SimVehicle
+from sim.state import X
+from tests.mavclient import free_udp_port, stop
+
+
+def _vehicles() -> list[SimVehicle]:
+    """Three different vehicles: headings, a controller, a mass of their own."""
+    return [
+        SimVehicle(yaw_rad=0.0),
+        SimVehicle(params=DEFAULTS.replace(CTL_TYPE=CONTROLLERS["px4"]), yaw_rad=1.0),
+        SimVehicle(yaw_rad=-2.0),
+    ]
+
+
+def _take_off(vehicles: list[SimVehicle], altitudes: list[float]) -> None:
+    for v, alt in zip(vehicles, altitudes):
+        assert v.commander.arm(False).accepted
+        assert v.commander.takeoff(alt).accepted
+
+
+def test_a_lockstep_fleet_flies_each_vehicle_exactly_as_alone():
+    solo, team = _vehicles(), _vehicles()
+    fleet = VehicleFleet(team)
+    for v in solo:
+        v.advance(0.01)
+    fleet.advance(0.01)
+    _take_off(solo, [2.0, 3.0, 4.0])
+    _take_off(team, [2.0, 3.0, 4.0])
+    for _ in range(300):  # 3 s, in 10 ms steps and odd ones
+        for v in solo:
+            v.advance(0.01)
+        fleet.advance(0.01)
+    for v in solo:
+        v.advance(0.007)
+    fleet.advance(0.007)
+    for a, b in zip(solo, team):
+        assert a.ticks == b.ticks == fleet.ticks
+        assert np.array_equal(a.x, b.x)
+        assert np.array_equal(a.cs, b.cs)
+        assert a.battery.remaining == b.battery.remaining
+    heights = [float(b.x[X.PZ]) for b in team]
+    assert heights[0] < heights[1] < heights[2]  # each flew its own climb
+    assert len({round(float(b.x[X.PSI]), 3) for b in team}) == 3  # and kept its own heading
+
+
+def test_a_staggered_fleet_spreads_the_commanders_and_answers_a_poke_at_the_next_tick():
+    team = [SimVehicle() for _ in range(12)]
+    fleet = VehicleFleet(team, stagger=True)
+    assert [v.phase_ticks for v in team] == [i % 10 for i in range(12)]
+    assert fleet.ticks_to_slot_end() == 1  # every tick starts some vehicle's slot
+    _take_off(team, [2.0] * 12)
+    fleet.advance(4.0)
+    for v in team:  # all of them flew the climb (each on its own grid)
+        assert abs(float(v.x[X.PZ]) - (v.vehicle.ground_z_m + 2.0)) < 0.1
+        assert v.commander.mode is Mode.HOLD or v.commander.mode is Mode.TAKEOFF
+    v = team[3]
+    v.commander.offboard_setpoint(Setpoint(position_m=(0.0, 0.0, v.vehicle.ground_z_m + 2.0)))
+    for _ in range(20):  # a setpoint stream, then OFFBOARD
+        v.commander.offboard_setpoint(Setpoint(position_m=(0.0, 0.0, v.vehicle.ground_z_m + 2.0)))
+        fleet.advance(0.05)
+    assert v.commander.set_mode(Mode.OFFBOARD).accepted
+    fleet.advance(0.05)
+    while (fleet.ticks - v.phase_ticks) % 10 != 4:  # mid-slot for vehicle 3
+        fleet.advance(0.001)
+    t_sent = fleet.t_s
+    v.commander.offboard_setpoint(Setpoint(position_m=(1.0, 0.0, v.vehicle.ground_z_m + 2.0)))
+    fleet.advance(0.001)
+    assert v.commander.setpoint_taken_s != pytest.approx(t_sent)  # not poked: it waits for its slot
+    while (fleet.ticks - v.phase_ticks) % 10 != 4:
+        fleet.advance(0.001)
+    t_sent = fleet.t_s
+    v.commander.offboard_setpoint(Setpoint(position_m=(1.0, 0.0, v.vehicle.ground_z_m + 2.0)))
+    v.poke()
+    fleet.advance(0.001)
+    assert v.commander.setpoint_taken_s == pytest.approx(t_sent)  # poked: the next tick flies it
+
+
+def test_fleet_arrays_refuse_vehicles_off_the_clock():
+    a, b = SimVehicle(), SimVehicle()
+    a.advance(0.01)
+    with pytest.raises(ValueError, match="share one clock"):
+        VehicleFleet([a, b])
+
+
+class _Ground:
+    """A ground station on one UDP socket hearing several vehicles, answering each at its address."""
+
+    def __init__(self, port: int = 0) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.peers: dict[int, tuple[str, int]] = {}
+        self.codec = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.codec.robust_parsing = True
+        self.inbox: list = []
+
+    def pump(self, seconds: float = 0.0) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            try:
+                data, peer = self.sock.recvfrom(65535)
+            except (TimeoutError, BlockingIOError):
+                if time.monotonic() >= end:
+                    return
+                continue
+            if time.monotonic() >= end + 0.05:  # a steady stream: stop at the time asked
+                return
+            for msg in self.codec.parse_buffer(data) or []:
+                if msg.get_type() != "BAD_DATA":
+                    self.peers.setdefault(msg.get_srcSystem(), peer)
+                    self.inbox.append(msg)
+
+    def wait(self, kind: str, system: int, condition=lambda m: True, timeout: float = 10.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for i, m in enumerate(self.inbox):
+                if m.get_type() == kind and m.get_srcSystem() == system and condition(m):
+                    del self.inbox[: i + 1]
+                    return m
+            self.inbox.clear()
+            self.pump(0.1)
+        return None
+
+    def send(self, system: int, msg) -> None:
+        self.sock.sendto(msg.pack(self.codec), self.peers[system])
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def test_fleet_server_lockstep_vehicles_answer_on_their_own():
+    ground = _Ground()
+    servers = [MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", ground.port, i, 1), RATES_NORMAL)],
+                             system_id=i) for i in (1, 2, 3)]
+    fleet = FleetServer(servers)
+    try:
+        for _ in range(30):
+            fleet.step(0.1)
+            ground.pump()
+        assert set(ground.peers) == {1, 2, 3}
+        assert len({ground.peers[i] for i in (1, 2, 3)}) == 3  # each from its own socket
+        ground.send(2, M.MAVLink_command_long_message(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        ground.send(3, M.MAVLink_param_set_message(3, 1, b"MPC_XY_CRUISE", 7.5, M.MAV_PARAM_TYPE_REAL32))
+        for _ in range(5):
+            time.sleep(0.02)
+            fleet.step(0.1)
+        assert [s.vehicle.armed for s in servers] == [False, True, False]
+        assert [s.vehicle.params["MPC_XY_CRUISE"] for s in servers] == [DEFAULTS["MPC_XY_CRUISE"]] * 2 + [7.5]
+        ground.pump()
+        acks = [m for m in ground.inbox if m.get_type() == "COMMAND_ACK"]
+        assert [m.get_srcSystem() for m in acks] == [2]
+    finally:
+        fleet.close()
+        ground.close()
+
+
+def test_a_fleet_refuses_two_vehicles_with_one_system_id():
+    servers = [MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", 9, 1, 1), RATES_NORMAL)], system_id=1)
+               for _ in range(2)]
+    try:
+        with pytest.raises(ValueError, match="distinct system ids"):
+            FleetServer(servers)
+    finally:
+        for s in servers:
+            s.close()
+
+
+def _serve(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--speed", "4", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _ned_between(a, b) -> tuple[float, float]:
+    n, e, _ = local_ned_from_global(b.lat * 1e-7, b.lon * 1e-7, 0.0, a.lat * 1e-7, a.lon * 1e-7, 0.0)
+    return n, e
+
+
+def test_serve_count_spawns_a_grid_of_independent_vehicles_over_udp():
+    ground = _Ground()
+    proc = _serve("--count", "4", "--spacing", "10", "--no-default-links", "--link", f"udpout:127.0.0.1:{ground.port}")
+    try:
+        beats = {s: ground.wait("HEARTBEAT", s, timeout=180.0 if s == 1 else 10.0) for s in (1, 2, 3, 4)}
+        assert all(beats.values()), beats
+        # a 2 x 2 grid 10 m apart: vehicle 2 east of 1, vehicle 3 north of 1
+        pos = {s: ground.wait("GLOBAL_POSITION_INT", s) for s in (1, 2, 3, 4)}
+        n, e = _ned_between(pos[1], pos[2])
+        assert n == pytest.approx(0.0, abs=0.05) and e == pytest.approx(10.0, abs=0.05)
+        n, e = _ned_between(pos[1], pos[3])
+        assert n == pytest.approx(10.0, abs=0.05) and e == pytest.approx(0.0, abs=0.05)
+        n, e = _ned_between(pos[1], pos[4])
+        assert n == pytest.approx(10.0, abs=0.05) and e == pytest.approx(10.0, abs=0.05)
+        for s in (1, 2, 3, 4):  # each vehicle's local frame starts where it spawned
+            local = ground.wait("LOCAL_POSITION_NED", s)
+            assert math.hypot(local.x, local.y) < 0.01
+        # independent: one arms, one takes a parameter
+        ground.send(2, M.MAVLink_command_long_message(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        assert ground.wait("COMMAND_ACK", 2, lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM) is not None
+        ground.send(3, M.MAVLink_param_set_message(3, 1, b"MPC_XY_CRUISE", 7.5, M.MAV_PARAM_TYPE_REAL32))
+        assert ground.wait("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE").param_value == 7.5
+        ground.send(4, M.MAVLink_param_request_read_message(4, 1, b"MPC_XY_CRUISE", -1))
+        assert ground.wait("PARAM_VALUE", 4, lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(
+            DEFAULTS["MPC_XY_CRUISE"])
+        armed = {s: bool(ground.wait("HEARTBEAT", s).base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) for s in (1, 2, 3, 4)}
+        assert armed == {1: False, 2: True, 3: False, 4: False}
+    finally:
+        stop(proc)
+        ground.close()
+
+
+def test_serve_count_follows_px4s_port_plan():
+    """Ground link to --gcs-port from 18570+N, API link to --api-port+i from 14580+N."""
+    gcs = _Ground()
+    instance = 170 + int(gcs.port) % 25  # away from the instances other tests or a PX4 SITL use
+    api: list[_Ground] = []
+    for _ in range(20):  # --api-port+i: two neighbouring free ports
+        base = free_udp_port()
+        try:
+            api = [_Ground(base), _Ground(base + 1)]
+            break
+        except OSError:
+            for g in api:
+                g.close()
+    assert len(api) == 2
+    proc = _serve("--count", "2", "--instance", str(instance), "--gcs-port", str(gcs.port), "--api-port", str(base))
+    try:
+        for i, system in enumerate((instance + 1, instance + 2)):
+            assert gcs.wait("HEARTBEAT", system, timeout=180.0) is not None
+            assert gcs.peers[system][1] == 18570 + instance + i
+            assert api[i].wait("HEARTBEAT", system, timeout=10.0) is not None
+            assert api[i].peers[system][1] == 14580 + instance + i
+            assert set(api[i].peers) == {system}  # a port for every vehicle
+            # the API link runs PX4's onboard rates: ATTITUDE far faster than the ground link's 15 Hz
+            api[i].inbox.clear()
+            api[i].pump(1.0)
+            fast = sum(1 for m in api[i].inbox if m.get_type() == "ATTITUDE")
+            assert fast > 40
+    finally:
+        stop(proc)
+        gcs.close()
+        for g in api:
+            g.close()
+
+
+def test_api_ports_follow_px4_beyond_the_ninth_instance():
+    from fcu.serve import api_port
+
+    assert [api_port(i) for i in (0, 1, 8, 9, 10, 150)] == [14540, 14541, 14548, 14549, 14549, 14549]
+
+
+def test_spawn_file_gives_each_vehicle_its_place_heading_flavor_and_parameters(tmp_path):
+    (tmp_path / "slow.params").write_text("MPC_XY_CRUISE 2.5\n")
+    spawn = tmp_path / "fleet.toml"
+    spawn.write_text(
+        '[[vehicle]]\nheading_deg = 90.0\n\n'
+        '[[vehicle]]\nnorth_m = -5.0\neast_m = 20.0\nflavor = "ardupilot"\nparams = "slow.params"\n'
+    )
+    ground = _Ground()
+    proc = _serve("--spawn", str(spawn), "--no-default-links", "--link", f"udpout:127.0.0.1:{ground.port}")
+    try:
+        one = ground.wait("HEARTBEAT", 1, timeout=180.0)
+        two = ground.wait("HEARTBEAT", 2)
+        assert one.autopilot == M.MAV_AUTOPILOT_PX4 and two.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
+        att = ground.wait("ATTITUDE", 1)
+        assert att.yaw == pytest.approx(math.pi / 2, abs=1e-3)  # heading 90 deg: east
+        assert ground.wait("ATTITUDE", 2).yaw == pytest.approx(0.0, abs=1e-3)
+        n, e = _ned_between(ground.wait("GLOBAL_POSITION_INT", 1), ground.wait("GLOBAL_POSITION_INT", 2))
+        assert n == pytest.approx(-5.0, abs=0.05) and e == pytest.approx(20.0, abs=0.05)
+        for system, value in ((1, DEFAULTS["MPC_XY_CRUISE"]), (2, 2.5)):
+            ground.send(system, M.MAVLink_param_request_read_message(system, 1, b"MPC_XY_CRUISE", -1))
+            got = ground.wait("PARAM_VALUE", system, lambda m: m.param_id == "MPC_XY_CRUISE")
+            assert got is not None and got.param_value == pytest.approx(value)
+    finally:
+        stop(proc)
+        ground.close()
+
+
+@pytest.mark.parametrize(("args", "text", "message"), [
+    (["--count", "0"], None, "--count 0: must be within 1-200"),
+    (["--count", "2", "--link", "serial:/dev/null:57600"], None, "one device cannot serve a fleet"),
+    (["--spawn", "{spawn}"], '[[vehicle]]\nnorth = 1.0\n', "vehicle 1: unknown key 'north'"),
+    (["--spawn", "{spawn}"], '[[vehicle]]\n[[vehicle]]\nflavor = "inav"\n', "vehicle 2: flavor 'inav' is not one of"),
+    (["--spawn", "{spawn}"], '[[vehicle]]\neast_m = "far"\n', "east_m must be a finite number"),
+    (["--spawn", "{spawn}"], 'speed = 3\n', "unknown table or key 'speed'"),
+    (["--spawn", "{spawn}"], '[[vehicle]\n', "not TOML"),
+    (["--spawn", "{spawn}", "--count", "3"], '[[vehicle]]\n', "the spawn file"),
+    (["--count", "5", "--instance", "199"], None, "above 200"),
+])
+def test_bad_fleet_options_are_refused_with_a_message(tmp_path, args, text, message):
+    spawn = tmp_path / "spawn.toml"
+    if text is not None:
+        spawn.write_text(text)
+    args = [a.replace("{spawn}", str(spawn)) for a in args]
+    done = subprocess.run([sys.executable, "-m", "fcu.cli", "serve", "--no-default-links", "--link",
+                           "udpout:127.0.0.1:9", *args], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert message in done.stderr
+    assert "Traceback" not in done.stderr
