@@ -14,8 +14,9 @@ over ``--seconds``:
   configured one; the worst, target within 5 %;
 * setpoint-to-controller latency: from the moment a setpoint leaves this process to the
   tick at which the vehicle's controller began to fly it (POSITION_TARGET_LOCAL_NED's
-  time in OFFBOARD, put on the wall clock by SYSTEM_TIME); the 99th percentile over all
-  vehicles, target at most 5 ms.
+  time in OFFBOARD, put on the wall clock by the ATTITUDE messages of the whole fleet,
+  which shares one simulated clock); the 99th percentile over all vehicles, target at
+  most 5 ms.
 
 It prints a row per N and the largest N that held all three. The packets are parsed only
 as far as their headers (and a few fields), so that this side keeps up.
@@ -41,12 +42,14 @@ from fcu.mavlink.telemetry import RATES_NORMAL, flavor_rates
 from fcu.vehicle.modes import Flavor
 
 MAGIC_V2 = 0xFD
-HEARTBEAT, ATTITUDE, SYSTEM_TIME, POSITION_TARGET = 0, 30, 2, 85
+HEARTBEAT, ATTITUDE, POSITION_TARGET = 0, 30, 85
 PX4_OFFBOARD = 6 << 16  # custom mode of PX4 OFFBOARD: main mode 6 in bits 16-23
 DRIFT_MAX = 0.005
 RATE_TOLERANCE = 0.05
 LATENCY_P99_MAX_S = 0.005
 SETPOINT_HZ = 20.0
+RESOLUTION_S = 0.002  # of the latency measured from outside
+SO_TIMESTAMP = getattr(socket, "SO_TIMESTAMP", 29)  # Linux: each datagram's arrival time
 
 
 def _free_block(count: int, start: int) -> int:
@@ -95,6 +98,7 @@ class Ground:
         self.selector = selectors.DefaultSelector()
         for link, s in enumerate([self.gcs, *self.api]):
             s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+            s.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMP, 1)
             s.setblocking(False)
             self.selector.register(s, selectors.EVENT_READ, 0 if link == 0 else 1)
         self.peer: dict[int, tuple[str, int]] = {}  # system id -> its ground link's address
@@ -103,9 +107,8 @@ class Ground:
         self.measuring = False
         self.counts: dict[tuple[int, int, int], int] = defaultdict(int)  # (link, system, msgid) -> packets
         self.attitude: dict[int, list[tuple[float, int]]] = defaultdict(list)  # system -> (wall, boot ms)
-        self.boot_to_unix: dict[int, float] = {}  # system -> unix s - boot s, from SYSTEM_TIME
         self.sent: dict[int, list[float]] = defaultdict(list)  # system -> unix times of its setpoints
-        self.taken: list[tuple[int, float]] = []  # (system, unix time a setpoint was taken)
+        self.taken: list[tuple[int, int]] = []  # (system, boot ms its controller took a setpoint at)
         self.mode: dict[int, tuple[int, int]] = {}  # system -> (base mode, custom mode)
 
     def receive(self, timeout: float) -> None:
@@ -113,13 +116,18 @@ class Ground:
             s = key.fileobj
             while True:
                 try:
-                    data, peer = s.recvfrom(65535)  # type: ignore[union-attr]
+                    data, ancillary, _, peer = s.recvmsg(65535, 64)  # type: ignore[union-attr]
                 except BlockingIOError:
                     break
-                self._datagram(key.data, data, peer)
+                # the kernel's arrival time, not when this side got round to reading it
+                arrived = time.time()
+                for level, kind, value in ancillary:
+                    if level == socket.SOL_SOCKET and kind == SO_TIMESTAMP and len(value) >= 16:
+                        sec, usec = struct.unpack_from("qq", value)
+                        arrived = sec + usec * 1e-6
+                self._datagram(key.data, data, peer, arrived)
 
-    def _datagram(self, link: int, data: bytes, peer: tuple[str, int]) -> None:
-        now = time.time()
+    def _datagram(self, link: int, data: bytes, peer: tuple[str, int], now: float) -> None:
         i = 0
         while i + 12 <= len(data):
             if data[i] != MAGIC_V2:
@@ -134,17 +142,13 @@ class Ground:
             if msgid == HEARTBEAT:
                 custom, _, _, base = struct.unpack_from("<IBBB", payload)
                 self.mode[system] = (base, custom)
-            elif msgid == SYSTEM_TIME:
-                unix_us, boot_ms = struct.unpack_from("<QI", payload)
-                self.boot_to_unix[system] = unix_us * 1e-6 - boot_ms * 1e-3
             if not self.measuring:
                 continue
             self.counts[(link, system, msgid)] += 1
             if msgid == ATTITUDE and link == 0:
                 self.attitude[system].append((now, struct.unpack_from("<I", payload)[0]))
-            elif msgid == POSITION_TARGET and link == 0 and system in self.boot_to_unix:
-                boot_ms = struct.unpack_from("<I", payload)[0]
-                self.taken.append((system, boot_ms * 1e-3 + self.boot_to_unix[system]))
+            elif msgid == POSITION_TARGET and link == 0:
+                self.taken.append((system, struct.unpack_from("<I", payload)[0]))
 
     def send(self, system: int, msg) -> None:
         peer = self.peer.get(system)
@@ -243,15 +247,27 @@ def run(count: int, seconds: float, instance: int) -> dict[str, object]:
                     worst_rate = error
                     name = M.mavlink_map[msgid].msgname
                     worst_stream = f"system {s} {'gcs' if link == 0 else 'api'} {name}: {n / elapsed:.2f} Hz of {hz}"
-    # latency: each report of a taken setpoint against the last setpoint sent before it
+    # latency: the fleet shares one clock, so every vehicle's ATTITUDE tells when (the
+    # kernel's arrival time on this machine's clock) the simulation reached its
+    # time_boot_ms. The end of the first tick that flew a setpoint is put on the wall clock
+    # by the first ATTITUDE of any vehicle at or after it (less the simulated time between)
+    # and compared with the last setpoint sent before it.
+    samples = sorted((boot, wall) for rows in ground.attitude.values() for wall, boot in rows)
+    boots = np.array([b for b, _ in samples], dtype=float)
+    walls = np.array([w for _, w in samples])
     latencies = []
-    for s, taken in ground.taken:
+    for s, taken_ms in ground.taken:
         sent = ground.sent.get(s)
-        if not sent:
+        taken_ms += 1  # the first tick that flies it has been flown when the clock reads one tick on
+        j = int(np.searchsorted(boots, taken_ms))
+        if not sent or j >= len(boots) or boots[j] - taken_ms > 20:
             continue
-        k = np.searchsorted(sent, taken) - 1
+        taken = walls[j] - (boots[j] - taken_ms) * 1e-3
+        # the clock runs up to half a tick ahead of the wall and time_boot_ms is whole
+        # milliseconds: a setpoint taken up to 2 ms "before" it was sent is that one, at 0 ms
+        k = int(np.searchsorted(sent, taken + RESOLUTION_S)) - 1
         if k >= 0:
-            latencies.append(taken - sent[k])
+            latencies.append(max(0.0, taken - sent[k]))
     lat = np.array(latencies) if latencies else np.array([np.nan])
     result = {
         "count": count,

@@ -78,6 +78,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"the port the ground link sends to (default {GCS_PORT})")
     p.add_argument("--api-port", type=int, default=None, metavar="PORT",
                    help="send vehicle I's API link to PORT+I (a port for every vehicle) instead of PX4's plan")
+    p.add_argument("--commander-rate", type=int, choices=(100, 50), default=None, metavar="HZ",
+                   help="how often each vehicle's commander (modes, failsafes, the target) runs: 100 Hz for one "
+                   "vehicle, 50 Hz (PX4's position-control rate) for a fleet by default; setpoints and commands reach "
+                   "the controller at the next 1 ms tick either way")
     p.add_argument("--api-mode", choices=("onboard", "normal"), default="onboard",
                    help="stream rates of the API link: PX4's onboard mode (the default, as PX4 SITL's MAVSDK link) or "
                    "its normal mode (a ground station's)")
@@ -255,42 +259,35 @@ def build_fleet(args: argparse.Namespace) -> FleetServer:
         for server in servers:
             server.close()
         raise
-    return FleetServer(servers, stagger=True)  # served in real time (or scaled): spread the work
+    rate = args.commander_rate or (100 if points is None else 50)
+    # served in real time (or scaled): the work spread over the ticks
+    return FleetServer(servers, stagger=True, slot_ticks={100: 10, 50: 20}[rate])
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.count is None and args.spawn is None:
-        return _run_one(build(args), args)
-    fleet = build_fleet(args)
-    signal.signal(signal.SIGTERM, lambda *_: fleet.stop())
-    first, last = fleet.servers[0], fleet.servers[-1]
-    print(f"quadfcu serve: {len(fleet)} vehicles, systems {first.system_id}-{last.system_id}, speed {args.speed:g}x, "
-          f"links of the first {', '.join(link.name for link in first.links)}", flush=True)
+    target: MavlinkServer | FleetServer
+    if args.count is None and args.spawn is None and args.commander_rate in (None, 100):
+        target = server = build(args)
+        servers = [server]
+        names = ", ".join(link.name for link in server.links)
+        banner = f"system {server.system_id}, flavor {server.flavor.value}, speed {args.speed:g}x, links {names}"
+    else:
+        target = fleet = build_fleet(args)
+        servers = fleet.servers
+        names = ", ".join(link.name for link in servers[0].links)
+        banner = (f"{len(fleet)} vehicles, systems {servers[0].system_id}-{servers[-1].system_id}, "
+                  f"speed {args.speed:g}x, links of the first {names}")
+    signal.signal(signal.SIGTERM, lambda *_: target.stop())
+    print(f"quadfcu serve: {banner}", flush=True)
     try:
-        fleet.run(speed=args.speed, duration_s=args.duration)
+        target.run(speed=args.speed, duration_s=args.duration)
     except KeyboardInterrupt:
         pass
     finally:
-        fleet.close()
-        for server in fleet.servers:
+        target.close()
+        for server in servers:
             if server.log is not None:
                 server.log.close()
-    return 0
-
-
-def _run_one(server: MavlinkServer, args: argparse.Namespace) -> int:
-    signal.signal(signal.SIGTERM, lambda *_: server.stop())
-    names = ", ".join(link.name for link in server.links)
-    print(f"quadfcu serve: system {server.system_id}, flavor {server.flavor.value}, speed {args.speed:g}x, "
-          f"links {names}", flush=True)
-    try:
-        server.run(speed=args.speed, duration_s=args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.close()
-        if server.log is not None:
-            server.log.close()
     return 0
 
 

@@ -27,17 +27,18 @@ from .server import MavlinkServer
 class FleetServer:
     """``servers`` (each with its own vehicle, all at the same tick) on one clock."""
 
-    def __init__(self, servers: Sequence[MavlinkServer], stagger: bool = False) -> None:
-        """``stagger``: spread the vehicles' 10 ms work over the ten ticks of each 10 ms
-        (:class:`~fcu.vehicle.fleet.VehicleFleet`), as a real-time fleet wants."""
+    def __init__(self, servers: Sequence[MavlinkServer], stagger: bool = False, slot_ticks: int = 10) -> None:
+        """``stagger``: spread the vehicles' work over the ticks of each slot; ``slot_ticks``:
+        the commanders' period (:class:`~fcu.vehicle.fleet.VehicleFleet`). Streams, events
+        and the log keep each vehicle's 10 ms grid."""
         if not servers:
             raise ValueError("a fleet needs at least one vehicle")
         ids = [s.system_id for s in servers]
         if len(set(ids)) != len(ids):
             raise ValueError(f"the vehicles of a fleet need distinct system ids, not {ids}")
         self.servers = list(servers)
-        self.fleet = VehicleFleet([s.vehicle for s in self.servers], stagger)
-        # the vehicles whose 10 ms slots end at each tick of the clock's 10 (slots end where the next start)
+        self.fleet = VehicleFleet([s.vehicle for s in self.servers], stagger, slot_ticks)
+        # the vehicles whose 10 ms stream slots end at each tick of the clock's 10
         self._ending: list[list[MavlinkServer]] = [[] for _ in range(10)]
         for server in self.servers:
             self._ending[server.vehicle.phase_ticks % 10].append(server)

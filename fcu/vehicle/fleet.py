@@ -23,31 +23,40 @@ from .simvehicle import DT_S, KERNEL_ARRAYS, Clock, SimVehicle
 class VehicleFleet:
     """``vehicles`` stepped together (they must share the clock: all at the same tick).
 
-    ``stagger``: the vehicles' 10 ms grids are spread over the ten ticks of each 10 ms
-    (vehicle i's slots start i % 10 ticks after the clock's), so that the per-vehicle
-    work of a real-time fleet comes a tenth at a time rather than all at once, and a
-    message waits at most a tick for its vehicle. Lock-step fleets leave every grid on the
-    clock's (each vehicle then flies exactly as it would alone) and fly 10 ticks a call.
+    ``stagger``: the vehicles' grids are spread over the ticks of a slot (vehicle i's
+    slots start i % slot_ticks ticks after the clock's), so that the per-vehicle work of a
+    real-time fleet comes a little at a time rather than all at once, and a message waits
+    at most a tick for its vehicle. Lock-step fleets leave every grid on the clock's (each
+    vehicle then flies exactly as it would alone) and fly 10 ticks a call.
+
+    ``slot_ticks``: the commanders' period, 10 (100 Hz, as one vehicle's) or a multiple of
+    10 (20: 50 Hz, PX4's position-control rate), for fleets too large for 100 Hz; the
+    streams keep their 10 ms grid (:class:`fcu.mavlink.fleet.FleetServer`).
     """
 
-    def __init__(self, vehicles: Sequence[SimVehicle], stagger: bool = False) -> None:
+    def __init__(self, vehicles: Sequence[SimVehicle], stagger: bool = False, slot_ticks: int = 10) -> None:
         if not vehicles:
             raise ValueError("a fleet needs at least one vehicle")
+        if slot_ticks < 10 or slot_ticks % 10:
+            raise ValueError(f"slot_ticks {slot_ticks}: the commander's slot is a whole number of 10 ms")
         ticks = {v.ticks for v in vehicles}
         if len(ticks) != 1:
             raise ValueError(f"the vehicles of a fleet share one clock; they are at ticks {sorted(ticks)}")
         self.vehicles = list(vehicles)
         self.clock = Clock(ticks.pop())  # every vehicle's from here on
-        if stagger:
-            for i, vehicle in enumerate(self.vehicles):
-                vehicle.phase_ticks = i % 10
-        #: the vehicles whose 10 ms slots start at each tick of the clock's 10 (tick % 10)
-        self.starting: list[list[SimVehicle]] = [[] for _ in range(10)]
+        self.slot_ticks = slot_ticks
+        for i, vehicle in enumerate(self.vehicles):
+            vehicle.slot_ticks = slot_ticks
+            if stagger:
+                vehicle.phase_ticks = i % slot_ticks
+        #: the vehicles whose commander slots start at each tick of the clock's slot (tick % slot_ticks)
+        self.starting: list[list[SimVehicle]] = [[] for _ in range(slot_ticks)]
         for vehicle in self.vehicles:
-            self.starting[vehicle.phase_ticks % 10].append(vehicle)
-        phases = [k for k in range(10) if self.starting[k]]
-        # from each tick of the 10: ticks to the next tick where some vehicle's slot starts
-        self._run = [min((p - k - 1) % 10 + 1 for p in phases) for k in range(10)]
+            self.starting[vehicle.phase_ticks % slot_ticks].append(vehicle)
+        # the ticks where some vehicle's commander slot or 10 ms stream slot ends, and from
+        # each tick of the slot the ticks to the next of them
+        ends = {(v.phase_ticks + j) % slot_ticks for v in self.vehicles for j in range(0, slot_ticks, 10)}
+        self._run = [min((p - k - 1) % slot_ticks + 1 for p in ends) for k in range(slot_ticks)]
         first = self.vehicles[0].kernel_arrays()
         # one C-contiguous array per kernel argument, a row per vehicle
         self._arrays = {name: np.empty((len(self.vehicles), *a.shape), dtype=a.dtype) for name, a in first.items()}
@@ -68,7 +77,7 @@ class VehicleFleet:
 
     def ticks_to_slot_end(self) -> int:
         """Ticks from now to the next tick where some vehicle's 10 ms slot ends."""
-        return self._run[self.ticks % 10]
+        return self._run[self.ticks % self.slot_ticks]
 
     def advance(self, seconds: float) -> None:
         """Fly every vehicle ``seconds`` of simulated time (whole 1 ms ticks), each
@@ -78,7 +87,7 @@ class VehicleFleet:
         vehicles = self.vehicles
         clock = self.clock
         while n_total > 0:
-            k = clock.ticks % 10
+            k = clock.ticks % self.slot_ticks
             n = min(n_total, self._run[k])  # chunks end where some vehicle's slot does
             starting = self.starting[k]
             for vehicle in starting:
@@ -90,7 +99,7 @@ class VehicleFleet:
             closed_loop.fly_targets(xs, vps, dps, cps, css, shs, targets, lims, clock.ticks * DT_S, DT_S, n, refs,
                                     last_vs, statuses)
             clock.ticks += n
-            for vehicle in self.starting[clock.ticks % 10]:  # their slots end where the next begin
+            for vehicle in self.starting[clock.ticks % self.slot_ticks]:  # their slots end where the next begin
                 vehicle.after_ticks()
             n_total -= n
 

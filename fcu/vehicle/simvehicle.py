@@ -99,6 +99,8 @@ class SimVehicle:
         #: where the vehicle's 10 ms grid lies (0-9 ticks after each 10 ms of the clock): a
         #: real-time fleet spreads its vehicles' work over the 10 ms (:class:`fcu.vehicle.fleet.VehicleFleet`)
         self.phase_ticks = 0
+        #: the commander's period in ticks: 10 (100 Hz); a fleet may run its commanders at 50 Hz (20)
+        self.slot_ticks = 10
         self.battery = Battery()
         self.battery.update((0.0, 0.0, 0.0, 0.0), self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, 0.0)
         self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
@@ -296,8 +298,9 @@ class SimVehicle:
             n_total -= n
 
     def ticks_to_slot_end(self) -> int:
-        """Ticks (1-10) from now to the end of this 10 ms slot of the vehicle's grid."""
-        return 10 - (self.ticks - self.phase_ticks) % 10
+        """Ticks from now to the end of the commander's slot (10 ms, or what
+        :attr:`slot_ticks` says) on the vehicle's grid."""
+        return self.slot_ticks - (self.ticks - self.phase_ticks) % self.slot_ticks
 
     def poke(self) -> None:
         """Something changed what the commander decides (a setpoint, a command arrived):
@@ -326,7 +329,7 @@ class SimVehicle:
     def before_ticks(self) -> None:
         """The work before the compiled loop flies ticks: on the 10 ms grid, or when poked,
         the commander's update and the target it gives."""
-        if (self.ticks - self.phase_ticks) % 10 == 0 or self.poked:
+        if (self.ticks - self.phase_ticks) % self.slot_ticks == 0 or self.poked:
             self.poked = False
             self._update_commander()
 
@@ -334,7 +337,7 @@ class SimVehicle:
         """The work after the compiled loop flew (and the clock moved on): at the end of a
         10 ms slot, the controller's failsafe told to the commander and the battery."""
         ticks = self.clock.ticks
-        if (ticks - self.phase_ticks) % 10 == 0:
+        if (ticks - self.phase_ticks) % self.slot_ticks == 0:
             self.commander.controller_failsafe(self.failsafe)
             b = self.vehicle.thrust_coeff_n_s2
             thrusts = [b * w * w for w in self.x[X.W1 : X.W4 + 1].tolist()]
