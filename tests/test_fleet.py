@@ -321,3 +321,32 @@ def test_bad_fleet_options_are_refused_with_a_message(tmp_path, args, text, mess
     assert done.returncode == 2, done.stderr
     assert message in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_fleet_commanders_at_50_hz_update_every_20_ms_and_streams_keep_10_ms():
+    ground = _Ground()
+    servers = [MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", ground.port, i, 1), {"ATTITUDE": 100.0})],
+                             system_id=i) for i in (1, 2)]
+    fleet = FleetServer(servers, stagger=True, slot_ticks=20)
+    updates = []
+    for s in servers:
+        cmd = s.vehicle.commander
+        original = cmd.update
+
+        def counted(st, original=original, system=s.system_id):
+            updates.append((system, round(st.t_s * 1000)))
+            return original(st)
+
+        cmd.update = counted  # type: ignore[method-assign]
+    try:
+        fleet.step(1.0)
+        ground.pump(0.2)
+        for system, phase in ((1, 0), (2, 1)):
+            times = [t for s, t in updates if s == system]
+            assert len(times) == 50  # 50 Hz
+            assert all(t % 20 == phase for t in times)
+            attitude = [m for m in ground.inbox if m.get_type() == "ATTITUDE" and m.get_srcSystem() == system]
+            assert len(attitude) >= 95  # 100 Hz streams still go out every 10 ms
+    finally:
+        fleet.close()
+        ground.close()
