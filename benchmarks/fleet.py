@@ -43,12 +43,16 @@ from fcu.vehicle.modes import Flavor
 
 MAGIC_V2 = 0xFD
 HEARTBEAT, ATTITUDE, POSITION_TARGET = 0, 30, 85
+#: messages whose first field is time_boot_ms, stamped when sent (ATTITUDE, ATTITUDE_QUATERNION,
+#: LOCAL_POSITION_NED, GLOBAL_POSITION_INT): they tell when the simulation reached that time
+CLOCKED = (30, 31, 32, 33)
 PX4_OFFBOARD = 6 << 16  # custom mode of PX4 OFFBOARD: main mode 6 in bits 16-23
 DRIFT_MAX = 0.005
 RATE_TOLERANCE = 0.05
 LATENCY_P99_MAX_S = 0.005
 SETPOINT_HZ = 20.0
 RESOLUTION_S = 0.002  # of the latency measured from outside
+CLOCK_GAP_MS = 50  # a taken setpoint is timed by a message sent at most this much later (simulated ms)
 SO_TIMESTAMP = getattr(socket, "SO_TIMESTAMP", 29)  # Linux: each datagram's arrival time
 
 
@@ -145,7 +149,7 @@ class Ground:
             if not self.measuring:
                 continue
             self.counts[(link, system, msgid)] += 1
-            if msgid == ATTITUDE and link == 0:
+            if msgid in CLOCKED and link == 0:
                 self.attitude[system].append((now, struct.unpack_from("<I", payload)[0]))
             elif msgid == POSITION_TARGET and link == 0:
                 self.taken.append((system, struct.unpack_from("<I", payload)[0]))
@@ -247,10 +251,10 @@ def run(count: int, seconds: float, instance: int) -> dict[str, object]:
                     worst_rate = error
                     name = M.mavlink_map[msgid].msgname
                     worst_stream = f"system {s} {'gcs' if link == 0 else 'api'} {name}: {n / elapsed:.2f} Hz of {hz}"
-    # latency: the fleet shares one clock, so every vehicle's ATTITUDE tells when (the
+    # latency: the fleet shares one clock, so every vehicle's CLOCKED messages tell when (the
     # kernel's arrival time on this machine's clock) the simulation reached its
     # time_boot_ms. The end of the first tick that flew a setpoint is put on the wall clock
-    # by the first ATTITUDE of any vehicle at or after it (less the simulated time between)
+    # by the first of them from any vehicle at or after it (less the simulated time between)
     # and compared with the last setpoint sent before it.
     samples = sorted((boot, wall) for rows in ground.attitude.values() for wall, boot in rows)
     boots = np.array([b for b, _ in samples], dtype=float)
@@ -260,7 +264,7 @@ def run(count: int, seconds: float, instance: int) -> dict[str, object]:
         sent = ground.sent.get(s)
         taken_ms += 1  # the first tick that flies it has been flown when the clock reads one tick on
         j = int(np.searchsorted(boots, taken_ms))
-        if not sent or j >= len(boots) or boots[j] - taken_ms > 20:
+        if not sent or j >= len(boots) or boots[j] - taken_ms > CLOCK_GAP_MS:
             continue
         taken = walls[j] - (boots[j] - taken_ms) * 1e-3
         # the clock runs up to half a tick ahead of the wall and time_boot_ms is whole

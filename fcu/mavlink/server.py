@@ -117,6 +117,8 @@ class LinkStreams:
         self.set_interval(name, telemetry.interval_s(self.default_hz.get(name, 0.0)))
 
 
+#: streams this slow (s) or slower are spread over ten 10 ms slots after their first message
+SPREAD_FROM_S = 0.2
 #: ArduPilot's range of an SRn_ parameter (Hz)
 STREAM_RATE_MAX_HZ = 50
 
@@ -381,6 +383,10 @@ class MavlinkServer:
                     streams.link.send(msg)
                 interval = streams.interval_s[name]
                 nxt = due + interval
+                if due == -math.inf and interval >= SPREAD_FROM_S:
+                    # the first sent: the slow streams' next times spread over ten 10 ms slots,
+                    # not all in one (a tick that carries them all stalls the loop)
+                    nxt = t + interval + (order % 10) * telemetry.STREAM_TICK_S
                 heapq.heappush(heap, (nxt if nxt > t else t + interval, order, name, version))
 
     def _announce(self) -> None:

@@ -55,7 +55,7 @@ GRAVITY_M_S2 = 9.81
 GF_NONE, GF_WARN, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
 #: entering hold faster than this (m/s), the vehicle brakes first and holds where it stops
 BRAKE_SPEED_M_S = 0.3
-#: a home (DO_SET_HOME, a mission's home item) at most this far (m, along each axis) from the
+#: a home (DO_SET_HOME, a mission's home item) at most this far (m) above or below the
 #: vehicle: beyond it HOME_POSITION's altitude (int32 mm) could not carry it
 HOME_RANGE_M = 1.0e6
 
@@ -613,13 +613,12 @@ class Commander:
         return self.set_mode(Mode.MISSION)
 
     def set_home(self, position_m: tuple[float, float, float] | None, by: str = "command") -> Outcome:
-        """MAV_CMD_DO_SET_HOME (and the mission item): home at ``position_m`` (None: here).
-        A home farther than HOME_RANGE_M from the vehicle (or not finite) is denied."""
+        """MAV_CMD_DO_SET_HOME (and the mission item): home at ``position_m`` (None: here),
+        anywhere on the globe; one more than HOME_RANGE_M above or below the vehicle (or not
+        finite) is denied."""
         if position_m is not None:
-            here = self._here()
-            if not (all(math.isfinite(c) for c in position_m)
-                    and max(abs(a - b) for a, b in zip(position_m, here)) <= HOME_RANGE_M):
-                return Outcome.denied(f"home refused: more than {HOME_RANGE_M / 1000:g} km from the vehicle")
+            if not (all(math.isfinite(c) for c in position_m) and abs(position_m[2] - self._here()[2]) <= HOME_RANGE_M):
+                return Outcome.denied(f"home refused: more than {HOME_RANGE_M / 1000:g} km above or below the vehicle")
         self.home_m = self._here() if position_m is None else position_m
         self.home_revision += 1
         self._say(6, f"home set by the {by}")
