@@ -31,7 +31,7 @@ Wiring (``quadfcu serve --log DIR``)::
     for link, _ in links:
         flightlog.attach(link, log)                     # after signing.enable, if both are used
     ...
-    # in MavlinkServer._after_advance (every 10 ms of simulated time), or at any rate wanted:
+    # in MavlinkServer.after_advance (every 10 ms of simulated time), or at any rate wanted:
     log.state(self.vehicle)
     ...
     log.close()                                         # in serve.run's finally, after server.close()
