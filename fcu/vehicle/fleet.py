@@ -3,7 +3,7 @@
 Each :class:`~fcu.vehicle.simvehicle.SimVehicle` keeps its own commander, parameters,
 battery and failures; only the arrays the compiled loop flies move into rows of the
 fleet's arrays (:meth:`SimVehicle.bind`). Every 10 ms each vehicle's commander gives its
-target (Python, once per vehicle), then :func:`fcu.control.closed_loop.fly_targets`
+target (Python, once per vehicle, at its commander's rate), then :func:`fcu.control.closed_loop.fly_targets`
 flies the chunk for all of them in one call, then each vehicle books the chunk. A
 vehicle flies exactly as it would alone: the same kernel, the same order of operations.
 """
@@ -73,7 +73,7 @@ class VehicleFleet:
 
     @property
     def t_s(self) -> float:
-        return self.clock.ticks * DT_S
+        return self.clock.t_s
 
     def ticks_to_slot_end(self) -> int:
         """Ticks from now to the next tick where some vehicle's 10 ms slot ends."""

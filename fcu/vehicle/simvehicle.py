@@ -56,6 +56,11 @@ class Clock:
     def __init__(self, ticks: int = 0) -> None:
         self.ticks = ticks
 
+    @property
+    def t_s(self) -> float:
+        """Simulated time since the start (s)."""
+        return self.ticks * DT_S
+
 
 class SimVehicle:
     """One simulated quadrotor with its flight controller."""
@@ -353,7 +358,7 @@ class SimVehicle:
     @property
     def t_s(self) -> float:
         """Simulated time since the start (s)."""
-        return self.clock.ticks * DT_S
+        return self.clock.t_s
 
     def _update_commander(self) -> None:
         cmd = self.commander
