@@ -1,11 +1,12 @@
-"""Many simulated vehicles on one clock, flown by one compiled call per 10 ms.
+"""Many simulated vehicles on one clock, flown by one compiled call per step.
 
 Each :class:`~fcu.vehicle.simvehicle.SimVehicle` keeps its own commander, parameters,
 battery and failures; only the arrays the compiled loop flies move into rows of the
-fleet's arrays (:meth:`SimVehicle.bind`). Every 10 ms each vehicle's commander gives its
-target (Python, once per vehicle, at its commander's rate), then :func:`fcu.control.closed_loop.fly_targets`
-flies the chunk for all of them in one call, then each vehicle books the chunk. A
-vehicle flies exactly as it would alone: the same kernel, the same order of operations.
+fleet's arrays (:meth:`SimVehicle.bind`). At the start of each of its slots (10 ms, or
+what the fleet's ``slot_ticks`` says) a vehicle's commander gives its target (Python, once
+per vehicle), then :func:`fcu.control.closed_loop.fly_targets` flies the chunk for all of
+them in one call, then each vehicle whose slot ended books it. A lock-step fleet flies
+each vehicle exactly as it would alone: the same kernel, the same order of operations.
 """
 
 from __future__ import annotations
