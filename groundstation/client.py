@@ -382,6 +382,26 @@ def _probe_udp_port(host: str, port: int, url: str) -> None:
         probe.close()
 
 
+def open_link(url: str, system_id: int = GCS_SYSTEM_ID, component_id: int = GCS_COMPONENT_ID,
+              baud: int = 57600) -> Any:
+    """The mavutil connection of a URL (see :class:`Client`); :class:`ConnectError` says
+    why it cannot be opened (a malformed URL, a UDP port already taken, a missing device)."""
+    device = _normalise(url)
+    if device.startswith("serial:"):
+        device, _, rate = device[7:].rpartition(":")
+        if not device or not rate.isdigit() or int(rate) <= 0:
+            device, rate = device or rate, str(baud)
+        baud = int(rate)
+    elif device.startswith("udpin:"):
+        host, _, port = device[6:].rpartition(":")
+        _probe_udp_port(host, int(port), url)
+    try:
+        return mavutil.mavlink_connection(device, baud=baud, source_system=system_id,
+                                          source_component=component_id, dialect="common", autoreconnect=False)
+    except Exception as exc:  # pyserial's SerialException, OSError, ValueError
+        raise ConnectError(f"{url}: cannot open: {exc}") from None
+
+
 class Client:
     """One vehicle over one MAVLink link.
 
@@ -399,24 +419,13 @@ class Client:
         component_id: int = GCS_COMPONENT_ID,
         target_system: int | None = None,
         baud: int = 57600,
+        connection: Any | None = None,
     ) -> None:
         self.url = url
         self.clock: Clock = clock or WallClock()
-        device = _normalise(url)
-        if device.startswith("serial:"):
-            device, _, rate = device[7:].rpartition(":")
-            if not device or not rate.isdigit() or int(rate) <= 0:
-                device, rate = device or rate, str(baud)
-            baud = int(rate)
-        elif device.startswith("udpin:"):
-            host, _, port = device[6:].rpartition(":")
-            _probe_udp_port(host, int(port), url)
-        try:
-            self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=system_id,
-                                                   source_component=component_id, dialect="common",
-                                                   autoreconnect=False)
-        except Exception as exc:  # pyserial's SerialException, OSError, ValueError
-            raise ConnectError(f"{url}: cannot open: {exc}") from None
+        # ``connection``: a link already open (mavutil's interface: recv_msg, select, mav, close),
+        # one system's share of a connection that hears several (groundstation.fleet)
+        self.conn = connection if connection is not None else open_link(url, system_id, component_id, baud)
         self.mav = self.conn.mav
         self.target_system = target_system or 0  # 0 until a heartbeat says
         self.target_component = 1
