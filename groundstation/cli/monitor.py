@@ -1,5 +1,6 @@
 """``quadgcs monitor``: a live view of the vehicle's telemetry and the link (the link's
-events are also what ``quadgcs record`` reports)."""
+events are also what ``quadgcs record`` reports); when several vehicles send on the
+connection (a fleet), a row for each (:class:`_FleetView`)."""
 
 from __future__ import annotations
 
@@ -8,16 +9,17 @@ import math
 import time
 from typing import Any
 
-from ..client import Client
-from .common import EXIT_OK, Shared, _connected, _console, _ned, _positive, _say, add_command
+from ..client import Client, GroundStationError
+from ..fleet import SharedLink, parse_systems
+from .common import EXIT_OK, Shared, UsageError, _console, _ned, _positive, _say, add_command
 
 
 class _LinkEvents:
     """Link changes (from the client's thread) as (wall time, ok), and heartbeat times."""
 
-    def __init__(self) -> None:
+    def __init__(self, last_heartbeat: float | None = None) -> None:
         self.events: list[tuple[float, bool]] = []
-        self.last_heartbeat: float | None = None
+        self.last_heartbeat = last_heartbeat  # time.monotonic()
 
     def attach(self, client: Client) -> None:
         client.on_link_change(self.on_link)
@@ -35,19 +37,20 @@ class _LinkEvents:
         return math.inf if self.last_heartbeat is None else time.monotonic() - self.last_heartbeat
 
 
-def _event_text(t: float, ok: bool, seen_before: bool) -> str:
+def _event_text(t: float, ok: bool, seen_before: bool, system: int | None = None) -> str:
     stamp = time.strftime("%H:%M:%S", time.localtime(t))
+    who = "" if system is None else f" system {system}"
     if ok:
-        return f"{stamp} link {'BACK: heartbeats again' if seen_before else 'up: heartbeat received'}"
-    return f"{stamp} LINK LOST: no heartbeat for 3 s"
+        return f"{stamp}{who} link {'BACK: heartbeats again' if seen_before else 'up: heartbeat received'}"
+    return f"{stamp}{who} LINK LOST: no heartbeat for 3 s"
 
 
 class _Snapshot:
     """The telemetry of one moment, formatted."""
 
-    def __init__(self, client: Client, links: _LinkEvents, rate_window_s: float) -> None:
+    def __init__(self, client: Client, links: _LinkEvents, rate_window_s: float, url: str | None = None) -> None:
         tel = client.telemetry
-        self.url = client.url
+        self.url = url or client.url
         self.vehicle = f"system {client.target_system}, {client.flavor}"
         self.link_ok = client.link_ok
         self.heartbeat_age = age = links.heartbeat_age()
@@ -146,43 +149,163 @@ class _Snapshot:
                      title=Text(f"quadgcs monitor: {self.vehicle} via {self.url}"), subtitle=Text("Ctrl-C to quit"))
 
 
+class _FleetView:
+    """Every vehicle heard on the connection, a client each (or only ``--system``'s)."""
+
+    def __init__(self, link: SharedLink, only: int | None) -> None:
+        self.link = link
+        self.only = only
+        self.clients: dict[int, Client] = {}
+        self.links: dict[int, _LinkEvents] = {}
+        self.created: dict[int, float] = {}  # time.monotonic() of each client's start
+
+    def refresh(self) -> None:
+        """A client for each vehicle heard since the last call."""
+        for system, seen in self.link.systems().items():
+            if system in self.clients or (self.only is not None and system != self.only):
+                continue
+            events = _LinkEvents(seen.last_heartbeat_s)
+            client = self.link.client(system)
+            events.attach(client)
+            self.clients[system], self.links[system] = client, events
+            self.created[system] = time.monotonic()
+
+    @property
+    def is_fleet(self) -> bool:
+        return len(self.clients) > 1
+
+    @property
+    def first_system(self) -> int:
+        return min(self.clients, key=lambda s: self.created[s])
+
+    def window(self, system: int) -> float:
+        """The rates' window: the last 2 s, or the client's life if shorter."""
+        return min(2.0, max(0.2, time.monotonic() - self.created[system]))
+
+    def snapshot(self, system: int) -> _Snapshot:
+        return _Snapshot(self.clients[system], self.links[system], self.window(system), self.link.url)
+
+    def snapshots(self) -> list[tuple[int, _Snapshot]]:
+        self.refresh()
+        return [(system, self.snapshot(system)) for system in sorted(self.clients)]
+
+    def close(self) -> None:
+        for client in self.clients.values():
+            client.close()
+
+
+#: the columns of the fleet's table (``--once`` and not on a terminal: the same as text)
+_FLEET_COLUMNS = ("system", "link", "mode", "armed", "north [m]", "east [m]", "down [m]", "battery", "msgs [Hz]")
+
+
+def _fleet_cells(system: int, snap: _Snapshot) -> list[str]:
+    age = f" {snap.heartbeat_age:.1f} s" if math.isfinite(snap.heartbeat_age) else ""
+    pos = ["-"] * 3 if snap.position is None else [f"{v:.2f}" for v in snap.position]
+    rate = sum(hz for _, hz in snap.message_rates)
+    return [str(system), ("OK" if snap.link_ok else "LOST") + age, snap.mode, snap.armed, *pos, snap.battery,
+            f"{rate:.0f}"]
+
+
+def _fleet_text(rows: list[tuple[int, _Snapshot]]) -> str:
+    """The fleet as a plain table (``--once``)."""
+    cells = [list(_FLEET_COLUMNS)] + [_fleet_cells(system, snap) for system, snap in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(_FLEET_COLUMNS))]
+    return "\n".join("  ".join(c.rjust(w) if i >= 4 else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths)))
+                     .rstrip() for row in cells)
+
+
+def _fleet_renderable(view: _FleetView, url: str) -> Any:
+    from rich.console import Group
+    from rich.panel import Panel
+    from rich.table import Table
+    from rich.text import Text
+
+    rows = view.snapshots()
+    table = Table(show_edge=False, pad_edge=False)
+    for i, name in enumerate(_FLEET_COLUMNS):
+        table.add_column(name, justify="right" if i >= 4 else "left", no_wrap=True)
+    for system, snap in rows:
+        cells = _fleet_cells(system, snap)
+        table.add_row(*cells[:1], Text(cells[1], style="bold green" if snap.link_ok else "bold white on red"),
+                      Text(cells[2], style="bold"), Text(cells[3], style="bold red" if snap.armed == "yes" else ""),
+                      *cells[4:])
+    log = Text()
+    events = sorted((t, ok, i > 0, system) for system, links in view.links.items()
+                    for i, (t, ok) in enumerate(links.events))
+    for t, ok, seen, system in events[-6:]:
+        log.append(_event_text(t, ok, seen, system) + "\n", style="bold green" if ok else "bold red")
+    lost = sum(1 for _, snap in rows if not snap.link_ok)
+    title = f"quadgcs monitor: {len(rows)} vehicles via {url}" + (f", {lost} LOST" if lost else "")
+    return Panel(Group(table, Text(""), log), title=Text(title), subtitle=Text("Ctrl-C to quit"))
+
+
 def cmd_monitor(args: argparse.Namespace) -> int:
-    links = _LinkEvents()
     try:
-        with _connected(args, links.attach) as client:
-            t_connect = time.monotonic()
-
-            def window() -> float:
-                return min(2.0, max(0.2, time.monotonic() - t_connect))
-
-            if args.once:
-                client.position(timeout_s=args.timeout)
-                client.advance(max(0.0, t_connect + 1.0 - time.monotonic()))  # a second of messages: the rates
-                _say(_Snapshot(client, links, window()).block())
-                return EXIT_OK
-            t_end = math.inf if args.duration is None else time.monotonic() + args.duration  # from the heartbeat on
-            console = _console()
-            if console.is_terminal:
-                from rich.live import Live
-
-                with Live(get_renderable=lambda: _Snapshot(client, links, window()).renderable(links.events),
-                          console=console, refresh_per_second=args.refresh, screen=False):
-                    while time.monotonic() < t_end:
-                        time.sleep(0.05)
-            else:
-                shown, next_line = 0, 0.0
-                while time.monotonic() < t_end:
-                    while shown < len(links.events):
-                        t, ok = links.events[shown]
-                        _say(_event_text(t, ok, shown > 0))
-                        shown += 1
-                    if time.monotonic() >= next_line:
-                        _say(_Snapshot(client, links, window()).line())
-                        next_line = time.monotonic() + 1.0
-                    time.sleep(0.05)
+        only = None if args.system is None else parse_systems(args.system)
+    except GroundStationError as exc:
+        raise UsageError(f"--system: {exc}") from None
+    if only is not None and len(only) != 1:
+        raise UsageError(f"--system {args.system}: give one system id (every vehicle is shown without it)")
+    try:
+        with SharedLink(args.connect) as link:
+            link.wait_systems(only, args.timeout)
+            view = _FleetView(link, None if only is None else only[0])
+            try:
+                view.refresh()
+                _watch(args, view)
+            finally:
+                view.close()
     except KeyboardInterrupt:
         pass
     return EXIT_OK
+
+
+def _watch(args: argparse.Namespace, view: _FleetView) -> None:
+    """The view: one vehicle's as it always was; a table of rows when several send."""
+    if args.once:
+        first = view.first_system
+        view.clients[first].position(timeout_s=args.timeout)
+        # a second of messages (the rates) and of heartbeats (every vehicle there is, at 1 Hz)
+        while time.monotonic() < view.created[first] + 1.1:
+            view.refresh()
+            time.sleep(0.05)
+        _say(_fleet_text(view.snapshots()) if view.is_fleet else view.snapshot(first).block())
+        return
+    t_end = math.inf if args.duration is None else time.monotonic() + args.duration  # from the heartbeat on
+    console = _console()
+    if console.is_terminal:
+        from rich.live import Live
+
+        def renderable() -> Any:
+            view.refresh()
+            if view.is_fleet:
+                return _fleet_renderable(view, args.connect)
+            first = view.first_system
+            return view.snapshot(first).renderable(view.links[first].events)
+
+        with Live(get_renderable=renderable, console=console, refresh_per_second=args.refresh, screen=False):
+            while time.monotonic() < t_end:
+                time.sleep(0.05)
+        return
+    shown: dict[int, int] = {}
+    next_line = 0.0
+    while time.monotonic() < t_end:
+        view.refresh()
+        fleet = view.is_fleet
+        for system, links in sorted(view.links.items()):
+            done = shown.get(system, 0)
+            for t, ok in links.events[done:]:
+                _say(_event_text(t, ok, done > 0, system if fleet else None))
+                done += 1
+            shown[system] = done
+        if time.monotonic() >= next_line:
+            if fleet:
+                for system, snap in view.snapshots():
+                    _say(f"{time.strftime('%H:%M:%S')} system {system} " + snap.line().split(" ", 1)[1])
+            else:
+                _say(view.snapshot(view.first_system).line())
+            next_line = time.monotonic() + 1.0
+        time.sleep(0.05)
 
 
 def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], shared: Shared) -> None:
@@ -191,7 +314,13 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
                     description="A live terminal view: mode, armed, landed state, battery, position, velocity, "
                                 "attitude, setpoint and the error to it, message rates and the link (it says when "
                                 "the link is lost and when it comes back). Not on a terminal: one line per second. "
-                                "Ctrl-C ends it (exit 0).")
+                                "Ctrl-C ends it (exit 0).\n\nWhen several vehicles send on the connection (a fleet: "
+                                "quadfcu serve --count N, PX4 multi-vehicle SITL), a row for each: system id, link "
+                                "(OK or LOST, heartbeat age), mode, armed, LOCAL_NED position (each vehicle's own "
+                                "frame), battery, messages per second; --system ID watches one of them alone.")
+    p.add_argument("--system", default=None, metavar="ID",
+                   help="watch this system id alone (default: every vehicle heard; one vehicle: its full view, "
+                   "several: a row each)")
     p.add_argument("--once", action="store_true",
                    help="print one snapshot (plain text) after the first heartbeat and position, and exit")
     p.add_argument("--duration", type=_positive, default=None, metavar="S",
