@@ -7,8 +7,11 @@ Fixtures:
   connected :class:`groundstation.client.Client` (``sitl.client``), in lock-step unless
   ``--sitl-speed`` says otherwise. Torn down after the test, passed or failed.
 * ``sitl_client``: that client (``sitl.client``), for tests that only talk MAVLink.
-* ``sitl_fleet``: a function ``sitl_fleet(n, **options)`` giving ``n`` vehicles (system ids
-  1..n, each with its own client and ports), all torn down after the test.
+* ``sitl_fleet``: a function ``sitl_fleet(n, **options)`` giving a
+  :class:`groundstation.sitl.SitlFleet`: ``n`` vehicles (system ids 1..n) on a spawn grid,
+  flown on one simulated clock by one lock-step fleet server, each with its own client and
+  ports (``fleet[i].client``, ``fleet.clients``); advancing any client or the fleet flies
+  them all. Torn down after the test.
 * ``sitl_factory``: a function ``sitl_factory(**options)`` giving one more vehicle.
 
 Options for a test come from a marker, ``@pytest.mark.sitl(scenario="hover",
@@ -93,10 +96,22 @@ def sitl_client(sitl: Any) -> Any:
 
 
 @pytest.fixture
-def sitl_fleet(sitl_factory: Callable[..., Any]) -> Callable[..., list[Any]]:
-    def fleet(count: int, **overrides: Any) -> list[Any]:
-        if not 1 <= count <= 200:
-            raise ValueError(f"sitl_fleet: count must be within 1-200, got {count!r}")
-        return [sitl_factory(**overrides) for _ in range(count)]
+def sitl_fleet(request: pytest.FixtureRequest) -> Iterator[Callable[..., Any]]:
+    from groundstation.sitl import SitlFleet
 
-    return fleet
+    made: list[SitlFleet] = []
+    vehicles = [0]  # made so far: a second fleet of the test takes the next system ids
+
+    def make(count: int, **overrides: Any) -> SitlFleet:
+        options = _options(request, overrides)
+        options.setdefault("instance", vehicles[0])
+        fleet = SitlFleet(count, options.pop("scenario", None), **options)
+        made.append(fleet)
+        vehicles[0] += len(fleet)
+        return fleet
+
+    try:
+        yield make
+    finally:
+        for fleet in reversed(made):
+            fleet.close()
