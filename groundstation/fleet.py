@@ -9,9 +9,9 @@ its own (:meth:`SharedLink.client`), so that every vehicle is commanded, streame
 watched as if it were alone; it also says which systems it has heard
 (:meth:`SharedLink.systems`) and waits for the ones named (:meth:`SharedLink.wait_systems`).
 
-What the clients send goes out on the one connection (to every peer a UDP ground port has
-heard, as QGroundControl's link does); each message names its target system and the
-vehicles answer only their own.
+What the clients send goes out on the one connection: on a UDP ground port (``udpin``) to
+the address the system sends from, on any other link to its one peer; each message names
+its target system too.
 """
 
 from __future__ import annotations
@@ -72,19 +72,19 @@ def systems_text(systems: Iterable[int]) -> str:
 
 
 class _Sender:
-    """The connection's encoder, each send under the link's lock (the reader thread and
-    every client send on one socket)."""
+    """The connection's encoder for one system's client: each send under the link's lock
+    (the reader thread and every client use one socket), on a UDP ground port to that
+    system's address alone (so that a vehicle is not sent every other vehicle's setpoints)."""
 
-    def __init__(self, mav: Any, lock: threading.Lock) -> None:
-        self._mav = mav
-        self._lock = lock
+    def __init__(self, link: SharedLink, system_id: int) -> None:
+        self._link = link
+        self._system_id = system_id
 
     def send(self, msg: Any) -> None:
-        with self._lock:
-            self._mav.send(msg)
+        self._link.send(self._system_id, msg)
 
     def __getattr__(self, name: str) -> Any:  # the *_encode methods
-        return getattr(self._mav, name)
+        return getattr(self._link.conn.mav, name)
 
 
 class _Channel:
@@ -93,7 +93,7 @@ class _Channel:
     def __init__(self, link: SharedLink, system_id: int, seed: Iterable[Any]) -> None:
         self.link = link
         self.system_id = system_id
-        self.mav = link.sender
+        self.mav = _Sender(link, system_id)
         self.port = link.socket
         self._inbox: deque[Any] = deque(seed)
         self._ready = threading.Event()
@@ -128,7 +128,9 @@ class SharedLink:
         self.url = url
         self.conn = open_link(url, system_id, component_id, baud)
         self._lock = threading.Lock()
-        self.sender = _Sender(self.conn.mav, self._lock)
+        # a UDP ground port (udpin): each datagram's sender is known, and each system answered there
+        self._udp_server = bool(getattr(self.conn, "udp_server", False))
+        self._peers: dict[int, tuple[str, int]] = {}
         self._seen: dict[int, SystemSeen] = {}
         # each system's latest message of each kind, oldest first: what a new client starts from
         self._latest: dict[int, OrderedDict[str, Any]] = {}
@@ -160,22 +162,52 @@ class SharedLink:
         while not self._closed:
             try:
                 with self._lock:
-                    msg = self.conn.recv_msg()
+                    messages = self._read()
             except (OSError, ValueError):
                 if self._closed:
                     return
                 time.sleep(0.01)
                 continue
-            if msg is None:
+            if not messages:
                 try:
                     self.conn.select(0.01)
                 except (OSError, ValueError):
                     time.sleep(0.01)
                 continue
-            if msg.get_type() != "BAD_DATA":
-                self._dispatch(msg)
+            for msg, peer in messages:
+                if msg.get_type() != "BAD_DATA":
+                    self._dispatch(msg, peer)
 
-    def _dispatch(self, msg: Any) -> None:
+    def _read(self) -> list[tuple[Any, tuple[str, int] | None]]:
+        """What has arrived: one message (mavutil's reading), or on a UDP ground port one
+        datagram's messages with the address it came from."""
+        if not self._udp_server:
+            msg = self.conn.recv_msg()
+            return [] if msg is None else [(msg, None)]
+        try:
+            data, peer = self.conn.port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return []
+        return [(msg, peer) for msg in self.conn.mav.parse_buffer(data) or []]
+
+    def send(self, system_id: int, msg: Any) -> None:
+        """Send ``msg`` to vehicle ``system_id`` (on a UDP ground port: to its address)."""
+        with self._lock:
+            peer = self._peers.get(system_id)
+            if not self._udp_server or peer is None:
+                self.conn.mav.send(msg)
+                return
+            mav = self.conn.mav
+            buf = msg.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
+            try:
+                self.conn.port.sendto(buf, peer)
+            except OSError:
+                pass  # as mavutil's write: a datagram that cannot go is lost
+
+    def _dispatch(self, msg: Any, peer: tuple[str, int] | None) -> None:
         system = msg.get_srcSystem()
         kind = msg.get_type()
         with self._heard:
@@ -191,6 +223,8 @@ class SharedLink:
                 self._heard.notify_all()
             elif system not in self._seen:
                 return  # a vehicle is known by its heartbeat first
+            if peer is not None:
+                self._peers[system] = peer  # where it sends from (a restarted vehicle may move)
             latest = self._latest.setdefault(system, OrderedDict())
             latest[kind] = msg
             latest.move_to_end(kind)

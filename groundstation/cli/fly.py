@@ -177,6 +177,16 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from ..trajectory import SHAPES, TrajectoryError, resolve
     from .flyplan import fly_plan, is_plan_file
 
+    if args.fleet is not None or args.formation is not None:  # a formation of several vehicles
+        if args.trajectory is not None and is_plan_file(args.trajectory):
+            raise UsageError(f"{args.trajectory}: a mission plan flies one vehicle; leave out --fleet and --formation")
+        from .flyformation import cmd_fly_formation
+
+        return cmd_fly_formation(args)
+    if args.trajectory is None:
+        raise UsageError("fly: give the trajectory: SCENARIO, FILE, SHAPE or PLAN")
+    if args.offset_spacing is not None:
+        raise UsageError("--offset-spacing places a formation's vehicles: give --fleet IDS too")
     if is_plan_file(args.trajectory):  # a plan is flown as a mission, not in offboard
         return fly_plan(args)
     try:
@@ -314,7 +324,8 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
                                 "between its position items (time, max and RMS cross-track); the flown path over the "
                                 "plan goes to a PNG. --rate, --interpolation, --finish, --relative, --plot and "
                                 "--shaping do not apply to it.")
-    p.add_argument("trajectory", metavar="SCENARIO|FILE|SHAPE|PLAN")
+    p.add_argument("trajectory", metavar="SCENARIO|FILE|SHAPE|PLAN", nargs="?",
+                   help="what to fly (with --formation FILE it may be left out where the file names each vehicle's)")
     p.add_argument("--rate", type=_positive, default=50.0, metavar="HZ", help="setpoints per second (default 50)")
     p.add_argument("--interpolation", choices=["cubic", "quintic", "linear"], default="cubic",
                    help="between a file's waypoints: a clamped cubic spline (default), a quintic one (also at rest "
@@ -336,6 +347,26 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
                          help="set SHP_ENABLE 0 for the flight if the vehicle has it (default for scenarios)")
     shaping.add_argument("--shaping", dest="shaping", action="store_true",
                          help="leave the vehicle's setpoint shaping as it is (default for files and shapes)")
+    fleet = p.add_argument_group(
+        "a formation", "several vehicles on --connect (a fleet: quadfcu serve --count N, PX4 multi-vehicle SITL), "
+        "each streamed its trajectory at once; a table of each one's ISE and the minimum separation between any two "
+        "(from their telemetry, in the frame of the first vehicle's LOCAL_NED origin; every vehicle's origin from its "
+        "HOME_POSITION)")
+    fleet.add_argument("--fleet", default=None, metavar="IDS",
+                       help="the system ids to fly, the first the leader: 1-4, 1,3,5 or 2-3,7; without offsets each "
+                       "flies the trajectory from where it stands (relative) or in its own LOCAL_NED (absolute)")
+    fleet.add_argument("--offset-spacing", type=_positive, default=None, metavar="M",
+                       help="give the vehicles slots M apart about the leader's position (relative) or its LOCAL_NED "
+                       "origin (absolute), laid out as --offset-layout says; they join their slots first")
+    fleet.add_argument("--offset-layout", choices=["line", "column", "grid"], default="line",
+                       help="the slots of --offset-spacing: line abreast to the east (default), column to the "
+                       "south, or a square grid")
+    fleet.add_argument("--formation", type=Path, default=None, metavar="FILE",
+                       help="a TOML or JSON file of [[vehicle]] tables: system, its slot north_m/east_m/down_m "
+                       "(formation frame, m) and its trajectory (default: the one given here)")
+    fleet.add_argument("--min-separation", type=_positive, default=1.0, metavar="M",
+                       help="refuse a formation whose references come closer than M metres (default 1); warn "
+                       "when the vehicles flew closer")
     p.add_argument("--mission-only", action="store_true",
                    help="a .plan: upload its mission alone, without its geofence and rally points")
     p.add_argument("--wait-timeout", type=_positive, default=600.0, metavar="S",
