@@ -4,7 +4,9 @@ fixture): many vehicles on one clock over real UDP sockets, each flying as it wo
 from __future__ import annotations
 
 import math
+import re
 import socket
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +16,11 @@ from fcu.vehicle.spawn import Spawn
 from groundstation.client import GroundStationError, LinkTimeout, Setpoint
 from groundstation.record import Recorder
 from groundstation.sitl import Sitl, SitlFleet
+from sim.jit import cache_dir
+
+pytest_plugins = ["pytester"]
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "testing.md"
 
 
 def _track(client, kind: str = "LOCAL_POSITION_NED") -> list[tuple]:
@@ -188,3 +195,12 @@ def test_a_fleet_on_the_wall_clock():
         b.arm()
         fleet.advance_until(lambda: b.telemetry.position.altitude_m > 1.4, 10.0, "the climb")  # wall seconds
         assert a.telemetry.position.altitude_m < 0.1 and fleet.t_s > 1.0
+
+
+def test_the_docs_fleet_example_passes(pytester, monkeypatch):
+    monkeypatch.setenv("QUADFCU_CACHE_DIR", str(cache_dir().parent))
+    blocks = re.findall(r"```python\n(# test_fleet_goto\.py\n.*?)```", DOC.read_text(), re.S)
+    assert len(blocks) == 1, "docs/testing.md must hold exactly one '# test_fleet_goto.py' example"
+    pytester.makepyfile(test_fleet_goto=blocks[0])
+    result = pytester.runpytest_inprocess("-q", "-p", "no:cacheprovider")
+    result.assert_outcomes(passed=1)
