@@ -6,8 +6,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import multiprocessing
+import os
 import signal
 import sys
+import threading
+import time
 from pathlib import Path
 
 from sim import scenarios
@@ -33,6 +37,8 @@ API_PORT = 14540
 GCS_LOCAL_PORT = 18570  # a fleet's vehicle N sends to the ground station from 18570+N (PX4's plan)
 API_LOCAL_PORT = 14580  # and to the API port from 14580+N
 MAX_COUNT = 200
+VEHICLES_PER_WORKER = 40  # what one process serves in real time with room to spare (docs/performance.md)
+WORKER_START_S = 120.0  # the longest a worker may take to open its vehicles
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -82,6 +88,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="how often each vehicle's commander (modes, failsafes, the target) runs: 100 Hz for one "
                    "vehicle, 50 Hz (PX4's position-control rate) for a fleet by default; setpoints and commands reach "
                    "the controller at the next 1 ms tick either way")
+    p.add_argument("--workers", default="auto", metavar="N|auto",
+                   help=f"processes serving a fleet, each a share of the vehicles on its own core (default auto: one "
+                   f"per {VEHICLES_PER_WORKER} vehicles, at most one per core; 1: all in this process)")
     p.add_argument("--api-mode", choices=("onboard", "normal"), default="onboard",
                    help="stream rates of the API link: PX4's onboard mode (the default, as PX4 SITL's MAVSDK link) or "
                    "its normal mode (a ground station's)")
@@ -240,8 +249,9 @@ def build(args: argparse.Namespace) -> MavlinkServer:
     return _server(args, 0, None, _home(args.home))
 
 
-def build_fleet(args: argparse.Namespace) -> FleetServer:
-    """The vehicles of ``--count`` or ``--spawn`` (one with neither), served on one clock."""
+def build_fleet(args: argparse.Namespace, share: range | None = None) -> FleetServer:
+    """The vehicles of ``--count`` or ``--spawn`` (one with neither), served on one clock;
+    ``share``: only the vehicles of these indices (a worker's, :func:`run_workers`)."""
     _check(args)
     home = _home(args.home)
     points = _spawns(args)
@@ -253,8 +263,8 @@ def build_fleet(args: argparse.Namespace) -> FleetServer:
         if points is None:
             servers.append(_server(args, 0, None, home))
         else:
-            for index, spawn in enumerate(points):
-                servers.append(_server(args, index, spawn, home))
+            for index in share if share is not None else range(len(points)):
+                servers.append(_server(args, index, points[index], home))
     except BaseException:
         for server in servers:
             server.close()
@@ -264,14 +274,114 @@ def build_fleet(args: argparse.Namespace) -> FleetServer:
     return FleetServer(servers, stagger=True, slot_ticks={100: 10, 50: 20}[rate])
 
 
+def workers_for(args: argparse.Namespace, count: int) -> int:
+    """How many processes serve ``count`` vehicles: ``--workers``, or with ``auto`` one per
+    40 vehicles up to the machine's cores (one vehicle, or a fleet that fits one core: 1)."""
+    if args.workers == "auto":
+        cores = os.cpu_count() or 1
+        return max(1, min(cores, math.ceil(count / VEHICLES_PER_WORKER)))
+    try:
+        workers = int(args.workers)
+    except ValueError:
+        raise ConfigError(f"--workers {args.workers!r}: expected a number or 'auto'") from None
+    if not 1 <= workers <= 64:
+        raise ConfigError(f"--workers {workers}: must be within 1-64")
+    if workers > count:
+        raise ConfigError(f"--workers {workers}: more processes than the {count} vehicles")
+    return workers
+
+
+def run_workers(args: argparse.Namespace, count: int, workers: int) -> int:
+    """Serve the fleet from ``workers`` processes, each flying a contiguous share of the
+    vehicles with its own loop (its own core). The vehicles, their ports, spawn points and
+    logs are what one process would give them; the workers' clocks start at the same
+    wall-clock instant, so every vehicle keeps the fleet's simulated time. A worker that
+    cannot start (a port taken, a bad file) stops them all."""
+    warm_up_fleet(_base_params(args, None, args.params))  # loaded once, before the processes fork
+    shares = [range(k * count // workers, (k + 1) * count // workers) for k in range(workers)]
+    ctx = multiprocessing.get_context("fork")
+    ready = ctx.Barrier(workers + 1)
+    go = ctx.Event()
+    start = ctx.Value("d", 0.0)
+    procs = [ctx.Process(target=_worker, args=(args, share, k, count, workers, ready, go, start),
+                         name=f"quadfcu serve worker {k}") for k, share in enumerate(shares)]
+    for proc in procs:
+        proc.start()
+
+    def stop(*_: object) -> None:
+        for proc in procs:
+            if proc.is_alive():
+                proc.terminate()  # SIGTERM: the worker stops its loop and closes its links and logs
+
+    signal.signal(signal.SIGTERM, stop)
+    started = False
+    try:
+        try:
+            ready.wait(timeout=WORKER_START_S)
+        except threading.BrokenBarrierError:  # a worker said why; the others see the broken barrier and end
+            pass
+        else:
+            start.value = time.monotonic() + 0.05
+            go.set()
+            started = True
+        for proc in procs:
+            proc.join()
+    except KeyboardInterrupt:  # (the workers had the same SIGINT: they close their logs)
+        for proc in procs:
+            proc.join(timeout=5.0)
+    if not started:
+        return 2
+    return 0 if all(proc.exitcode == 0 for proc in procs) else 1
+
+
+def _worker(args: argparse.Namespace, share: range, k: int, count: int, workers: int, ready, go, start) -> None:
+    """One worker of :func:`run_workers`: build its share, wait for the others, serve."""
+    try:
+        fleet = build_fleet(args, share)
+    except ConfigError as exc:
+        print(f"quadfcu: error: {exc}", file=sys.stderr, flush=True)
+        ready.abort()
+        sys.exit(2)
+    signal.signal(signal.SIGTERM, lambda *_: fleet.stop())
+    try:
+        try:
+            ready.wait(timeout=WORKER_START_S)
+        except threading.BrokenBarrierError:
+            return
+        if not go.wait(timeout=WORKER_START_S):
+            return
+        if k == 0:
+            first = fleet.servers[0]
+            names = ", ".join(link.name for link in first.links)
+            print(f"quadfcu serve: {count} vehicles, systems {first.system_id}-{first.system_id + count - 1}, "
+                  f"speed {args.speed:g}x, {workers} worker processes, links of the first {names}", flush=True)
+        fleet.run(speed=args.speed, duration_s=args.duration, wall0=start.value)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        _close(fleet)
+
+
+def _close(target: MavlinkServer | FleetServer) -> None:
+    target.close()
+    for server in target.servers if isinstance(target, FleetServer) else [target]:
+        if server.log is not None:
+            server.log.close()
+
+
 def run(args: argparse.Namespace) -> int:
     target: MavlinkServer | FleetServer
     if args.count is None and args.spawn is None and args.commander_rate in (None, 100):
         target = server = build(args)
-        servers = [server]
         names = ", ".join(link.name for link in server.links)
         banner = f"system {server.system_id}, flavor {server.flavor.value}, speed {args.speed:g}x, links {names}"
     else:
+        _check(args)
+        points = _spawns(args)
+        count = 1 if points is None else len(points)
+        workers = workers_for(args, count)
+        if workers > 1:
+            return run_workers(args, count, workers)
         target = fleet = build_fleet(args)
         servers = fleet.servers
         names = ", ".join(link.name for link in servers[0].links)
@@ -284,10 +394,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        target.close()
-        for server in servers:
-            if server.log is not None:
-                server.log.close()
+        _close(target)
     return 0
 
 

@@ -233,6 +233,65 @@ def test_serve_count_spawns_a_grid_of_independent_vehicles_over_udp():
         ground.close()
 
 
+def test_serve_workers_share_a_fleet_between_processes_on_one_clock():
+    """--workers 2: two processes, each a share of the vehicles, with the ports, the places
+    and the simulated time one process would give them; each vehicle answers on its own."""
+    ground = _Ground()
+    instance = 140 + int(ground.port) % 25
+    proc = _serve("--count", "4", "--workers", "2", "--instance", str(instance), "--gcs-port", str(ground.port),
+                  "--api-port", str(free_udp_port()), "--api-mode", "normal", "--spacing", "10", "--speed", "1")
+    systems = [instance + 1 + i for i in range(4)]
+    try:
+        for i, system in enumerate(systems):
+            assert ground.wait("HEARTBEAT", system, timeout=180.0 if i == 0 else 10.0) is not None
+            assert ground.peers[system][1] == 18570 + instance + i
+        assert proc.stdout is not None
+        banner = proc.stdout.readline()
+        assert "4 vehicles" in banner and "2 worker processes" in banner, banner
+        # the shares are vehicles 1-2 and 3-4: each has its place on the one grid
+        pos = {s: ground.wait("GLOBAL_POSITION_INT", s) for s in systems}
+        n, e = _ned_between(pos[systems[0]], pos[systems[3]])
+        assert n == pytest.approx(10.0, abs=0.05) and e == pytest.approx(10.0, abs=0.05)
+        # one simulated clock: the workers' clocks started at the same instant, so vehicles of
+        # both say the same time since boot (at speed 1: as much as their loops keep up)
+        offsets: dict[int, list[float]] = {}
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            ground.inbox.clear()
+            ground.pump(0.02)
+            now = time.monotonic()
+            for m in ground.inbox:
+                if m.get_type() == "ATTITUDE":
+                    offsets.setdefault(m.get_srcSystem(), []).append(now - m.time_boot_ms * 1e-3)
+        assert set(offsets) == set(systems)
+        started = [min(v) for v in offsets.values()]  # the least lag seen: when its clock started
+        assert max(started) - min(started) < 0.15, offsets
+        ground.send(systems[3], M.MAVLink_command_long_message(systems[3], 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                               1, 0, 0, 0, 0, 0, 0))
+        ack = ground.wait("COMMAND_ACK", systems[3], lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        armed = {s: bool(ground.wait("HEARTBEAT", s).base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) for s in systems}
+        assert armed == dict.fromkeys(systems[:3], False) | {systems[3]: True}
+    finally:
+        stop(proc)
+        ground.close()
+    assert proc.returncode == 0
+
+
+def test_a_worker_that_cannot_start_stops_the_fleet_with_a_message():
+    instance = 110 + free_udp_port() % 25
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 18570 + instance + 3))  # the second worker's last vehicle's
+        done = subprocess.run([sys.executable, "-m", "fcu.cli", "serve", "--count", "4", "--workers", "2",
+                               "--instance", str(instance), "--gcs-port", str(free_udp_port()),
+                               "--api-port", str(free_udp_port()), "--duration", "30"],
+                              capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert f"vehicle {instance + 4}: cannot bind local UDP port {18570 + instance + 3}" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert "quadfcu serve:" not in done.stdout  # no banner: nothing was served
+
+
 def test_serve_count_follows_px4s_port_plan():
     """Ground link to --gcs-port from 18570+N, API link to --api-port+i from 14580+N."""
     gcs = _Ground()
@@ -310,6 +369,8 @@ def test_spawn_file_gives_each_vehicle_its_place_heading_flavor_and_parameters(t
     (["--spawn", "{spawn}"], '[[vehicle]\n', "not TOML"),
     (["--spawn", "{spawn}", "--count", "3"], '[[vehicle]]\n', "the spawn file"),
     (["--count", "5", "--instance", "199"], None, "above 200"),
+    (["--count", "2", "--workers", "3"], None, "--workers 3: more processes than the 2 vehicles"),
+    (["--count", "2", "--workers", "two"], None, "--workers 'two': expected a number or 'auto'"),
 ])
 def test_bad_fleet_options_are_refused_with_a_message(tmp_path, args, text, message):
     spawn = tmp_path / "spawn.toml"

@@ -97,10 +97,15 @@ class FleetServer:
                 remaining -= n
                 self.poll()
 
-    def run(self, speed: float = 1.0, duration_s: float | None = None) -> None:
+    def run(self, speed: float = 1.0, duration_s: float | None = None, wall0: float | None = None) -> None:
         """Real time (speed 1) or scaled (speed K): the simulated clock follows the wall
-        clock times ``speed``; messages are handled within a millisecond."""
-        wall0 = time.monotonic()
+        clock times ``speed``; messages are handled within a millisecond. ``wall0``: the
+        ``time.monotonic()`` instant the clock starts from (now if None; later: waited for),
+        so that fleets served by several processes keep one simulated time."""
+        if wall0 is None:
+            wall0 = time.monotonic()
+        else:
+            time.sleep(max(0.0, wall0 - time.monotonic()))
         sim0 = self.fleet.t_s
         for server in self.servers:
             server.speed = speed

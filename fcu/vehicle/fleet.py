@@ -85,7 +85,6 @@ class VehicleFleet:
         commander updating on its vehicle's 10 ms grid and at the next tick after a poke."""
         n_total = int(round(seconds / DT_S))
         xs, vps, dps, cps, css, shs, targets, lims, refs, last_vs, statuses = self._args
-        vehicles = self.vehicles
         clock = self.clock
         while n_total > 0:
             k = clock.ticks % self.slot_ticks
@@ -93,10 +92,12 @@ class VehicleFleet:
             starting = self.starting[k]
             for vehicle in starting:
                 vehicle.before_ticks()
-            if len(starting) < len(vehicles):  # the others only when poked (a setpoint, a command)
-                for vehicle in vehicles:
-                    if vehicle.poked:
+            poked = clock.poked
+            if poked:  # the others only when poked (a setpoint, a command arrived)
+                for vehicle in poked:
+                    if vehicle.poked:  # (not if its slot began here)
                         vehicle.before_ticks()
+                poked.clear()
             closed_loop.fly_targets(xs, vps, dps, cps, css, shs, targets, lims, clock.ticks * DT_S, DT_S, n, refs,
                                     last_vs, statuses)
             clock.ticks += n

@@ -49,12 +49,16 @@ _CS_ARMED, _CS_ON_GROUND = int(CS.ARMED), int(CS.ON_GROUND)
 
 
 class Clock:
-    """The simulated clock, in 1 ms ticks: a vehicle's own, or the one a fleet's share."""
+    """The simulated clock, in 1 ms ticks: a vehicle's own, or the one a fleet's share.
 
-    __slots__ = ("ticks",)
+    ``poked``: the vehicles on this clock poked since the fleet last looked (a fleet
+    updates only those between their slots, rather than asking every vehicle each tick)."""
+
+    __slots__ = ("poked", "ticks")
 
     def __init__(self, ticks: int = 0) -> None:
         self.ticks = ticks
+        self.poked: list[SimVehicle] = []
 
     @property
     def t_s(self) -> float:
@@ -291,6 +295,7 @@ class SimVehicle:
         """Fly ``seconds`` of simulated time (whole 1 ms ticks). The commander updates on the
         10 ms grid of simulated time, and at the next tick after :meth:`poke`."""
         n_total = int(round(seconds / DT_S))
+        self.clock.poked.clear()  # (its own clock: the poke is in self.poked)
         while n_total > 0:
             n = min(n_total, self.ticks_to_slot_end())  # chunks end on the 10 ms grid
             self.before_ticks()
@@ -310,7 +315,9 @@ class SimVehicle:
     def poke(self) -> None:
         """Something changed what the commander decides (a setpoint, a command arrived):
         it updates at the next tick rather than at the next 10 ms."""
-        self.poked = True
+        if not self.poked:  # (so each vehicle is on its clock's list once)
+            self.poked = True
+            self.clock.poked.append(self)
 
     def kernel_arrays(self) -> dict[str, np.ndarray]:
         """The arrays the compiled loop flies, by attribute name (a fleet stacks them into
@@ -324,6 +331,8 @@ class SimVehicle:
         if clock.ticks != self.ticks:
             raise ValueError(f"bind: the clock is at tick {clock.ticks}, the vehicle at {self.ticks}")
         self.clock = clock
+        if self.poked:
+            clock.poked.append(self)
         for name, row in rows.items():
             own = getattr(self, name)
             if row.shape != own.shape:
