@@ -16,9 +16,6 @@ from fcu.vehicle.spawn import Spawn
 from groundstation.client import GroundStationError, LinkTimeout, Setpoint
 from groundstation.record import Recorder
 from groundstation.sitl import Sitl, SitlFleet
-from sim.jit import cache_dir
-
-pytest_plugins = ["pytester"]
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "testing.md"
 
@@ -197,10 +194,10 @@ def test_a_fleet_on_the_wall_clock():
         assert a.telemetry.position.altitude_m < 0.1 and fleet.t_s > 1.0
 
 
-def test_the_docs_fleet_example_passes(pytester, monkeypatch):
-    monkeypatch.setenv("QUADFCU_CACHE_DIR", str(cache_dir().parent))
+def test_the_docs_fleet_example_passes(sitl_fleet):
+    """The example of docs/testing.md, run with this run's own sitl_fleet fixture."""
     blocks = re.findall(r"```python\n(# test_fleet_goto\.py\n.*?)```", DOC.read_text(), re.S)
     assert len(blocks) == 1, "docs/testing.md must hold exactly one '# test_fleet_goto.py' example"
-    pytester.makepyfile(test_fleet_goto=blocks[0])
-    result = pytester.runpytest_inprocess("-q", "-p", "no:cacheprovider")
-    result.assert_outcomes(passed=1)
+    example: dict = {}
+    exec(compile(blocks[0], str(DOC), "exec"), example)
+    example["test_every_vehicle_flies_its_own_goto"](sitl_fleet)
