@@ -431,13 +431,13 @@ def fly_formation(
                     client.set_message_rate(message, TELEMETRY_HZ)
                 except CommandRefused as exc:
                     warn(f"system {system}: {message} at {TELEMETRY_HZ:g} Hz refused ({exc}); the score is less exact")
-        for p in plans:
-            client = clients[p.system_id]
+        for client in clients.values():  # all armed first: none waits long in offboard for the others
             if not client.telemetry.armed:
                 client.arm()
+        for p in plans:
             gates[p.system_id] = _Gate(setpoint_source(p.trajectory, rate_hz, p.shift_ned_m))
-            streams[p.system_id] = client.start_offboard(gates[p.system_id], rate_hz)
-        t_go = clock.now() + 0.2  # all together, a little ahead of now
+            streams[p.system_id] = clients[p.system_id].start_offboard(gates[p.system_id], rate_hz)
+        t_go = clock.now() + 0.05  # all together, a little ahead of now
         for system, stream in streams.items():
             gates[system].start_s = t_go - stream.t0_s
             vehicles[system].t0_vehicle_s = clients[system].vehicle_time_s + (t_go - clock.now())

@@ -87,15 +87,15 @@ def fleet_clients(args: argparse.Namespace, systems: list[int]) -> Iterator[tupl
 
 
 def cmd_fly_formation(args: argparse.Namespace) -> int:
-    from sim import scenarios
-
     members = members_of(args)
     systems = [m.system_id for m in members]
     leader = systems[0]
     spec = args.trajectory
     relative = (spec in SHAPES if spec is not None else all(m.trajectory.name in SHAPES for m in members)) \
         if args.relative is None else args.relative
-    shaping_off = args.shaping is False or (spec in scenarios.SCENARIOS and args.shaping is None)
+    # the plan (its join, its separation) holds for the references as sent: the vehicles' own
+    # setpoint shaping (SHP_ENABLE) is off for a formation unless --shaping keeps it
+    shaping_off = args.shaping is not True
     name = Path(args.formation).stem if args.formation is not None else f"{members[0].trajectory.name}-formation"
     out_dir: Path = args.out if args.out is not None else Path("quadgcs-out") / name
     out_dir.mkdir(parents=True, exist_ok=True)

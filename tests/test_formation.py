@@ -1,0 +1,100 @@
+"""``quadgcs fly --fleet`` / ``--formation``: a formation flown over real UDP against a real
+``quadfcu serve --count 2`` (a subprocess at 2x real time, its vehicles spawned 3 m apart),
+and bad formations refused with a message."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+
+from groundstation import analysis
+from groundstation.cli import main
+
+from .mavclient import free_udp_port, stop
+from .test_quadgcs import gcs_start
+
+SPEED = 2.0
+#: climb to 1 m, rest, then 1.5 m north (linear: the rest at the top is exact)
+ROUTE = "t_s,north_m,east_m,down_m\n0,0,0,0\n2,0,0,-1\n3,0,0,-1\n5,1.5,0,-1\n"
+
+
+def test_bad_formations_are_refused_before_connecting(tmp_path, capsys):
+    nobody = f"udpin:127.0.0.1:{free_udp_port()}"
+    (tmp_path / "route.csv").write_text(ROUTE)
+    (tmp_path / "close.toml").write_text('[[vehicle]]\nsystem = 1\neast_m = 0.0\n\n[[vehicle]]\nsystem = 2\n'
+                                         'east_m = 0.5\n')
+    (tmp_path / "typo.toml").write_text('[[vehicle]]\nsystem = 1\neast = 2.0\n')
+    (tmp_path / "nan.json").write_text('{"vehicle": [{"system": 1, "north_m": "far"}]}')
+    route = str(tmp_path / "route.csv")
+    cases = {
+        "overlap": (["fly", route, "--formation", tmp_path / "close.toml"], "slots 0.50 m apart"),
+        "typo": (["fly", route, "--formation", tmp_path / "typo.toml"], "vehicle 1: unknown key 'east'"),
+        "bad offset": (["fly", route, "--formation", tmp_path / "nan.json"], "north_m must be a finite number"),
+        "bad ids": (["fly", route, "--fleet", "1-x"], "'1-x' is not a number or a range"),
+        "spacing alone": (["fly", route, "--offset-spacing", "2"], "give --fleet IDS too"),
+        "zero spacing": (["fly", route, "--fleet", "1-2", "--offset-spacing", "0"], "must be a number > 0"),
+        "no trajectory": (["fly", "--fleet", "1-2"], "give the trajectory"),
+    }
+    for name, (args, message) in cases.items():  # in process: the command line's own entry point
+        try:
+            rc = main([*map(str, args), "--connect", nobody, "--timeout", "0.5", "--out", str(tmp_path / "o")])
+        except SystemExit as exc:  # argparse's own refusal (exit 2, usage on stderr)
+            rc = exc.code
+        err = capsys.readouterr().err
+        assert rc == 2, (name, err)
+        assert message in err and "no heartbeat" not in err, (name, err)
+
+
+def test_two_vehicles_fly_a_formation_in_one_frame(tmp_path):
+    port = free_udp_port()
+    url = f"udpin:127.0.0.1:{port}"
+    (tmp_path / "route.csv").write_text(ROUTE)
+    route = str(tmp_path / "route.csv")
+    # slots swapped: the vehicles would meet head-on in the join
+    (tmp_path / "swap.toml").write_text('[[vehicle]]\nsystem = 1\neast_m = 3.0\n\n[[vehicle]]\nsystem = 2\n'
+                                        'east_m = 0.0\n')
+    fleet = subprocess.Popen([sys.executable, "-m", "fcu.cli", "serve", "--count", "2", "--speed", str(SPEED),
+                              "--no-default-links", "--link", f"udpout:127.0.0.1:{port}"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        swap = gcs_start("fly", route, "--formation", tmp_path / "swap.toml", "--relative", "--connect", url,
+                         "--timeout", "60", "--out", tmp_path / "s").finish(90)
+        swap.check_clean()
+        assert swap.rc == 2, swap.stderr
+        assert "systems 1 and 2 come" in swap.stderr and "in the join" in swap.stderr
+        unknown = gcs_start("fly", route, "--fleet", "1,7", "--connect", url, "--timeout", "3",
+                            "--out", tmp_path / "u").finish(60)
+        unknown.check_clean()
+        assert unknown.rc == 3, unknown.stderr
+        assert "no heartbeat from system 7" in unknown.stderr and "heard: systems 1, 2" in unknown.stderr
+
+        # vehicle 2 spawned 3 m east of vehicle 1; its slot is 2 m east of it: it joins, then both fly
+        out = tmp_path / "flight"
+        proc = gcs_start("fly", route, "--fleet", "1-2", "--offset-spacing", "2", "--relative", "--rate", "25",
+                         "--interpolation", "linear", "--connect", url, "--out", out,
+                         "--json", out / "f.json").finish(120)
+        proc.check_clean()
+        assert proc.rc == 0, (proc.stdout, proc.stderr)
+        assert "minimum separation flown" in proc.stdout and "ISE per vehicle" in proc.stdout
+    finally:
+        stop(fleet)
+    summary = json.loads((out / "f.json").read_text())
+    assert "origin of system 1" in summary["frame"] and "HOME_POSITION" in summary["frame"]
+    v1, v2 = summary["vehicles"]
+    np.testing.assert_allclose(v2["origin_ned_m"], [0.0, 3.0, 0.0], atol=0.05)  # its spawn point
+    assert summary["join_s"] > 1.0  # vehicle 2 moved 1 m west to its slot first
+    for v in (v1, v2):
+        ise = v["metrics"]["ise"]
+        assert all(math.isfinite(ise[a]) and ise[a] < 0.05 for a in ("x", "y", "z")), ise
+    flown, planned = summary["min_separation_m"]["flown"], summary["min_separation_m"]["planned"]
+    assert abs(planned["distance_m"] - 2.0) < 0.05
+    assert 1.7 < flown["distance_m"] < 2.3 and flown["systems"] == [1, 2]
+    # where each vehicle ended, in its own LOCAL_NED: the route's end shifted into its slot
+    for v, east_m in ((v1, 0.0), (v2, -1.0)):
+        rec = analysis.read_tlog(v["tlog"])
+        end = rec.position[-1, 1:4]
+        np.testing.assert_allclose(end, [1.5, east_m, -1.0], atol=0.2)
