@@ -1,9 +1,10 @@
 """A fleet in real time: ``quadfcu serve --count N`` measured from another process.
 
-    python benchmarks/fleet.py [--counts 25,50,75,100] [--seconds 60] [--json]
+    python benchmarks/fleet.py [--counts 25,50,75,100] [--seconds 60] [--workers auto|N] [--json]
 
 For each N, one ``quadfcu serve --count N`` (speed 1, every link at PX4's normal-link
-stream rates: the ground link and each vehicle's own API link) serves N vehicles; this
+stream rates: the ground link and each vehicle's own API link; its worker processes as
+``--workers`` says) serves N vehicles; this
 process is the ground side. It arms every vehicle in OFFBOARD and streams a 20 Hz
 position setpoint to each (a hover 2 m over its spawn point), waits 5 s, then measures
 over ``--seconds``:
@@ -16,7 +17,9 @@ over ``--seconds``:
   tick at which the vehicle's controller began to fly it (POSITION_TARGET_LOCAL_NED's
   time in OFFBOARD, put on the wall clock by the ATTITUDE messages of the whole fleet,
   which shares one simulated clock); the 99th percentile over all vehicles, target at
-  most 5 ms.
+  most 5 ms. Beside it, a lower bound: the latency had the taking tick been flown on time
+  (at the vehicle's clock start, the least arrival-less-time_boot_ms of its messages, plus
+  the tick), which leaves out the loop's lag at that tick.
 
 It prints a row per N and the largest N that held all three. The packets are parsed only
 as far as their headers (and a few fields), so that this side keeps up.
@@ -172,11 +175,11 @@ class Ground:
             s.close()
 
 
-def run(count: int, seconds: float, instance: int) -> dict[str, object]:
+def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dict[str, object]:
     ground = Ground(count)
     cmd = [sys.executable, "-m", "fcu.cli", "serve", "--count", str(count), "--instance", str(instance),
            "--gcs-port", str(ground.gcs.getsockname()[1]), "--api-port", str(ground.api_base),
-           "--api-mode", "normal"]
+           "--api-mode", "normal", "--workers", workers]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     systems = list(range(1 + instance, 1 + instance + count))
     period = 1.0 / SETPOINT_HZ
@@ -259,22 +262,34 @@ def run(count: int, seconds: float, instance: int) -> dict[str, object]:
     samples = sorted((boot, wall) for rows in ground.attitude.values() for wall, boot in rows)
     boots = np.array([b for b, _ in samples], dtype=float)
     walls = np.array([w for _, w in samples])
+    # each vehicle's clock start on the wall clock: its messages leave after the time they
+    # carry was flown, so the least (arrival - time_boot_ms) is the start plus the least lag
+    start = {s: min(wall - boot * 1e-3 for wall, boot in rows) for s, rows in ground.attitude.items() if rows}
     latencies = []
+    on_time = []  # the same, had the loop flown the taking tick on time (its lag then 0): a lower bound
+
+    def since_sent(sent: list[float], taken: float) -> float | None:
+        # the clock runs up to half a tick ahead of the wall and time_boot_ms is whole
+        # milliseconds: a setpoint taken up to 2 ms "before" it was sent is that one, at 0 ms
+        k = int(np.searchsorted(sent, taken + RESOLUTION_S)) - 1
+        return max(0.0, taken - sent[k]) if k >= 0 else None
+
     for s, taken_ms in ground.taken:
         sent = ground.sent.get(s)
         taken_ms += 1  # the first tick that flies it has been flown when the clock reads one tick on
         j = int(np.searchsorted(boots, taken_ms))
         if not sent or j >= len(boots) or boots[j] - taken_ms > CLOCK_GAP_MS:
             continue
-        taken = walls[j] - (boots[j] - taken_ms) * 1e-3
-        # the clock runs up to half a tick ahead of the wall and time_boot_ms is whole
-        # milliseconds: a setpoint taken up to 2 ms "before" it was sent is that one, at 0 ms
-        k = int(np.searchsorted(sent, taken + RESOLUTION_S)) - 1
-        if k >= 0:
-            latencies.append(max(0.0, taken - sent[k]))
+        latency = since_sent(sent, walls[j] - (boots[j] - taken_ms) * 1e-3)
+        bound = since_sent(sent, start[s] + taken_ms * 1e-3) if s in start else None
+        if latency is not None and bound is not None:
+            latencies.append(latency)
+            on_time.append(bound)
     lat = np.array(latencies) if latencies else np.array([np.nan])
+    low = np.array(on_time) if on_time else np.array([np.nan])
     result = {
         "count": count,
+        "workers": workers,
         "flying": flying,
         "seconds": elapsed,
         "drift_worst": float(max(abs(d) for d in drifts)) if drifts else float("nan"),
@@ -283,6 +298,8 @@ def run(count: int, seconds: float, instance: int) -> dict[str, object]:
         "streams_missing": sorted(M.mavlink_map[m].msgname for m in missing),
         "latency_p50_s": float(np.percentile(lat, 50)),
         "latency_p99_s": float(np.percentile(lat, 99)),
+        "latency_on_time_p50_s": float(np.percentile(low, 50)),
+        "latency_on_time_p99_s": float(np.percentile(low, 99)),
         "latency_samples": len(latencies),
     }
     result["holds"] = bool(
@@ -295,22 +312,26 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--counts", default="25,50,75,100", help="the fleet sizes to run, comma-separated")
     parser.add_argument("--seconds", type=float, default=60.0, help="the measured window (s)")
+    parser.add_argument("--workers", default="auto", help="quadfcu serve --workers (default auto: one process per "
+                        "40 vehicles, at most one per core)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     counts = [int(c) for c in args.counts.split(",")]
-    print(f"{os.cpu_count()} cores; {args.seconds:g} s measured per fleet", flush=True)
+    print(f"{os.cpu_count()} cores; {args.seconds:g} s measured per fleet; serve --workers {args.workers}", flush=True)
     print(f"{'N':>4} {'flying':>6} {'drift %':>8} {'worst stream %':>15} {'latency p50 ms':>15} "
           f"{'p99 ms':>7} {'holds':>5}", flush=True)
     results = []
     for count in counts:
         instance = next(i for i in range(0, 201 - count + 1) if _instances_free(i, count))
-        r = run(count, args.seconds, instance)
+        r = run(count, args.seconds, instance, args.workers)
         results.append(r)
         print(f"{count:>4} {r['flying']:>6} {100 * r['drift_worst']:>8.3f} {100 * r['rate_error_worst']:>15.2f} "
               f"{1000 * r['latency_p50_s']:>15.2f} {1000 * r['latency_p99_s']:>7.2f} "
               f"{'yes' if r['holds'] else 'no':>5}", flush=True)
         print(f"     worst stream: {r['rate_worst_stream'] or '-'}; silent (nothing to send): "
-              f"{', '.join(r['streams_missing']) or '-'}; {r['latency_samples']} latency samples", flush=True)
+              f"{', '.join(r['streams_missing']) or '-'}; {r['latency_samples']} latency samples; had every "
+              f"taking tick been flown on time: p50 {1000 * r['latency_on_time_p50_s']:.2f} ms, "
+              f"p99 {1000 * r['latency_on_time_p99_s']:.2f} ms", flush=True)
     held = [r["count"] for r in results if r["holds"]]
     print(f"largest N that holds all three: {max(held) if held else 'none'}")
     if args.json:

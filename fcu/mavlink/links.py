@@ -44,6 +44,9 @@ MAX_DATAGRAM = 65535
 READ_BUDGET = 24
 #: bytes one ``receive()`` reads from a serial link at most
 SERIAL_READ_BYTES = 2048
+#: the most bytes of held messages one UDP datagram carries (:meth:`Link.hold`): whole
+#: packets up to one Ethernet frame's payload (1500 less the IP and UDP headers)
+DATAGRAM_PACK_BYTES = 1472
 #: a growing overflow count is reported at once, then at most this often (wall-clock seconds)
 OVERFLOW_REPORT_INTERVAL_S = 10.0
 #: Linux's SO_RXQ_OVFL (not every Python build names it); None where it does not exist
@@ -88,7 +91,8 @@ class Link:
         self.stats = LinkStats()
         self._overflow_told = 0  # the overflow count last reported
         self._overflow_told_at = -float("inf")  # and when (time.monotonic())
-        self.codec = mavlink.MAVLink(_Writer(self._write), srcSystem=system_id, srcComponent=component_id)
+        self._held: list[bytes] | None = None  # packets waiting for flush() (None: each written at once)
+        self.codec = mavlink.MAVLink(_Writer(self._out), srcSystem=system_id, srcComponent=component_id)
         self.codec.robust_parsing = True
 
     # transport -------------------------------------------------------------------
@@ -107,6 +111,41 @@ class Link:
     @property
     def can_send(self) -> bool:
         return True
+
+    def _out(self, data: bytes) -> None:
+        if self._held is None:
+            self._write(data)
+        else:
+            self._held.append(data)
+
+    def hold(self) -> None:
+        """Keep the packets sent from now on until :meth:`flush`, which writes them together:
+        on UDP whole packets packed into datagrams of up to ``DATAGRAM_PACK_BYTES`` (as
+        ArduPilot's UDP links pack them; every MAVLink parser reads a datagram to its end),
+        on serial one write. The server holds each link over a 10 ms slot's messages."""
+        if self._held is None:
+            self._held = []
+
+    def flush(self) -> None:
+        """Write what :meth:`hold` kept, and send at once again from here on."""
+        held, self._held = self._held, None
+        if not held:
+            return
+        try:
+            if not self.datagrams or len(held) == 1:
+                self._write(held[0] if len(held) == 1 else b"".join(held))
+                return
+            chunk: list[bytes] = []
+            size = 0
+            for packet in held:
+                if chunk and size + len(packet) > DATAGRAM_PACK_BYTES:
+                    self._write(b"".join(chunk))
+                    chunk, size = [], 0
+                chunk.append(packet)
+                size += len(packet)
+            self._write(b"".join(chunk))
+        except OSError:
+            pass  # a peer that went away; UDP is best effort
 
     # messages --------------------------------------------------------------------
     def send(self, msg: mavlink.MAVLink_message | wire.Packed) -> None:

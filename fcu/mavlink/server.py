@@ -344,8 +344,17 @@ class MavlinkServer:
             link.close()
 
     def after_advance(self) -> None:
-        self._announce()
-        self._emit_streams()
+        """The work at the end of a 10 ms slot: events, streams, the log's state row. The
+        slot's messages leave together, a datagram per link (:meth:`Link.hold`)."""
+        links = self.links
+        for link in links:
+            link.hold()
+        try:
+            self._announce()
+            self._emit_streams()
+        finally:
+            for link in links:
+                link.flush()
         if self.log is not None:
             # a row whenever the simulated time enters the next 10 ms slot, however the vehicle
             # was advanced (the wall-clock loop moves one tick at a time when it is on time)

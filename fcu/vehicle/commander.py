@@ -695,7 +695,8 @@ class Commander:
         a level descent); the attitude failure detector; a crash into the ground."""
         p = self.params
         now = st.t_s
-        if self.failures.off(FailureUnit.SENSOR_GPS):
+        failing = bool(self.failures.active)  # (none injected: the sensors all work)
+        if failing and self.failures.off(FailureUnit.SENSOR_GPS):
             if self._gps_off_since is None:
                 self._gps_off_since = now
             if self.position_valid and now - self._gps_off_since >= p["EKF2_NOAID_TOUT"] * 1e-6:
@@ -726,7 +727,7 @@ class Commander:
             self._say(2, f"failure detector: attitude failure (roll {roll:.0f} deg, pitch {pitch:.0f} deg)")
         # the IMU lost (gyro or accelerometer off): no attitude estimate, so no mode can fly, not
         # even a descent; PX4's failsafe then terminates the flight (and disarms on the ground)
-        imu = self.failures.imu_off()
+        imu = self.failures.imu_off() if failing else None
         if imu is not None and self.armed:
             self.armed = False
             if st.on_ground:
@@ -977,6 +978,8 @@ class Commander:
         home = self.home_m
         if not self.armed:
             return Setpoint(position_m=st.position_m, yaw_rad=st.yaw_rad)
+        if self.mode is Mode.OFFBOARD and self._offboard is not None:  # (first: what a stream of setpoints flies)
+            return self._offboard_target(st)
         if self.mode is Mode.TAKEOFF:
             alt = home[2] + self._takeoff_alt_m
             hx, hy, _ = self._hold_point

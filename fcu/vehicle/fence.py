@@ -201,12 +201,23 @@ TYPE_CEILING, TYPE_CIRCLE, TYPE_PLAN = 1, 2, 4
 
 def _kinds(params: ParamSet) -> tuple[float, float, bool]:
     """The fences that count: the distance from home and the ceiling (m, 0 off), and
-    whether the fence plan's shapes do (``GF_ENABLE``, ``GF_TYPE``)."""
+    whether the fence plan's shapes do (``GF_ENABLE``, ``GF_TYPE``). A parameter set is
+    immutable: the answer for the last one asked is kept (the commander asks every update)."""
+    global _last_kinds
+    last = _last_kinds  # (one read: another thread may replace it)
+    if params is last[0]:
+        return last[1]
     if not params["GF_ENABLE"]:
-        return 0.0, 0.0, False
-    kinds = int(params["GF_TYPE"])
-    return (params["GF_MAX_HOR_DIST"] if kinds & TYPE_CIRCLE else 0.0,
-            params["GF_MAX_VER_DIST"] if kinds & TYPE_CEILING else 0.0, bool(kinds & TYPE_PLAN))
+        kinds = (0.0, 0.0, False)
+    else:
+        bits = int(params["GF_TYPE"])
+        kinds = (params["GF_MAX_HOR_DIST"] if bits & TYPE_CIRCLE else 0.0,
+                 params["GF_MAX_VER_DIST"] if bits & TYPE_CEILING else 0.0, bool(bits & TYPE_PLAN))
+    _last_kinds = (params, kinds)
+    return kinds
+
+
+_last_kinds: tuple[ParamSet | None, tuple[float, float, bool]] = (None, (0.0, 0.0, False))
 
 
 def _nudge(shape: Shape, x: float, y: float) -> tuple[float, float]:

@@ -45,7 +45,8 @@ KERNEL_ARRAYS = ("x", "vp", "dp", "cp", "cs", "sh", "target", "lim", "ref", "las
     "PX", "PY", "PZ", "VX", "VY", "VZ", "PHI", "THETA", "PSI"))
 (_R_X, _R_Y, _R_Z, _R_VX, _R_VY, _R_VZ, _R_AX, _R_AY, _R_AZ) = (int(R[n]) for n in (
     "X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ"))
-_CS_ARMED, _CS_ON_GROUND = int(CS.ARMED), int(CS.ON_GROUND)
+_CS_ARMED, _CS_ON_GROUND, _CS_ATT_MODE = int(CS.ARMED), int(CS.ON_GROUND), int(CS.ATT_MODE)
+_VP_GPS_FAULT = int(VP.GPS_FAULT)
 
 
 class Clock:
@@ -99,6 +100,7 @@ class SimVehicle:
         self.target = np.zeros(shaping.N_TG)
         self.lim = np.zeros(shaping.N_LIM)
         self._limits_for: tuple[ParamSet, tuple | None] | None = None  # what self.lim was written for
+        self._target_for: Setpoint | None = None  # the position setpoint self.target holds (None: none yet)
         self.ref = np.zeros(N_R)
         self.last_v = np.zeros(3)
         self.status = np.zeros(2, dtype=np.int64)
@@ -232,7 +234,8 @@ class SimVehicle:
 
     def vehicle_state(self) -> VehicleState:
         x = self.x.tolist()  # Python floats: one conversion, not one per field
-        s = self._estimate()  # the commander knows what the estimate says
+        # the commander knows what the estimate says (without a GPS fault: the truth)
+        s = x if self.vp.item(_VP_GPS_FAULT) == 0.0 else self._estimate()
         ref = self.ref.tolist()
         cs = self.cs
         ground = self.vehicle.ground_z_m
@@ -388,10 +391,14 @@ class SimVehicle:
         """A velocity setpoint's integrated reference may not run away from the vehicle (held
         back by wind, a limit, a slow climb): it is kept within MPC_XY_ERR_MAX horizontally
         and SHP_Z_LEASH vertically of the vehicle."""
-        tg = self.target
+        tg = self.target.tolist()
+        velocity_xy = tg[_TG_VEL_XY] != 0.0 and tg[_TG_POS_XY] == 0.0
+        velocity_z = tg[_TG_VEL_Z] != 0.0 and tg[_TG_POS_Z] == 0.0
+        if not (velocity_xy or velocity_z):
+            return
         sh = self.sh  # its first entries are the reference, laid out as R
         x, y, z = self.position_m
-        if tg[shaping.TG.VEL_XY] != 0.0 and tg[shaping.TG.POS_XY] == 0.0:
+        if velocity_xy:
             dx = sh[R.X] - x
             dy = sh[R.Y] - y
             d = math.hypot(dx, dy)
@@ -399,7 +406,7 @@ class SimVehicle:
             if d > leash:
                 sh[R.X] = x + dx * leash / d
                 sh[R.Y] = y + dy * leash / d
-        if tg[shaping.TG.VEL_Z] != 0.0 and tg[shaping.TG.POS_Z] == 0.0:
+        if velocity_z:
             dz = sh[R.Z] - z
             leash = self.params["SHP_Z_LEASH"]
             if abs(dz) > leash:
@@ -408,9 +415,17 @@ class SimVehicle:
     def _write_target(self, sp: Setpoint) -> None:
         if sp.attitude is not None:
             sp = self._attitude_input(sp.attitude, sp.manual)
-        elif self.cs[CS.ATT_MODE] != 0.0:  # back from the attitude input: position control from here
+            self._target_for = None
+        elif self.cs.item(_CS_ATT_MODE) != 0.0:  # back from the attitude input: position control from here
             controller.command_attitude(self.cp, self.cs, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
             shaping.reset(self.sh, *self.position_m, *self.velocity_m_s, float(self.x[X.PSI]))
+        elif sp is self._target_for or sp == self._target_for:
+            # the target the array holds already (only this method writes it): its limits may
+            # still change with the parameters
+            self._set_limits(sp)
+            return
+        else:
+            self._target_for = sp
         tg = [0.0] * shaping.N_TG  # built as a list, written to the array at once
         px, py, pz = sp.position_m
         vx, vy, vz = sp.velocity_m_s
