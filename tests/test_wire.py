@@ -99,3 +99,84 @@ def test_a_packed_message_decodes_to_its_fields():
     status = wire.Kind(apm.MAVLink_sys_status_message)(1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)
     decoded = status.message(codec)  # wire order differs from the constructor's (battery_remaining)
     assert [getattr(decoded, n) for n in apm.MAVLink_sys_status_message.fieldnames] == list(range(1, 17))
+
+
+def _datagrams(sock) -> list[bytes]:
+    import time
+
+    out: list[bytes] = []
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        try:
+            out.append(sock.recv(65535))
+        except BlockingIOError:
+            if out:
+                time.sleep(0.02)
+                try:
+                    out.append(sock.recv(65535))
+                except BlockingIOError:
+                    return out
+            time.sleep(0.005)
+    return out
+
+
+def test_held_packets_leave_packed_into_datagrams_of_whole_packets():
+    """A link held over a slot sends its packets together: whole packets, in order, at most
+    DATAGRAM_PACK_BYTES a datagram; unheld, each packet is a datagram of its own."""
+    import socket
+
+    from fcu.mavlink.links import DATAGRAM_PACK_BYTES, UdpOutLink
+
+    ground = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ground.bind(("127.0.0.1", 0))
+    ground.setblocking(False)
+    link = UdpOutLink("127.0.0.1", ground.getsockname()[1], 1, 1)
+    try:
+        kinds = wire.KINDS
+        packets = [kinds.ATTITUDE(i, 0.5, -0.25, 1.0, 0.1, 0.2, 0.3) for i in range(1, 61)]
+        link.hold()
+        for p in packets:
+            link.send(p)
+        link.send(apm.MAVLink_statustext_message(4, b"a pymavlink message among them", 0, 0))
+        assert _datagrams(ground) == []  # nothing before the flush
+        link.flush()
+        grams = _datagrams(ground)
+        assert len(grams) > 1 and all(len(g) <= DATAGRAM_PACK_BYTES for g in grams)
+        codec = apm.MAVLink(None)
+        msgs = [m for g in grams for m in codec.parse_buffer(g) or []]
+        assert [m.get_type() for m in msgs] == ["ATTITUDE"] * 60 + ["STATUSTEXT"]
+        assert [m.time_boot_ms for m in msgs[:60]] == list(range(1, 61))
+        assert [m.get_seq() for m in msgs] == list(range(61))
+        assert link.stats.sent == 61
+        for p in packets[:3]:  # not held: a datagram each
+            link.send(p)
+        assert len(_datagrams(ground)) == 3
+    finally:
+        link.close()
+        ground.close()
+
+
+def test_a_servers_slot_leaves_in_one_datagram_per_link():
+    import socket
+
+    from fcu.mavlink.links import UdpOutLink
+    from fcu.mavlink.server import MavlinkServer
+    from fcu.mavlink.telemetry import RATES_ONBOARD
+    from fcu.vehicle.simvehicle import SimVehicle
+
+    ground = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ground.bind(("127.0.0.1", 0))
+    ground.setblocking(False)
+    server = MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", ground.getsockname()[1], 1, 1),
+                                           dict(RATES_ONBOARD))], system_id=1)
+    try:
+        server.step(0.2)
+        grams = _datagrams(ground)
+        codec = apm.MAVLink(None)
+        per_gram = [len(codec.parse_buffer(g) or []) for g in grams]
+        assert sum(per_gram) == server.links[0].stats.sent
+        assert max(per_gram) >= 4  # at onboard rates a slot carries several streams
+        assert len(grams) <= 21  # a datagram per 10 ms slot (and the boot heartbeat's)
+    finally:
+        server.close()
+        ground.close()
