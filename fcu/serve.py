@@ -5,6 +5,7 @@ to 127.0.0.1:14540 for MAVSDK)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import multiprocessing
 import os
@@ -22,7 +23,7 @@ from .control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
 from .frames import global_from_local_ned, yaw_flu_from_ned
 from .mavlink import flightlog, signing
 from .mavlink.fleet import FleetServer
-from .mavlink.links import Link, UdpOutLink, parse_link
+from .mavlink.links import Link, LinkStats, UdpOutLink, parse_link
 from .mavlink.server import MavlinkServer
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD, flavor_rates
 from .paramfile import read_params_file
@@ -363,10 +364,27 @@ def _worker(args: argparse.Namespace, share: range, k: int, count: int, workers:
 
 
 def _close(target: MavlinkServer | FleetServer) -> None:
+    """Close the links and logs; say on stderr what each link carried (a fleet: its totals)."""
     target.close()
-    for server in target.servers if isinstance(target, FleetServer) else [target]:
+    servers = target.servers if isinstance(target, FleetServer) else [target]
+    for server in servers:
         if server.log is not None:
             server.log.close()
+    try:
+        if len(servers) == 1:
+            for link in servers[0].links:
+                print(f"quadfcu serve: {link.name}: {link.stats.summary()}", file=sys.stderr, flush=True)
+        else:
+            total = LinkStats()
+            links = [link for server in servers for link in server.links]
+            for link in links:
+                for field in dataclasses.fields(LinkStats):
+                    setattr(total, field.name, getattr(total, field.name) + getattr(link.stats, field.name))
+            first, last = servers[0].system_id, servers[-1].system_id
+            print(f"quadfcu serve: systems {first}-{last}, {len(links)} links: {total.summary()}", file=sys.stderr,
+                  flush=True)
+    except (OSError, ValueError):  # stderr gone: nothing to say it on
+        pass
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import re
 import socket
 import subprocess
 import sys
@@ -411,3 +412,25 @@ def test_fleet_commanders_at_50_hz_update_every_20_ms_and_streams_keep_10_ms():
     finally:
         fleet.close()
         ground.close()
+
+
+@pytest.mark.parametrize("count", [None, 3])
+def test_serve_says_what_its_links_carried_at_exit(count):
+    """At exit, each link's counts on stderr (a fleet: the totals of all its links), the
+    messages sent being those that arrived."""
+    ground = _Ground()
+    fleet = ["--count", str(count), "--workers", "1", "--instance", str(60 + int(ground.port) % 40)] if count else []
+    done = subprocess.run([sys.executable, "-m", "fcu.cli", "serve", "--speed", "4", "--duration", "2",
+                           "--no-default-links", "--link", f"udpout:127.0.0.1:{ground.port}", *fleet],
+                          capture_output=True, text=True, timeout=180)
+    try:
+        ground.pump(0.3)
+        arrived = len(ground.inbox)
+    finally:
+        ground.close()
+    assert done.returncode == 0, done.stderr
+    pattern = (rf"quadfcu serve: systems \d+-\d+, {count} links: 0 received, (\d+) sent" if count else
+               rf"quadfcu serve: udpout:127\.0\.0\.1:{ground.port}: 0 received, (\d+) sent")
+    said = re.search(pattern, done.stderr)
+    assert said is not None, done.stderr
+    assert int(said.group(1)) == arrived > 0
