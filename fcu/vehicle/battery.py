@@ -36,8 +36,8 @@ class Battery:
     #: a reported level in place of the true one (an injected "battery wrong" failure), 0..1
     reported_override: float | None = None
     _params: ParamSet | None = dataclasses.field(default=None, repr=False, compare=False)
-    _constants: tuple[float, float, float, float] = dataclasses.field(default=(0.0, 0.0, 0.0, 0.0), repr=False,
-                                                                      compare=False)
+    #: the parameters update() reads: capacity, avionics and hover power, pack resistance, cells, cell voltages
+    _constants: tuple[float, ...] = dataclasses.field(default=(0.0,) * 7, repr=False, compare=False)
 
     def open_circuit_v(self, params: ParamSet) -> float:
         s = self.state_of_charge
@@ -58,8 +58,9 @@ class Battery:
         if self._params is not params:  # read once per parameter set, not every 10 ms
             self._params = params
             self._constants = (params["BAT1_CAPACITY"], params["BAT_P_AVIONICS"], params["BAT_P_HOVER"],
-                               params["BAT1_R_INTERNAL"] * params["BAT1_N_CELLS"])
-        capacity, p_avionics, p_hover, r = self._constants
+                               params["BAT1_R_INTERNAL"] * params["BAT1_N_CELLS"], params["BAT1_N_CELLS"],
+                               params["BAT1_V_EMPTY"], params["BAT1_V_CHARGED"])
+        capacity, p_avionics, p_hover, r, cells, v_empty, v_charged = self._constants
         self.capacity_mah = capacity
         share = weight_n / len(rotor_thrusts_n)
         per_rotor = p_hover / len(rotor_thrusts_n)
@@ -67,7 +68,8 @@ class Battery:
         for t in rotor_thrusts_n:
             if t > 0.0:
                 power += per_rotor * (t / share) ** 1.5
-        ocv = self.open_circuit_v(params)
+        # open_circuit_v, with the parameters read above
+        ocv = cells * (v_empty + (v_charged - v_empty) * max(0.0, 1.0 - self.consumed_mah / capacity))
         disc = ocv * ocv - 4.0 * r * power
         if r <= 0.0:
             current = power / ocv if ocv > 0 else 0.0
