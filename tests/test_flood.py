@@ -13,8 +13,11 @@ import tempfile
 import time
 
 from fcu.mavlink import links
+from fcu.mavlink.links import UdpOutLink
+from fcu.mavlink.server import MavlinkServer
+from fcu.vehicle.simvehicle import SimVehicle
 from tests.faults import ROOT, flood_command, flood_pool
-from tests.lockstep import M, Rig
+from tests.lockstep import Gcs, M, Rig
 from tests.mavclient import Client, free_udp_port, stop
 
 
@@ -81,6 +84,36 @@ def test_what_the_kernel_drops_is_counted_exactly_and_told_once_then_at_close(ca
     assert len(lines) == 2  # the first report, and the total at close
     assert f"{stats.overflow} datagrams dropped unread" in lines[-1]
     assert f"{stats.overflow} dropped on overflow" in lines[-1]  # the link's counters with it
+
+
+def test_the_overflow_warning_goes_to_every_link_of_the_vehicle():
+    """A STATUSTEXT goes to every ground station (as PX4's do): the operator on the other link
+    learns that one link is flooded."""
+    flooded, other = Gcs(), Gcs()
+    links_ = [UdpOutLink("127.0.0.1", g.port, 1, 1) for g in (flooded, other)]
+    server = MavlinkServer(SimVehicle(), [(link, {"HEARTBEAT": 1.0}) for link in links_], system_id=1)
+    try:
+        server.step(0.05)
+        flooded.pump()
+        other.pump()
+        addr = ("127.0.0.1", links_[0].local_port)
+        sent = _send(flooded.sock, flooded.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                                0).pack(flooded.mav), addr, 5000)
+        for _ in range(20):
+            server.step(0.05)
+            flooded.pump()
+            other.pump()
+        _send(flooded.sock, flooded.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                         0).pack(flooded.mav), addr, 1)
+        server.step(0.05)
+        assert sent > 0 and links_[0].stats.overflow > 0 and links_[1].stats.overflow == 0
+        for gcs in (flooded, other):
+            gcs.pump()
+            assert [t for t in gcs.texts() if t.startswith("link overflow")], "no overflow warning"
+    finally:
+        server.close()
+        flooded.close()
+        other.close()
 
 
 def test_a_flood_from_another_process_leaves_the_flying_vehicle_on_time_and_is_told():

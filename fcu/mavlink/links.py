@@ -11,7 +11,7 @@ A flood cannot starve the control loop: each :meth:`Link.receive` reads at most
 the kernel's receive buffer, which drops what does not fit. Linux counts those drops per socket
 and hands the count over with each datagram (``SO_RXQ_OVFL`` ancillary data, read with
 ``recvmsg``): it becomes :attr:`LinkStats.overflow`, and its growth is reported as a STATUSTEXT
-warning on the link and a line on stderr, at once and then at most every
+warning (on every link of the vehicle: :attr:`Link.on_overflow`) and a line on stderr, at once and then at most every
 ``OVERFLOW_REPORT_INTERVAL_S`` of wall time while it keeps growing. Nothing is queued in the
 process, so memory stays bounded whatever arrives.
 
@@ -92,6 +92,9 @@ class Link:
         self._overflow_told = 0  # the overflow count last reported
         self._overflow_told_at = -float("inf")  # and when (time.monotonic())
         self._held: list[bytes] | None = None  # packets waiting for flush() (None: each written at once)
+        #: where the overflow warning's text goes (a vehicle's server: to every link, as a
+        #: STATUSTEXT goes); None: a STATUSTEXT on this link
+        self.on_overflow: Callable[[str], None] | None = None
         self.codec = mavlink.MAVLink(_Writer(self._out), srcSystem=system_id, srcComponent=component_id)
         self.codec.robust_parsing = True
 
@@ -205,7 +208,10 @@ class Link:
         self._overflow_told, self._overflow_told_at = total, now
         if not final:
             text = f"link overflow: {total} datagrams dropped"  # within one STATUSTEXT (50 characters)
-            self.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode(), 0, 0))
+            if self.on_overflow is not None:
+                self.on_overflow(text)
+            else:
+                self.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode(), 0, 0))
         try:
             print(f"{self.name}: {total} datagrams dropped unread ({grew} since the last report): the receive "
                   f"buffer was full, a sender is faster than the vehicle reads; {self.stats.summary()}",

@@ -180,6 +180,8 @@ class MavlinkServer:
         self._home_revision = vehicle.commander.home_revision  # HOME_POSITION goes out when home changes
         self.streams = [LinkStreams(link, rates) for link, rates in links]
         self.links = [s.link for s in self.streams]
+        for link in self.links:  # a flooded link's warning reaches every ground station
+            link.on_overflow = self._overflow_warning
         self._next_heartbeat_s = 0.0
         self._last_heartbeat_wall = 0.0
         self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
@@ -416,6 +418,9 @@ class MavlinkServer:
         if state != self._last_mode:
             self._last_mode = state
             self._send_all(telemetry.heartbeat(self.ctx))
+
+    def _overflow_warning(self, text: str) -> None:
+        self.statustext(M.MAV_SEVERITY_WARNING, text)
 
     def statustext(self, severity: int, text: str, link: Link | None = None) -> None:
         """STATUSTEXT, split into 50-character chunks (with an id) when longer."""
