@@ -17,9 +17,9 @@ over ``--seconds``:
   tick at which the vehicle's controller began to fly it (POSITION_TARGET_LOCAL_NED's
   time in OFFBOARD, put on the wall clock by the ATTITUDE messages of the whole fleet,
   which shares one simulated clock); the 99th percentile over all vehicles, target at
-  most 5 ms. Beside it, a lower bound: the latency had the taking tick been flown on time
-  (at the vehicle's clock start, the least arrival-less-time_boot_ms of its messages, plus
-  the tick), which leaves out the loop's lag at that tick.
+  most 5 ms. A setpoint is matched to the tick that took it when sent at most 10 ms after
+  the tick's estimated time (so an estimate up to 10 ms early does not match the setpoint
+  before, 50 ms earlier; one that early counts as 0 ms).
 
 It prints a row per N and the largest N that held all three. The packets are parsed only
 as far as their headers (and a few fields), so that this side keeps up.
@@ -54,7 +54,9 @@ DRIFT_MAX = 0.005
 RATE_TOLERANCE = 0.05
 LATENCY_P99_MAX_S = 0.005
 SETPOINT_HZ = 20.0
-RESOLUTION_S = 0.002  # of the latency measured from outside
+#: a setpoint is matched to the tick that took it if sent at most this long after the tick's estimated
+#: wall time: the estimate's error, up to this, cannot then match the setpoint before (50 ms earlier)
+RESOLUTION_S = 0.010
 CLOCK_GAP_MS = 50  # a taken setpoint is timed by a message sent at most this much later (simulated ms)
 SO_TIMESTAMP = getattr(socket, "SO_TIMESTAMP", 29)  # Linux: each datagram's arrival time
 
@@ -262,15 +264,12 @@ def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dic
     samples = sorted((boot, wall) for rows in ground.attitude.values() for wall, boot in rows)
     boots = np.array([b for b, _ in samples], dtype=float)
     walls = np.array([w for _, w in samples])
-    # each vehicle's clock start on the wall clock: its messages leave after the time they
-    # carry was flown, so the least (arrival - time_boot_ms) is the start plus the least lag
-    start = {s: min(wall - boot * 1e-3 for wall, boot in rows) for s, rows in ground.attitude.items() if rows}
     latencies = []
-    on_time = []  # the same, had the loop flown the taking tick on time (its lag then 0): a lower bound
 
     def since_sent(sent: list[float], taken: float) -> float | None:
-        # the clock runs up to half a tick ahead of the wall and time_boot_ms is whole
-        # milliseconds: a setpoint taken up to 2 ms "before" it was sent is that one, at 0 ms
+        # the estimate of the tick's wall time may be early (time_boot_ms is whole milliseconds,
+        # the clock runs up to half a tick ahead, the loop's lag changes): a setpoint taken
+        # up to RESOLUTION_S "before" it was sent is that one, at 0 ms
         k = int(np.searchsorted(sent, taken + RESOLUTION_S)) - 1
         return max(0.0, taken - sent[k]) if k >= 0 else None
 
@@ -281,12 +280,9 @@ def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dic
         if not sent or j >= len(boots) or boots[j] - taken_ms > CLOCK_GAP_MS:
             continue
         latency = since_sent(sent, walls[j] - (boots[j] - taken_ms) * 1e-3)
-        bound = since_sent(sent, start[s] + taken_ms * 1e-3) if s in start else None
-        if latency is not None and bound is not None:
+        if latency is not None:
             latencies.append(latency)
-            on_time.append(bound)
     lat = np.array(latencies) if latencies else np.array([np.nan])
-    low = np.array(on_time) if on_time else np.array([np.nan])
     result = {
         "count": count,
         "workers": workers,
@@ -298,8 +294,6 @@ def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dic
         "streams_missing": sorted(M.mavlink_map[m].msgname for m in missing),
         "latency_p50_s": float(np.percentile(lat, 50)),
         "latency_p99_s": float(np.percentile(lat, 99)),
-        "latency_on_time_p50_s": float(np.percentile(low, 50)),
-        "latency_on_time_p99_s": float(np.percentile(low, 99)),
         "latency_samples": len(latencies),
     }
     result["holds"] = bool(
@@ -329,9 +323,7 @@ def main() -> int:
               f"{1000 * r['latency_p50_s']:>15.2f} {1000 * r['latency_p99_s']:>7.2f} "
               f"{'yes' if r['holds'] else 'no':>5}", flush=True)
         print(f"     worst stream: {r['rate_worst_stream'] or '-'}; silent (nothing to send): "
-              f"{', '.join(r['streams_missing']) or '-'}; {r['latency_samples']} latency samples; had every "
-              f"taking tick been flown on time: p50 {1000 * r['latency_on_time_p50_s']:.2f} ms, "
-              f"p99 {1000 * r['latency_on_time_p99_s']:.2f} ms", flush=True)
+              f"{', '.join(r['streams_missing']) or '-'}; {r['latency_samples']} latency samples", flush=True)
     held = [r["count"] for r in results if r["holds"]]
     print(f"largest N that holds all three: {max(held) if held else 'none'}")
     if args.json:

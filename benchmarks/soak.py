@@ -16,7 +16,10 @@ time it records, into a JSON-lines file flushed at each line:
   difference, in seconds of simulated time and in per cent of the time flown;
 * every stream's rate over the window (messages per simulated second) and the sequence
   numbers the vehicle skipped (messages lost on the way);
-* the distance between the vehicle (LOCAL_POSITION_NED) and the setpoint it was sent.
+* the distance between the vehicle (LOCAL_POSITION_NED) and the setpoint it was sent;
+* the vehicle's STATUSTEXTs, and whether it is in OFFBOARD: a failsafe that takes it out
+  (setpoints late by more than COM_OF_LOSS_T, 1 s of simulated time: 0.1 s of wall time at
+  ``--speed 10``) is counted, and the script asks for OFFBOARD again, as a ground station would.
 
 At the end it prints a summary (``--json``: one JSON object as the last line) and, with
 ``--plot DIR``, writes the memory and drift curves as PNGs.
@@ -123,6 +126,9 @@ class Soak:
         self.boot_wall: float = 0.0
         self.position: tuple[float, float, float] | None = None
         self.acks: dict[int, int] = {}
+        self.reengaged = 0  # times the client found the vehicle out of OFFBOARD (a failsafe) and asked again
+        self.texts: list[tuple[float, str]] = []  # STATUSTEXTs since the last sample: (time since boot s, text)
+        self.mode: tuple[int, int] | None = None  # the latest HEARTBEAT's (base mode, custom mode)
 
     # -- the link ---------------------------------------------------------------------
     def drain(self) -> None:
@@ -141,6 +147,10 @@ class Soak:
                 self.position = (msg.x, msg.y, msg.z)
             elif kind == "COMMAND_ACK":
                 self.acks[msg.command] = msg.result
+            elif kind == "STATUSTEXT":
+                self.texts.append((round(self.boot_s or 0.0, 2), msg.text))
+            elif kind == "HEARTBEAT" and msg.get_srcSystem() == 1:
+                self.mode = (msg.base_mode, msg.custom_mode)
 
     def sim_now(self) -> float:
         """The vehicle's time since boot now, from the latest ATTITUDE and the speed-up."""
@@ -183,6 +193,10 @@ class Soak:
         self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD)
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
+    def flying_offboard(self) -> bool:
+        return self.mode is not None and (self.mode[1] >> 16) & 0xFF == PX4_OFFBOARD and bool(
+            self.mode[0] & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
     def sample(self, wall0: float, sim0: float, window: Counter[str], window_sim_s: float,
                errors: list[float]) -> dict:
         now = time.monotonic()
@@ -200,7 +214,11 @@ class Soak:
             "rates_hz": {k: round(v / window_sim_s, 3) for k, v in sorted(window.items())},
             "track_err_max_m": round(max(errors), 3) if errors else None,
             "track_err_mean_m": round(sum(errors) / len(errors), 3) if errors else None,
+            "offboard": self.flying_offboard(),
+            "reengaged": self.reengaged,
+            "texts": self.texts,
         }
+        self.texts = []
         return row
 
     def run(self, out) -> list[dict]:
@@ -216,6 +234,15 @@ class Soak:
         window_sim0 = sim0
         errors: list[float] = []
         next_send = wall0
+        last_ask = wall0
+        deadline = time.monotonic() + 10.0
+        while not self.flying_offboard():  # the HEARTBEAT that shows it
+            if time.monotonic() > deadline:
+                raise SystemExit("soak: the vehicle did not show OFFBOARD and armed within 10 s")
+            self.setpoint(self.sim_now())
+            time.sleep(0.005)
+            self.drain()
+        self.reengaged = 0
         while True:
             now = time.monotonic()
             if self.proc.poll() is not None:
@@ -231,6 +258,14 @@ class Soak:
                     ref = target_ned(t)
                     errors.append(math.dist(ref, self.position))
             self.drain()
+            if not self.flying_offboard() and now - last_ask > 1.0:
+                # a failsafe took it out of OFFBOARD (setpoints late by COM_OF_LOSS_T: 0.1 s of
+                # wall time at --speed 10): counted, and asked again as a ground station would
+                last_ask = now
+                self.reengaged += 1
+                self.conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                                PX4_OFFBOARD, 0, 0, 0, 0, 0)
+                self.conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
             if now >= next_sample:
                 sim = self.sim_now()
                 window = self.counts - base
@@ -292,6 +327,9 @@ def summary(rows: list[dict], args: argparse.Namespace) -> dict:
         "kernel_drops_end": rows[-1]["drops"],
         "fds_min_max": [min(r["fds"] for r in rows), max(r["fds"] for r in rows)],
         "messages_lost": rows[-1]["lost"],
+        "offboard_reengaged": rows[-1]["reengaged"],
+        "samples_out_of_offboard": sum(1 for r in rows if not r["offboard"]),
+        "texts": [t for r in rows for t in r["texts"]][:50],
         "stream_rate_hz_min_max": {k: [min(v), max(v)] for k, v in sorted(rates.items())},
         "track_err_mean_m_max": max((r["track_err_mean_m"] for r in settled if r["track_err_mean_m"] is not None),
                                     default=None),
