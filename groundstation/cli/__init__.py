@@ -4,13 +4,16 @@ Commands that talk to a vehicle (each takes ``--connect URL``, default
 ``udpin:0.0.0.0:14550``, the ground-station port a vehicle or ``quadfcu serve`` sends
 to, and ``--timeout S`` for its first heartbeat)::
 
-    quadgcs monitor [--once] [--duration S] [--refresh HZ]   live telemetry view
+    quadgcs monitor [--once] [--duration S] [--refresh HZ] [--system ID]
+                                                           live telemetry view (a fleet: a row per vehicle)
     quadgcs arm [--force] | disarm [--force]
     quadgcs takeoff [--altitude M] [--wait] | land [--wait] | rtl [--wait]
     quadgcs goto NORTH EAST DOWN [--yaw DEG] [--wait]        local NED frame, m
     quadgcs mode NAME                                        a mode by the flavor's name
     quadgcs fly SCENARIO|FILE|SHAPE [--rate HZ] [--out DIR] [--json PATH] [--finish hold|land|none]
                 [--relative|--absolute] [--plot] [--no-shaping|--shaping]
+                [--fleet IDS [--offset-spacing M] [--offset-layout line|column|grid] | --formation FILE]
+                [--min-separation M]                       a formation: every vehicle's ISE, the closest approach
     quadgcs mission upload|download FILE [--mission-only]   FILE: a QGC .plan (with its fence and
                                                            rally points) or a .waypoints file
     quadgcs mission clear [--all] | start [--first SEQ] [--mode] [--arm] [--follow]
