@@ -43,7 +43,12 @@ import math
 
 import numpy as np
 
-from sim.dynamics import wrap_pi  # the one definition (a compiled kernel, callable from Python)
+from sim import dynamics
+
+#: ``angle`` (rad) wrapped into (-pi, pi]: the kernel's one definition, run here as the
+#: plain Python it is written in (the same arithmetic; a call into the compiled form from
+#: Python costs some 10 us of dispatch, the plain one 0.6 us)
+wrap_pi = getattr(dynamics.wrap_pi, "py_func", dynamics.wrap_pi)  # (numba's jit off: the function itself)
 
 __all__ = [
     "EARTH_RADIUS_M",

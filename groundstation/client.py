@@ -454,7 +454,6 @@ class Client:
         self._recorders: list[Any] = []
         self._closed = False
         self._thread: threading.Thread | None = None
-        frames.wrap_pi(0.0)  # a compiled kernel: loaded now, not in the middle of a setpoint stream
         if not self.clock.lockstep:
             self._thread = threading.Thread(target=self._service_loop, name=f"mavlink {url}", daemon=True)
             self._thread.start()

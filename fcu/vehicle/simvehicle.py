@@ -41,8 +41,8 @@ KERNEL_ARRAYS = ("x", "vp", "dp", "cp", "cs", "sh", "target", "lim", "ref", "las
     "DPSI"))
 
 #: the slots read every 10 ms, as plain ints
-(_X_PX, _X_PY, _X_PZ, _X_VX, _X_VY, _X_VZ, _X_PHI, _X_THETA, _X_PSI) = (int(X[n]) for n in (
-    "PX", "PY", "PZ", "VX", "VY", "VZ", "PHI", "THETA", "PSI"))
+(_X_PX, _X_PY, _X_PZ, _X_VX, _X_VY, _X_VZ, _X_PHI, _X_THETA, _X_PSI, _X_DPHI, _X_DTHETA, _X_DPSI) = (
+    int(X[n]) for n in ("PX", "PY", "PZ", "VX", "VY", "VZ", "PHI", "THETA", "PSI", "DPHI", "DTHETA", "DPSI"))
 (_R_X, _R_Y, _R_Z, _R_VX, _R_VY, _R_VZ, _R_AX, _R_AY, _R_AZ) = (int(R[n]) for n in (
     "X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ"))
 _CS_ARMED, _CS_ON_GROUND, _CS_ATT_MODE = int(CS.ARMED), int(CS.ON_GROUND), int(CS.ATT_MODE)
@@ -175,17 +175,19 @@ class SimVehicle:
     # -- state -----------------------------------------------------------------------
     @property
     def position_m(self) -> tuple[float, float, float]:
-        return (float(self.x[X.PX]), float(self.x[X.PY]), float(self.x[X.PZ]))
+        x = self.x
+        return (x.item(_X_PX), x.item(_X_PY), x.item(_X_PZ))
 
     @property
     def velocity_m_s(self) -> tuple[float, float, float]:
-        return (float(self.x[X.VX]), float(self.x[X.VY]), float(self.x[X.VZ]))
+        x = self.x
+        return (x.item(_X_VX), x.item(_X_VY), x.item(_X_VZ))
 
     def _estimate(self) -> list[float]:
         """The state as the vehicle estimates it (a sample without noise, as Python floats):
         the truth, but with an injected GPS fault (stuck, wrong) on the horizontal position
         and velocity."""
-        if self.vp[VP.GPS_FAULT] == 0.0:  # no fault: the truth (no kernel call per read)
+        if self.vp.item(_VP_GPS_FAULT) == 0.0:  # no fault: the truth (no kernel call per read)
             return self.x[:N_S].tolist()
         s = self._estimated
         s[:] = self.x[:N_S]
@@ -204,11 +206,13 @@ class SimVehicle:
 
     @property
     def attitude_rad(self) -> tuple[float, float, float]:
-        return (float(self.x[X.PHI]), float(self.x[X.THETA]), float(self.x[X.PSI]))
+        x = self.x
+        return (x.item(_X_PHI), x.item(_X_THETA), x.item(_X_PSI))
 
     @property
     def euler_rates_rad_s(self) -> tuple[float, float, float]:
-        return (float(self.x[X.DPHI]), float(self.x[X.DTHETA]), float(self.x[X.DPSI]))
+        x = self.x
+        return (x.item(_X_DPHI), x.item(_X_DTHETA), x.item(_X_DPSI))
 
     @property
     def acceleration_m_s2(self) -> tuple[float, float, float]:
@@ -482,5 +486,5 @@ def warm_up(params: ParamSet = DEFAULTS) -> None:
     scratch = SimVehicle(params=params)
     scratch.advance(10 * DT_S)
     shaping.stop_distance(1.0, 0.0, 1.0, 1.0, 1.0)  # the geofence's prediction
-    dynamics.wrap_pi(0.0)  # the frames' yaw wrap
+    dynamics.wrap_pi(0.0)  # the spawn heading's wrap
 
