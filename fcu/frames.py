@@ -46,8 +46,9 @@ import numpy as np
 from sim import dynamics
 
 #: ``angle`` (rad) wrapped into (-pi, pi]: the kernel's one definition, run here as the
-#: plain Python it is written in (the same arithmetic; a call into the compiled form from
-#: Python costs some 10 us of dispatch, the plain one 0.6 us)
+#: plain Python it is written in (the same arithmetic, as fast from Python as the compiled
+#: form, about 0.5 us a call; a ground-station process then never loads the compiled one,
+#: which took tens of ms at its first call, in the middle of whatever it was doing)
 wrap_pi = getattr(dynamics.wrap_pi, "py_func", dynamics.wrap_pi)  # (numba's jit off: the function itself)
 
 __all__ = [
