@@ -278,9 +278,10 @@ def build_fleet(args: argparse.Namespace, share: range | None = None) -> FleetSe
 def workers_for(args: argparse.Namespace, count: int) -> int:
     """How many processes serve ``count`` vehicles: ``--workers``, or with ``auto`` one per
     40 vehicles up to the machine's cores (one vehicle, or a fleet that fits one core: 1)."""
+    forks = "fork" in multiprocessing.get_all_start_methods()  # (the workers are forked: not on Windows)
     if args.workers == "auto":
         cores = os.cpu_count() or 1
-        return max(1, min(cores, math.ceil(count / VEHICLES_PER_WORKER)))
+        return max(1, min(cores, math.ceil(count / VEHICLES_PER_WORKER))) if forks else 1
     try:
         workers = int(args.workers)
     except ValueError:
@@ -289,6 +290,8 @@ def workers_for(args: argparse.Namespace, count: int) -> int:
         raise ConfigError(f"--workers {workers}: must be within 1-64")
     if workers > count:
         raise ConfigError(f"--workers {workers}: more processes than the {count} vehicles")
+    if workers > 1 and not forks:
+        raise ConfigError(f"--workers {workers}: worker processes need fork(), which this platform lacks; give 1")
     return workers
 
 
