@@ -15,13 +15,14 @@ over ``--seconds``:
   configured one; the worst, target within 5 %;
 * setpoint-to-controller latency: from the moment a setpoint leaves this process to the
   tick at which the vehicle's controller began to fly it (POSITION_TARGET_LOCAL_NED's
-  time in OFFBOARD, put on the wall clock by the ATTITUDE messages of the whole fleet,
-  which shares one simulated clock); the 99th percentile over all vehicles, target at
-  most 5 ms. A setpoint is matched to the tick that took it when sent at most 10 ms after
+  time in OFFBOARD, put on the wall clock by the time-stamped messages of the vehicles
+  served by the same worker process, which share its clock); the 99th percentile over all
+  vehicles, target at most 5 ms. A setpoint is matched to the tick that took it when sent at most 10 ms after
   the tick's estimated time (so an estimate up to 10 ms early does not match the setpoint
   before, 50 ms earlier; one that early counts as 0 ms).
 
-It prints a row per N and the largest N that held all three. The packets are parsed only
+The setpoints of the N vehicles are spread evenly over the 50 ms period, each on its own
+phase. It prints a row per N and the largest N that held all three. The packets are parsed only
 as far as their headers (and a few fields), so that this side keeps up.
 """
 
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import selectors
 import socket
@@ -41,6 +43,7 @@ from collections import defaultdict
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from fcu import serve
 from fcu.mavlink.telemetry import RATES_NORMAL, flavor_rates
 from fcu.vehicle.modes import Flavor
 
@@ -185,13 +188,16 @@ def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dic
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     systems = list(range(1 + instance, 1 + instance + count))
     period = 1.0 / SETPOINT_HZ
-    next_sp = {s: time.monotonic() + period * i / count for i, s in enumerate(systems)}
     try:
         deadline = time.monotonic() + 300.0
         while len(ground.peer) < count:  # every vehicle heard (a cold start compiles first)
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise SystemExit(f"quadfcu serve --count {count} did not come up: {proc.stderr.read()[-2000:]}")
             ground.receive(0.1)
+        # each vehicle's setpoints on its own phase of the period, spread evenly over it (from
+        # here: the wait for a cold start would leave them all overdue); one late keeps its phase
+        first = time.monotonic()
+        next_sp = {s: first + period * i / count for i, s in enumerate(systems)}
         phases = [(3.0, "stream"), (5.0, "arm"), (5.0, "settle"), (seconds, "measure")]
         for duration, phase in phases:
             end = time.monotonic() + duration
@@ -205,8 +211,8 @@ def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dic
                     if now >= next_sp[s]:
                         ground.setpoint(s)
                         next_sp[s] += period
-                        if next_sp[s] < now:
-                            next_sp[s] = now + period
+                        if next_sp[s] < now:  # this side fell behind: the next on the same phase
+                            next_sp[s] += period * math.ceil((now - next_sp[s]) / period)
                 if phase == "arm" and now - last_ask > 1.0:  # OFFBOARD and armed (asked again until they are)
                     last_ask = now
                     for s in systems:
@@ -256,14 +262,19 @@ def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dic
                     worst_rate = error
                     name = M.mavlink_map[msgid].msgname
                     worst_stream = f"system {s} {'gcs' if link == 0 else 'api'} {name}: {n / elapsed:.2f} Hz of {hz}"
-    # latency: the fleet shares one clock, so every vehicle's CLOCKED messages tell when (the
-    # kernel's arrival time on this machine's clock) the simulation reached its
-    # time_boot_ms. The end of the first tick that flew a setpoint is put on the wall clock
-    # by the first of them from any vehicle at or after it (less the simulated time between)
-    # and compared with the last setpoint sent before it.
-    samples = sorted((boot, wall) for rows in ground.attitude.values() for wall, boot in rows)
-    boots = np.array([b for b, _ in samples], dtype=float)
-    walls = np.array([w for _, w in samples])
+    # latency: the vehicles of one worker process share its clock, so each of their CLOCKED
+    # messages tells when (the kernel's arrival time on this machine's clock) that worker's
+    # simulation reached its time_boot_ms. The end of the first tick that flew a setpoint is put
+    # on the wall clock by the first of them from a vehicle of the same worker at or after it
+    # (less the simulated time between) and compared with the last setpoint sent before it. (The
+    # workers keep one simulated time, but each its own lag: one may be behind for a moment while
+    # another is not.)
+    n_workers = serve.workers_for(argparse.Namespace(workers=workers), count)
+    clocks = {}
+    for share in serve.worker_shares(count, n_workers):
+        samples = sorted((boot, wall) for i in share for wall, boot in ground.attitude.get(systems[i], []))
+        timing = (np.array([b for b, _ in samples], dtype=float), np.array([w for _, w in samples]))
+        clocks.update({systems[i]: timing for i in share})
     latencies = []
 
     def since_sent(sent: list[float], taken: float) -> float | None:
@@ -275,6 +286,7 @@ def run(count: int, seconds: float, instance: int, workers: str = "auto") -> dic
 
     for s, taken_ms in ground.taken:
         sent = ground.sent.get(s)
+        boots, walls = clocks[s]
         taken_ms += 1  # the first tick that flies it has been flown when the clock reads one tick on
         j = int(np.searchsorted(boots, taken_ms))
         if not sent or j >= len(boots) or boots[j] - taken_ms > CLOCK_GAP_MS:

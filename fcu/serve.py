@@ -295,6 +295,12 @@ def workers_for(args: argparse.Namespace, count: int) -> int:
     return workers
 
 
+def worker_shares(count: int, workers: int) -> list[range]:
+    """The vehicles (indices 0..count-1) each of ``workers`` processes serves: contiguous, as even
+    as they divide."""
+    return [range(k * count // workers, (k + 1) * count // workers) for k in range(workers)]
+
+
 def run_workers(args: argparse.Namespace, count: int, workers: int) -> int:
     """Serve the fleet from ``workers`` processes, each flying a contiguous share of the
     vehicles with its own loop (its own core). The vehicles, their ports, spawn points and
@@ -302,7 +308,7 @@ def run_workers(args: argparse.Namespace, count: int, workers: int) -> int:
     wall-clock instant, so every vehicle keeps the fleet's simulated time. A worker that
     cannot start (a port taken, a bad file) stops them all."""
     warm_up_fleet(_base_params(args, None, args.params))  # loaded once, before the processes fork
-    shares = [range(k * count // workers, (k + 1) * count // workers) for k in range(workers)]
+    shares = worker_shares(count, workers)
     ctx = multiprocessing.get_context("fork")
     ready = ctx.Barrier(workers + 1)
     go = ctx.Event()

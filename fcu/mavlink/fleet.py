@@ -42,6 +42,9 @@ class FleetServer:
         self._ending: list[list[MavlinkServer]] = [[] for _ in range(10)]
         for server in self.servers:
             self._ending[server.vehicle.phase_ticks % 10].append(server)
+        if stagger:  # ten vehicles (a tick of the slot each) per stream offset, the offsets 10 ms apart
+            for i, server in enumerate(self.servers):
+                server.stream_phase_s = (i // 10 % 100) * 0.01
         self.lock = threading.RLock()  # lock-step callers and the keep-alive thread
         self._selector = selectors.DefaultSelector()
         for server in self.servers:

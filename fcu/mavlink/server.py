@@ -117,8 +117,6 @@ class LinkStreams:
         self.set_interval(name, telemetry.interval_s(self.default_hz.get(name, 0.0)))
 
 
-#: streams this slow (s) or slower are spread over ten 10 ms slots after their first message
-SPREAD_FROM_S = 0.2
 #: ArduPilot's range of an SRn_ parameter (Hz)
 STREAM_RATE_MAX_HZ = 50
 
@@ -183,6 +181,13 @@ class MavlinkServer:
         for link in self.links:  # a flooded link's warning reaches every ground station
             link.on_overflow = self._overflow_warning
         self._next_heartbeat_s = 0.0
+        self._heartbeat_phased = False
+        #: the offset (s, whole 10 ms) of this vehicle's streams and heartbeat, after the first message
+        #: of each, from the grid of simulated time (a stream of interval I sends at this offset
+        #: modulo I past its multiples of I): a vehicle's messages that fall due together go in one
+        #: datagram per link; a fleet gives its vehicles different offsets, so that the fleet's
+        #: messages come a few vehicles at a time rather than all in the same slots
+        self.stream_phase_s = 0.0
         self._last_heartbeat_wall = 0.0
         self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
         # (source system, source component, command, COMMAND_INT?) -> (packed fields, result, simulated time)
@@ -379,6 +384,9 @@ class MavlinkServer:
             self._send_all(telemetry.heartbeat(self.ctx))
             self._last_heartbeat_wall = time.monotonic()
             self._next_heartbeat_s = t + 1.0
+            if not self._heartbeat_phased:  # the first, at boot: the next ones at the vehicle's offset
+                self._heartbeat_phased = True
+                self._next_heartbeat_s += self.stream_phase_s
         cache: dict[str, telemetry.Message | None] = {}
         soon = t + 1e-9
         for streams in self.streams:
@@ -394,10 +402,8 @@ class MavlinkServer:
                     streams.link.send(msg)
                 interval = streams.interval_s[name]
                 nxt = due + interval
-                if due == -math.inf and interval >= SPREAD_FROM_S:
-                    # the first sent: the slow streams' next times spread over ten 10 ms slots,
-                    # not all in one (a tick that carries them all stalls the loop)
-                    nxt = t + interval + (order % 10) * telemetry.STREAM_TICK_S
+                if due == -math.inf:  # the first sent: from the next on, at the vehicle's offset
+                    nxt = t + interval + self.stream_phase_s % interval
                 heapq.heappush(heap, (nxt if nxt > t else t + interval, order, name, version))
 
     def _announce(self) -> None:
