@@ -45,6 +45,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcu import frames  # the one frame-conversion module (pure math; no emulator)
+from fcu.mavlink.wire import parse as parse_datagram  # MAVLink 2 without a byte parser (pymavlink only)
 
 M = mavlink
 DEFAULT_URL = "udpin:0.0.0.0:14550"
@@ -506,17 +507,37 @@ class Client:
     def pump(self) -> int:
         """Read and handle everything that has arrived; returns how many messages."""
         n = 0
+        conn = self.conn
+        datagrams = isinstance(conn, mavutil.mavudp)
         while not self._closed:
             try:
-                msg = self.conn.recv_msg()
+                if datagrams and not conn.mav.buf_len():  # a whole datagram: decoded at once where it can be
+                    data = conn.recv()
+                    if not data:
+                        break
+                    if conn.first_byte:
+                        conn.auto_mavlink_version(data)
+                    msgs = parse_datagram(conn.mav, data)
+                    if msgs is None:  # (anything else: pymavlink's parser, a message a call)
+                        msg = conn.mav.parse_char(data)
+                        if msg is not None:
+                            conn.post_message(msg)
+                        msgs = [msg] if msg is not None else []
+                    else:
+                        for msg in msgs:
+                            conn.post_message(msg)
+                else:
+                    msg = conn.recv_msg()
+                    if msg is None:
+                        break
+                    msgs = [msg]
             except (OSError, ValueError):
                 break
-            if msg is None:
-                break
-            if msg.get_type() == "BAD_DATA":
-                continue
-            n += 1
-            self._handle(msg)
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                n += 1
+                self._handle(msg)
         if n:
             with self._state:
                 self._state.notify_all()

@@ -23,7 +23,7 @@ ALLOWED = {
 }
 
 #: what the ground side may import of ``fcu``: the pure modules; only its SITL harness starts a vehicle
-GROUND_MAY_USE = {"fcu.frames", "fcu.paramfile"}
+GROUND_MAY_USE = {"fcu.frames", "fcu.paramfile", "fcu.mavlink.wire"}
 GROUND_STARTS_A_VEHICLE = {"groundstation.sitl"}
 
 
@@ -130,6 +130,8 @@ def test_no_module_reads_another_objects_private_attributes(module):
                 continue
             if module == "fcu.mavlink.flightlog" and node.attr == "_flightlog":
                 continue  # its own marker on the links it wraps
+            if module == "fcu.mavlink.wire" and node.attr in ("_msgbuf", "_payload", "_crc", "_header"):
+                continue  # what pymavlink's decode sets on the messages it makes, set alike (no public setter)
             bad.append(f"line {node.lineno}: {ast.unparse(node)}")
     assert not bad, f"{module} reaches into private state: {bad}"
 

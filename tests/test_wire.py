@@ -91,6 +91,60 @@ def test_every_message_frames_to_pymavlinks_bytes(sign):
     assert compared == 3 * len(_CLASSES)
 
 
+def _decoded(msg) -> tuple:
+    """What a decoded message carries: its type, fields (NaN compared as its bytes), header and buffers."""
+    fields = tuple(repr(getattr(msg, name)) for name in msg.get_fieldnames())
+    h = msg.get_header()
+    return (msg.get_type(), fields, (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem,
+            h.srcComponent), bytes(msg.get_msgbuf()), bytes(msg.get_payload()), msg.get_crc(), msg.get_signed())
+
+
+def test_every_message_parses_to_what_pymavlinks_parser_gives():
+    """wire.parse against codec.parse_buffer, datagrams of one to four packets of every message type."""
+    rng = random.Random(5)
+    sender, sink = _codec(False, 0)
+    for cls in _CLASSES:
+        for zero_share in (0.0, 0.5, 1.0):
+            sender.send(cls(*_fields(cls, rng, zero_share)))
+    packets = sink.packets
+    compared = 0
+    while packets:
+        k = rng.randint(1, 4)
+        datagram, packets = b"".join(packets[:k]), packets[k:]
+        ours, theirs = apm.MAVLink(None), apm.MAVLink(None)
+        got = wire.parse(ours, datagram)
+        expected = theirs.parse_buffer(datagram)
+        assert got is not None and [_decoded(m) for m in got] == [_decoded(m) for m in expected]
+        assert (ours.total_bytes_received, ours.total_packets_received) == (
+            theirs.total_bytes_received, theirs.total_packets_received)
+        compared += len(got)
+    assert compared == 3 * len(_CLASSES)
+
+
+def test_parse_leaves_to_pymavlink_what_it_does_not_take():
+    """Anything but whole unsigned MAVLink 2 packets with good CRCs of known types: None, and the
+    codec untouched (pymavlink's parser then reads it and counts what is bad)."""
+    sender, sink = _codec(False, 0)
+    sender.send(apm.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3))
+    good = sink.packets[0]
+    signed_sender, signed_sink = _codec(True, 0)
+    signed_sender.send(apm.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3))
+    bad_crc = good[:-1] + bytes([good[-1] ^ 0xFF])
+    unknown = bytearray(good)
+    unknown[7:10] = (0xFFFFFE).to_bytes(3, "little")
+    cases = {"truncated": good[:-1], "bad CRC": bad_crc, "signed": signed_sink.packets[0],
+             "MAVLink 1's marker": b"\xfe" + good[1:], "junk after a packet": good + b"\x01\x02",
+             "unknown id": bytes(unknown), "a marker alone": b"\xfd"}
+    for what, datagram in cases.items():
+        codec = apm.MAVLink(None)
+        assert wire.parse(codec, datagram) is None, what
+        assert codec.total_bytes_received == 0 and codec.total_packets_received == 0, what
+    checking = apm.MAVLink(None)
+    checking.signing.secret_key = bytes(32)  # a codec that checks signatures: pymavlink's
+    assert wire.parse(checking, good) is None
+    assert [m.get_type() for m in wire.parse(apm.MAVLink(None), good + good)] == ["HEARTBEAT", "HEARTBEAT"]
+
+
 def test_a_packed_message_decodes_to_its_fields():
     codec, _ = _codec(False, 0)
     att = wire.Kind(apm.MAVLink_attitude_message)(1234, 0.5, -0.25, 3.0, 0.0, 0.0, 0.125)

@@ -171,6 +171,11 @@ class Link:
         for chunk in self._read():
             if self.datagrams:
                 self._reset_parser()
+                msgs = wire.parse(self.codec, chunk)  # whole unsigned packets, decoded without the byte parser
+                if msgs is not None:
+                    self.stats.received += len(msgs)
+                    out.extend(msgs)
+                    continue
             try:
                 msgs = self.codec.parse_buffer(chunk) or []
             except Exception:  # pymavlink raises on some malformed input; never let it through

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import struct
+import sys
 from operator import itemgetter
 
 from pymavlink.dialects.v20 import ardupilotmega
@@ -124,6 +125,95 @@ class Kinds:
 KINDS = Kinds(ardupilotmega)
 
 
+class _Decoder:
+    """One message type's decoder, made from its pymavlink class: what ``MAVLink.decode`` does with
+    a payload (zeros truncated away put back, the fields in the constructor's order, numeric
+    arrays as lists, char arrays cut at the first trailing zeros), precomputed."""
+
+    __slots__ = ("_spans", "cls", "crc_extra", "plain", "size", "strings", "unpack")
+
+    def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
+        self.cls = cls
+        self.crc_extra = bytes((cls.crc_extra,))
+        self.unpack = cls.unpacker.unpack
+        self.size: int = cls.unpacker.size
+        lengths, orders = cls.lengths, cls.orders
+        chars = [cls.native_format[1 + o] == ord("c") for o in orders]  # (native_format[0]: "<")
+        self.strings = tuple(i for i, c in enumerate(chars) if c)
+        if sum(lengths) == len(lengths):  # no numeric arrays: the constructor's order of the wire's fields
+            self.plain: tuple | None = tuple(orders)
+        else:
+            self.plain = None
+            # (first item, items) of each field in the constructor's order; None items: one value
+            self._spans = [(sum(lengths[:o]), None if lengths[o] == 1 or chars[i] else lengths[o])
+                           for i, o in enumerate(orders)]
+
+    def fields(self, payload: bytes) -> list:
+        if len(payload) < self.size:
+            payload += bytes(self.size - len(payload))
+        t = self.unpack(payload[: self.size])
+        if self.plain is not None:
+            out = [t[o] for o in self.plain]
+        else:
+            out = [t[tip] if n is None else list(t[tip : tip + n]) for tip, n in self._spans]
+        for i in self.strings:
+            out[i] = out[i].rstrip(b"\x00")
+        return out
+
+
+_DECODERS: dict[object, dict[int, _Decoder]] = {}  # dialect module -> message id -> decoder
+
+
+def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] | None:
+    """The messages of one datagram, decoded as ``codec.parse_buffer`` decodes them (the same
+    message objects, the codec's counters advanced alike), when the datagram holds only whole,
+    unsigned MAVLink 2 packets with good CRCs of message types the codec's dialect knows, and
+    the codec checks no signatures; otherwise None, and nothing is changed: pymavlink's parser
+    is then the one to read it (with its counting of bad data, its signing, MAVLink 1)."""
+    if codec.signing.secret_key is not None or codec.callback is not None:
+        return None
+    module = sys.modules[type(codec).__module__]
+    decoders = _DECODERS.get(module)
+    if decoders is None:
+        decoders = _DECODERS[module] = {}
+    found = []
+    i, n = 0, len(data)
+    while i < n:
+        if n - i < 12 or data[i] != _STX_V2 or data[i + 2]:  # (incompat flags: signed, or unknown)
+            return None
+        length = data[i + 1]
+        end = i + 12 + length
+        if end > n:
+            return None
+        msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        decoder = decoders.get(msgid)
+        if decoder is None:
+            cls = module.mavlink_map.get(msgid)
+            if cls is None:
+                return None
+            decoder = decoders[msgid] = _Decoder(cls)
+        packet = data[i:end]
+        crc = packet[-2] | packet[-1] << 8
+        if _crc(packet[1:-2] + decoder.crc_extra) != crc:
+            return None
+        found.append((decoder, packet, crc, msgid))
+        i = end
+    out = []
+    for decoder, packet, crc, msgid in found:
+        try:
+            msg = decoder.cls(*decoder.fields(packet[10:-2]))
+        except Exception:  # what pymavlink would call bad data: its parser says so
+            return None
+        msg._msgbuf = bytearray(packet)
+        msg._payload = msg._msgbuf[6:-2]
+        msg._crc = crc
+        msg._header = module.MAVLink_header(msgid, 0, packet[3], packet[1], packet[4], packet[5], packet[6])
+        out.append(msg)
+    codec.total_bytes_received += n
+    codec.total_packets_received += len(out)
+    return out
+
+
 def frame_with(system: int, component: int, seq: int, signing, packed: Packed) -> bytes:
     """One MAVLink 2 packet of ``packed`` from ``system``/``component`` with sequence number
     ``seq``; signed with ``signing`` (pymavlink's ``MAVLinkSigning``: its key, link id and
@@ -154,4 +244,4 @@ def send(codec: mavlink.MAVLink, packed: Packed) -> None:
     codec.total_bytes_sent += len(data)
 
 
-__all__ = ["KINDS", "Kind", "Kinds", "Packed", "frame_with", "send"]
+__all__ = ["KINDS", "Kind", "Kinds", "Packed", "frame_with", "parse", "send"]
