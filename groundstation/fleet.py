@@ -23,6 +23,8 @@ from collections import OrderedDict, deque
 from collections.abc import Iterable
 from typing import Any
 
+from fcu.mavlink.wire import parse as parse_datagram
+
 from .client import (
     GCS_COMPONENT_ID,
     GCS_SYSTEM_ID,
@@ -188,7 +190,10 @@ class SharedLink:
             data, peer = self.conn.port.recvfrom(65535)
         except (BlockingIOError, InterruptedError):
             return []
-        return [(msg, peer) for msg in self.conn.mav.parse_buffer(data) or []]
+        msgs = parse_datagram(self.conn.mav, data)  # whole unsigned packets: decoded at once
+        if msgs is None:
+            msgs = self.conn.mav.parse_buffer(data) or []
+        return [(msg, peer) for msg in msgs]
 
     def send(self, system_id: int, msg: Any) -> None:
         """Send ``msg`` to vehicle ``system_id`` (on a UDP ground port: to its address)."""

@@ -34,6 +34,7 @@ from fcu.mavlink.fleet import FleetServer
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer
 from fcu.mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
+from fcu.mavlink.wire import parse as parse_datagram
 from fcu.serve import load_params_file
 from fcu.vehicle.fleet import warm_up as warm_up_fleet
 from fcu.vehicle.modes import Flavor
@@ -186,8 +187,9 @@ class FleetClient(Client):
         self._service()
 
     def pump(self) -> int:
-        """:meth:`Client.pump`, reading the socket itself: each datagram parsed at once by
-        pymavlink's codec (``mav.parse_char``), without mavutil's per-message bookkeeping
+        """:meth:`Client.pump`, reading the socket itself: each datagram decoded at once
+        (:func:`fcu.mavlink.wire.parse`, or pymavlink's ``mav.parse_char`` for anything but whole
+        unsigned MAVLink 2 packets), without mavutil's per-message bookkeeping
         (its message tables and loss counts, which the client does not use). A fleet's
         clients read after every step: this is most of their cost."""
         conn, mav = self.conn, self.mav
@@ -204,6 +206,12 @@ class FleetClient(Client):
                 conn.clients_last_alive[peer] = time.time()
             if conn.first_byte:
                 conn.auto_mavlink_version(data)
+            msgs = parse_datagram(mav, data)  # whole unsigned packets: decoded at once
+            if msgs is not None:
+                for msg in msgs:
+                    n += 1
+                    self._handle(msg)
+                continue
             msg = parse(data)
             while msg is not None:
                 if msg.get_type() != "BAD_DATA":
