@@ -434,3 +434,78 @@ def test_serve_says_what_its_links_carried_at_exit(count):
     said = re.search(pattern, done.stderr)
     assert said is not None, done.stderr
     assert int(said.group(1)) == arrived > 0
+
+
+def _stream_times(server, seconds: float) -> dict[str, list[int]]:
+    """Step ``server`` (lock-step) and read back when each message type left: the simulated ms."""
+    import socket
+
+    from pymavlink.dialects.v20 import ardupilotmega as apm
+
+    ground = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ground.bind(("127.0.0.1", 0))
+    ground.setblocking(False)
+    server.links[0].remote = ground.getsockname()
+    codec = apm.MAVLink(None)
+    times: dict[str, list[int]] = {}
+    try:
+        for _ in range(int(round(seconds / 0.01))):
+            server.step(0.01)
+            t_ms = int(round(server.vehicle.t_s * 1000))
+            while True:
+                try:
+                    data = ground.recv(65535)
+                except BlockingIOError:
+                    break
+                for msg in codec.parse_buffer(data) or []:
+                    times.setdefault(msg.get_type(), []).append(t_ms)
+    finally:
+        ground.close()
+    return times
+
+
+@pytest.mark.parametrize("phase_s", [0.0, 0.37])
+def test_a_vehicles_streams_keep_their_rates_at_its_offset_and_fall_due_together(phase_s):
+    """A stream of interval I sends its first message at once (the first 10 ms slot), then every
+    I from there, shifted once by the vehicle's offset modulo I; the heartbeat likewise each
+    second. The rates are the stream table's."""
+    from fcu.mavlink.links import UdpOutLink
+    from fcu.mavlink.server import MavlinkServer
+    from fcu.mavlink.telemetry import RATES_NORMAL
+    from fcu.vehicle.simvehicle import SimVehicle
+
+    server = MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", 9, 1, 1), dict(RATES_NORMAL))], system_id=1)
+    server.stream_phase_s = phase_s
+    try:
+        times = _stream_times(server, 4.0)
+    finally:
+        server.close()
+    offset_ms = round(phase_s * 1000)
+    assert times["HEARTBEAT"][:4] == [10, 1010 + offset_ms, 2010 + offset_ms, 3010 + offset_ms]
+    for name in ("SYS_STATUS", "SYSTEM_TIME", "HIGHRES_IMU"):  # 1 Hz: with the heartbeat, one datagram
+        assert times[name][:4] == times["HEARTBEAT"][:4], name
+    assert times["GLOBAL_POSITION_INT"][:3] == [10, 210 + offset_ms % 200, 410 + offset_ms % 200]  # 5 Hz
+    for name, hz in (("ATTITUDE", 15.0), ("GLOBAL_POSITION_INT", 5.0), ("SYS_STATUS", 1.0)):
+        sent = times[name]
+        assert abs(len(sent) - 4.0 * hz) <= 1, (name, len(sent))
+
+
+def test_a_real_time_fleet_gives_ten_vehicles_each_stream_offset():
+    from fcu.mavlink.fleet import FleetServer
+    from fcu.mavlink.links import UdpOutLink
+    from fcu.mavlink.server import MavlinkServer
+    from fcu.mavlink.telemetry import RATES_NORMAL
+    from fcu.vehicle.simvehicle import SimVehicle
+
+    servers = [MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", 9, 1 + i, 1), dict(RATES_NORMAL))],
+                             system_id=1 + i) for i in range(25)]
+    fleet = FleetServer(servers, stagger=True)
+    lockstep = FleetServer([MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", 9, 1, 1), {})], system_id=1)])
+    try:
+        offsets = [round(s.stream_phase_s * 1000) for s in fleet.servers]
+        assert offsets == [0] * 10 + [10] * 10 + [20] * 5
+        assert [s.vehicle.phase_ticks for s in fleet.servers[:10]] == list(range(10))  # a tick each
+        assert lockstep.servers[0].stream_phase_s == 0.0  # lock-step: each vehicle as it flies alone
+    finally:
+        fleet.close()
+        lockstep.close()

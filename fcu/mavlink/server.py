@@ -182,11 +182,11 @@ class MavlinkServer:
             link.on_overflow = self._overflow_warning
         self._next_heartbeat_s = 0.0
         self._heartbeat_phased = False
-        #: the offset (s, whole 10 ms) of this vehicle's streams and heartbeat, after the first message
-        #: of each, from the grid of simulated time (a stream of interval I sends at this offset
-        #: modulo I past its multiples of I): a vehicle's messages that fall due together go in one
-        #: datagram per link; a fleet gives its vehicles different offsets, so that the fleet's
-        #: messages come a few vehicles at a time rather than all in the same slots
+        #: the offset (s, whole 10 ms) of this vehicle's streams and heartbeat: each sends its first
+        #: message at once, then every interval I from there shifted once by this offset modulo I
+        #: (the heartbeat by the offset itself). A vehicle's messages that fall due together go in
+        #: one datagram per link; a real-time fleet gives its vehicles different offsets, so that
+        #: the fleet's messages come a few vehicles at a time rather than all in the same slots
         self.stream_phase_s = 0.0
         self._last_heartbeat_wall = 0.0
         self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
