@@ -45,9 +45,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcu import frames  # the one frame-conversion module (pure math; no emulator)
-from fcu.mavlink.wire import parse as parse_datagram  # MAVLink 2 without a byte parser (pymavlink only)
+from fcu.mavlink.wire import Kind  # MAVLink 2 packets without a message object (pymavlink only)
+from fcu.mavlink.wire import parse as parse_datagram
+from fcu.mavlink.wire import send as send_packed
 
 M = mavlink
+_SETPOINT_LOCAL = Kind(M.MAVLink_set_position_target_local_ned_message)
 DEFAULT_URL = "udpin:0.0.0.0:14550"
 FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces arming/disarming
 LINK_TIMEOUT_S = 3.0  # no heartbeat for this long: the link is lost (QGroundControl's figure)
@@ -428,6 +431,8 @@ class Client:
         # one system's share of a connection that hears several (groundstation.fleet)
         self.conn = connection if connection is not None else open_link(url, system_id, component_id, baud)
         self.mav = self.conn.mav
+        # setpoints framed without a message object, byte for byte pymavlink's (a MAVLink 2 codec)
+        self._packs_setpoints = type(self.mav).__module__.startswith("pymavlink.dialects.v20.")
         self.target_system = target_system or 0  # 0 until a heartbeat says
         self.target_component = 1
         self.autopilot: int | None = None
@@ -1072,9 +1077,13 @@ class Client:
         a = sp.acceleration_ned_m_s2 or (0.0, 0.0, 0.0)
         yaw = 0.0 if sp.yaw_rad is None else frames.wrap_pi(sp.yaw_rad)
         rate = 0.0 if sp.yaw_rate_rad_s is None else sp.yaw_rate_rad_s
-        self._send(self.mav.set_position_target_local_ned_encode(
-            self._time_boot_ms(), self.target_system, self.target_component, M.MAV_FRAME_LOCAL_NED,
-            sp.type_mask(), sp.north_m, sp.east_m, sp.down_m, *v, *a, yaw, rate))
+        fields = (self._time_boot_ms(), self.target_system, self.target_component, M.MAV_FRAME_LOCAL_NED,
+                  sp.type_mask(), sp.north_m, sp.east_m, sp.down_m, *v, *a, yaw, rate)
+        if self._packs_setpoints and not self._recorders and self.mav.send_callback is None:
+            with self._send_lock:  # (a recorder reads the message's fields: it gets pymavlink's)
+                send_packed(self.mav, _SETPOINT_LOCAL(*fields))
+            return
+        self._send(self.mav.set_position_target_local_ned_encode(*fields))
 
     def stream_setpoints(self, source: SetpointSource, rate_hz: float = 50.0,
                          duration_s: float | None = None) -> SetpointStream:

@@ -232,3 +232,40 @@ def test_the_client_flies_over_a_serial_link():
         client.close()
         server.close()
         modem.close()
+
+
+def test_a_setpoint_framed_without_a_message_object_is_pymavlinks_packet(tmp_path):
+    """send_setpoint frames its packet directly unless a recorder wants the message: the bytes
+    on the wire are the same either way (the sequence number and the CRC over it apart)."""
+    from pymavlink.dialects.v20 import common
+
+    ground = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ground.bind(("127.0.0.1", 0))
+    ground.settimeout(2.0)
+
+    def next_setpoint() -> bytes:
+        while True:  # (the client's own heartbeats come too)
+            data = ground.recv(65535)
+            if data[7:10] == (84).to_bytes(3, "little"):
+                return data
+
+    client = Client(f"udpout:127.0.0.1:{ground.getsockname()[1]}")
+    try:
+        client.target_system = 3
+        sp = Setpoint(1.5, -2.25, -3.0, velocity_ned_m_s=(0.5, 0.0, -0.25), yaw_rad=0.75)
+        client.send_setpoint(sp)
+        fast = next_setpoint()
+        recorder = Recorder(str(tmp_path))
+        client.attach(recorder)
+        client.send_setpoint(sp)
+        slow = next_setpoint()
+        recorder.close()
+    finally:
+        client.close()
+        ground.close()
+    assert fast[:4] + fast[5:-2] == slow[:4] + slow[5:-2]  # header (but seq) and payload
+    codec = common.MAVLink(None)
+    decoded = [m for g in (fast, slow) for m in codec.parse_buffer(g) or []]
+    assert [m.get_type() for m in decoded] == ["SET_POSITION_TARGET_LOCAL_NED"] * 2  # both CRCs good
+    m = decoded[0]
+    assert (m.x, m.y, m.z, m.vx, m.vz, m.yaw, m.target_system) == (1.5, -2.25, -3.0, 0.5, -0.25, 0.75, 3)
