@@ -510,7 +510,10 @@ class Client:
         self._send(msg)
 
     def pump(self) -> int:
-        """Read and handle everything that has arrived; returns how many messages."""
+        """Read and handle everything that has arrived; returns how many messages. On UDP each
+        datagram is decoded at once (:func:`fcu.mavlink.wire.parse`, or pymavlink's parser for
+        anything but whole unsigned MAVLink 2 packets), without mavutil's per-message bookkeeping
+        (its message tables and loss counts: the client keeps its own, ``latest`` and ``counts``)."""
         n = 0
         conn = self.conn
         datagrams = isinstance(conn, mavutil.mavudp)
@@ -525,12 +528,7 @@ class Client:
                     msgs = parse_datagram(conn.mav, data)
                     if msgs is None:  # (anything else: pymavlink's parser, a message a call)
                         msg = conn.mav.parse_char(data)
-                        if msg is not None:
-                            conn.post_message(msg)
                         msgs = [msg] if msg is not None else []
-                    else:
-                        for msg in msgs:
-                            conn.post_message(msg)
                 else:
                     msg = conn.recv_msg()
                     if msg is None:
