@@ -92,11 +92,11 @@ def test_every_message_frames_to_pymavlinks_bytes(sign):
 
 
 def _decoded(msg) -> tuple:
-    """What a decoded message carries: its type, fields (NaN compared as its bytes), header and buffers."""
-    fields = tuple(repr(getattr(msg, name)) for name in msg.get_fieldnames())
-    h = msg.get_header()
-    return (msg.get_type(), fields, (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem,
-            h.srcComponent), bytes(msg.get_msgbuf()), bytes(msg.get_payload()), msg.get_crc(), msg.get_signed())
+    """What a decoded message carries: its class, every attribute (NaN compared as its repr; the
+    header as its fields), and what its accessors give."""
+    attrs = {k: (sorted(vars(v).items()) if k == "_header" else repr(v)) for k, v in vars(msg).items()}
+    return (type(msg), sorted(attrs.items()), msg.get_type(), bytes(msg.get_msgbuf()), bytes(msg.get_payload()),
+            msg.get_crc(), msg.get_signed(), msg.get_srcSystem(), msg.get_seq())
 
 
 def test_every_message_parses_to_what_pymavlinks_parser_gives():

@@ -32,12 +32,15 @@ _STX_V2 = 253
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 
 
-def _crc(data: bytes) -> int:
-    """MAVLink's CRC-16/MCRF4XX of ``data`` (pymavlink's: compiled through fastcrc when it is
-    installed, as it is with pymavlink)."""
+def _crc_on(data: bytes, crc: int = 0xFFFF) -> int:
+    """MAVLink's CRC-16/MCRF4XX of ``data``, continued from ``crc`` (pymavlink's: compiled through
+    fastcrc when it is installed, as it is with pymavlink)."""
     if mcrf4xx is not None:
-        return mcrf4xx(data, 0xFFFF)
-    return x25crc(data).crc
+        return mcrf4xx(data, crc)
+    acc = x25crc()
+    acc.crc = crc
+    acc.accumulate(data)
+    return acc.crc
 
 
 class Kind:
@@ -130,7 +133,7 @@ class _Decoder:
     a payload (zeros truncated away put back, the fields in the constructor's order, numeric
     arrays as lists, char arrays cut at the first trailing zeros), precomputed."""
 
-    __slots__ = ("_spans", "cls", "crc_extra", "plain", "size", "strings", "unpack")
+    __slots__ = ("cls", "crc_extra", "plain", "size", "spans", "strings", "unpack")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
@@ -140,13 +143,11 @@ class _Decoder:
         lengths, orders = cls.lengths, cls.orders
         chars = [cls.native_format[1 + o] == ord("c") for o in orders]  # (native_format[0]: "<")
         self.strings = tuple(i for i, c in enumerate(chars) if c)
-        if sum(lengths) == len(lengths):  # no numeric arrays: the constructor's order of the wire's fields
-            self.plain: tuple | None = tuple(orders)
-        else:
-            self.plain = None
-            # (first item, items) of each field in the constructor's order; None items: one value
-            self._spans = [(sum(lengths[:o]), None if lengths[o] == 1 or chars[i] else lengths[o])
-                           for i, o in enumerate(orders)]
+        # no numeric arrays: the constructor's order of the wire's fields; else per field its
+        # (first item, items), None items for one value
+        self.plain = tuple(orders) if sum(lengths) == len(lengths) else None
+        self.spans = [(sum(lengths[:o]), None if lengths[o] == 1 or chars[i] else lengths[o])
+                      for i, o in enumerate(orders)]
 
     def fields(self, payload: bytes) -> list:
         if len(payload) < self.size:
@@ -155,13 +156,14 @@ class _Decoder:
         if self.plain is not None:
             out = [t[o] for o in self.plain]
         else:
-            out = [t[tip] if n is None else list(t[tip : tip + n]) for tip, n in self._spans]
+            out = [t[tip] if n is None else list(t[tip : tip + n]) for tip, n in self.spans]
         for i in self.strings:
             out[i] = out[i].rstrip(b"\x00")
         return out
 
 
-_DECODERS: dict[object, dict[int, _Decoder]] = {}  # dialect module -> message id -> decoder
+#: per pymavlink codec class: its dialect's header class and message id -> decoder
+_DECODERS: dict[type, tuple[type, dict[int, _Decoder]]] = {}
 
 
 def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] | None:
@@ -172,11 +174,12 @@ def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] 
     is then the one to read it (with its counting of bad data, its signing, MAVLink 1)."""
     if codec.signing.secret_key is not None or codec.callback is not None:
         return None
-    module = sys.modules[type(codec).__module__]
-    decoders = _DECODERS.get(module)
-    if decoders is None:
-        decoders = _DECODERS[module] = {}
-    found = []
+    known = _DECODERS.get(type(codec))
+    if known is None:
+        module = sys.modules[type(codec).__module__]
+        known = _DECODERS[type(codec)] = (module.MAVLink_header, {})
+    header, decoders = known
+    out = []
     i, n = 0, len(data)
     while i < n:
         if n - i < 12 or data[i] != _STX_V2 or data[i + 2]:  # (incompat flags: signed, or unknown)
@@ -188,27 +191,26 @@ def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] 
         msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
         decoder = decoders.get(msgid)
         if decoder is None:
-            cls = module.mavlink_map.get(msgid)
+            cls = sys.modules[type(codec).__module__].mavlink_map.get(msgid)
             if cls is None:
                 return None
             decoder = decoders[msgid] = _Decoder(cls)
-        packet = data[i:end]
-        crc = packet[-2] | packet[-1] << 8
-        if _crc(packet[1:-2] + decoder.crc_extra) != crc:
+        crc = data[end - 2] | data[end - 1] << 8
+        if _crc_on(decoder.crc_extra, _crc_on(data[i + 1 : end - 2])) != crc:
             return None
-        found.append((decoder, packet, crc, msgid))
-        i = end
-    out = []
-    for decoder, packet, crc, msgid in found:
         try:
-            msg = decoder.cls(*decoder.fields(packet[10:-2]))
+            values = decoder.fields(data[i + 10 : end - 2])
         except Exception:  # what pymavlink would call bad data: its parser says so
             return None
-        msg._msgbuf = bytearray(packet)
-        msg._payload = msg._msgbuf[6:-2]
-        msg._crc = crc
-        msg._header = module.MAVLink_header(msgid, 0, packet[3], packet[1], packet[4], packet[5], packet[6])
+        msg = decoder.cls(*values)
+        attrs = msg.__dict__
+        buf = bytearray(data[i:end])
+        attrs["_header"] = header(msgid, 0, data[i + 3], length, data[i + 4], data[i + 5], data[i + 6])
+        attrs["_msgbuf"] = buf
+        attrs["_payload"] = buf[6:-2]
+        attrs["_crc"] = crc
         out.append(msg)
+        i = end
     codec.total_bytes_received += n
     codec.total_packets_received += len(out)
     return out
@@ -224,7 +226,7 @@ def frame_with(system: int, component: int, seq: int, signing, packed: Packed) -
     msgid = kind.msgid
     data = _HEADER.pack(_STX_V2, len(payload), _IFLAG_SIGNED if signed else 0, 0, seq, system, component,
                         msgid & 0xFFFF, msgid >> 16) + payload
-    data += _CRC.pack(_crc(data[1:] + kind.extra))
+    data += _CRC.pack(_crc_on(kind.extra, _crc_on(data[1:])))
     if signed:
         data += _SIGN_HEAD.pack(signing.link_id, signing.timestamp)[:7]
         data += hashlib.sha256(signing.secret_key + data).digest()[:6]
