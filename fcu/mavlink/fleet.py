@@ -14,17 +14,16 @@ quiet fleet costs nothing per link and a message is handled within a millisecond
 from __future__ import annotations
 
 import selectors
-import threading
-import time
 from collections.abc import Sequence
 
 from ..vehicle.fleet import VehicleFleet
 from ..vehicle.simvehicle import DT_S
+from .clocked import ClockedLoop
 from .links import Link
 from .server import MavlinkServer
 
 
-class FleetServer:
+class FleetServer(ClockedLoop):
     """``servers`` (each with its own vehicle, all at the same tick) on one clock."""
 
     def __init__(self, servers: Sequence[MavlinkServer], stagger: bool = False, slot_ticks: int = 10) -> None:
@@ -45,13 +44,11 @@ class FleetServer:
         if stagger:  # ten vehicles (a tick of the slot each) per stream offset, the offsets 10 ms apart
             for i, server in enumerate(self.servers):
                 server.stream_phase_s = (i // 10 % 100) * 0.01
-        self.lock = threading.RLock()  # lock-step callers and the keep-alive thread
+        self._init_loop()
         self._selector = selectors.DefaultSelector()
         for server in self.servers:
             for link in server.links:
                 self._selector.register(link.fileno(), selectors.EVENT_READ, (server, link))
-        self._stopping = False
-        self._keepalive: threading.Thread | None = None
 
     @property
     def t_s(self) -> float:
@@ -100,59 +97,23 @@ class FleetServer:
                 remaining -= n
                 self.poll()
 
-    def run(self, speed: float = 1.0, duration_s: float | None = None, wall0: float | None = None) -> None:
-        """Real time (speed 1) or scaled (speed K): the simulated clock follows the wall
-        clock times ``speed``; messages are handled within a millisecond. ``wall0``: the
-        ``time.monotonic()`` instant the clock starts from (now if None; later: waited for),
-        so that fleets served by several processes keep one simulated time."""
-        if wall0 is None:
-            wall0 = time.monotonic()
-        else:
-            time.sleep(max(0.0, wall0 - time.monotonic()))
-        sim0 = self.fleet.t_s
+    # -- the wall-clock loop's hooks (fcu.mavlink.clocked) ------------------------------
+    def _ticks_to_slot_end(self) -> int:
+        return self.fleet.ticks_to_slot_end()
+
+    def _wait(self, timeout_s: float) -> None:
+        self._receive(timeout_s)
+
+    def _set_speed(self, speed: float) -> None:
         for server in self.servers:
             server.speed = speed
-        last_floor = wall0
-        while not self._stopping:
-            now = time.monotonic()
-            goal = sim0 + speed * (now - wall0)
-            if duration_s is not None and goal >= sim0 + duration_s:
-                break
-            while self.fleet.t_s + 0.5 * DT_S < goal and not self._stopping:
-                ticks = max(1, min(self.fleet.ticks_to_slot_end(), int((goal - self.fleet.t_s) / DT_S)))
-                self._fly(ticks)
-                self.poll()
-            if now - last_floor >= 0.1:  # the 1 Hz wall-clock heartbeat floor, looked at 10 times a second
-                last_floor = now
-                for server in self.servers:
-                    server.heartbeat_floor(now)
-            wait = max(0.0, min(0.001, (self.fleet.t_s + DT_S - goal) / speed))
-            self._receive(wait)
 
-    def keep_alive(self) -> None:
-        """For lock-step use: a heartbeat on every vehicle's links whenever a wall-clock
-        second passed without one (the simulation may be paused between ``step`` calls)."""
-        if self._keepalive is not None:
-            return
-
-        def beat() -> None:
-            while not self._stopping:
-                with self.lock:
-                    now = time.monotonic()
-                    for server in self.servers:
-                        server.heartbeat_floor(now)
-                time.sleep(0.1)
-
-        self._keepalive = threading.Thread(target=beat, name="fleet-heartbeat-floor", daemon=True)
-        self._keepalive.start()
-
-    def stop(self) -> None:
-        self._stopping = True
+    def heartbeat_floor(self, now: float) -> None:
+        for server in self.servers:
+            server.heartbeat_floor(now)
 
     def close(self) -> None:
-        self._stopping = True
-        if self._keepalive is not None:
-            self._keepalive.join(timeout=1.0)
+        self._end_loop()
         self._selector.close()
         for server in self.servers:
             server.close()

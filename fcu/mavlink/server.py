@@ -13,7 +13,6 @@ import heapq
 import math
 import select
 import struct
-import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 
@@ -34,6 +33,7 @@ from ..vehicle.simvehicle import DT_S, SimVehicle
 from ..vehicle.sticks import Sticks
 from . import ftp, telemetry
 from .attitude import Refused, attitude_setpoint
+from .clocked import ClockedLoop
 from .flightlog import FlightLog
 from .links import Link
 from .mission import MissionService, home_plan_item
@@ -154,7 +154,7 @@ TableEntry = ParamSpec | Alias | SimParam | StreamRate
 _PARAM_TYPE = {"int8": M.MAV_PARAM_TYPE_INT8, "int16": M.MAV_PARAM_TYPE_INT16, "int32": M.MAV_PARAM_TYPE_INT32}
 
 
-class MavlinkServer:
+class MavlinkServer(ClockedLoop):
     def __init__(
         self,
         vehicle: SimVehicle,
@@ -194,9 +194,7 @@ class MavlinkServer:
         self._recent_commands: dict[tuple[int, int, int, bool], tuple[bytes, int, float]] = {}
         self._statustext_id = 0
         self._after_ack: list[telemetry.Message] = []
-        self._stopping = False
-        self._lock = threading.RLock()  # lock-step callers and the keep-alive thread
-        self._keepalive: threading.Thread | None = None
+        self._init_loop()
         self.log: FlightLog | None = None  # --log: the true state every STATE_LOG_INTERVAL_S of simulated time
         self._state_row_slot: int | None = None  # the 10 ms slot of the last state row
         self._param_lists: dict[int, tuple[Link, Iterator[int]]] = {}  # a list being sent, per link
@@ -273,7 +271,7 @@ class MavlinkServer:
     def step(self, seconds: float) -> None:
         """Lock-step: handle messages, fly ``seconds`` of simulated time in 10 ms chunks,
         sending streams and events as they fall due."""
-        with self._lock:
+        with self.lock:
             self.poll()
             remaining = int(round(seconds / DT_S))
             while remaining > 0:
@@ -285,53 +283,31 @@ class MavlinkServer:
 
     def send_heartbeat(self) -> None:
         """A heartbeat on every link now (a lock-step caller's "the vehicle has booted")."""
-        with self._lock:
+        with self.lock:
             self._send_all(telemetry.heartbeat(self.ctx))
             self._last_heartbeat_wall = time.monotonic()
 
-    def keep_alive(self) -> None:
-        """For lock-step use: a thread that sends a heartbeat whenever a wall-clock second
-        passed without one (the simulation may be paused between ``step`` calls), so that
-        ground tools do not declare the link lost."""
-        if self._keepalive is not None:
-            return
+    # -- the wall-clock loop's hooks (fcu.mavlink.clocked) ------------------------------
+    @property
+    def t_s(self) -> float:
+        return self.vehicle.t_s
 
-        def beat() -> None:
-            while not self._stopping:
-                with self._lock:
-                    if time.monotonic() - self._last_heartbeat_wall >= 1.0:
-                        self._send_all(telemetry.heartbeat(self.ctx))
-                        self._last_heartbeat_wall = time.monotonic()
-                time.sleep(0.1)
+    def _ticks_to_slot_end(self) -> int:
+        return self.vehicle.ticks_to_slot_end()
 
-        self._keepalive = threading.Thread(target=beat, name="heartbeat-floor", daemon=True)
-        self._keepalive.start()
+    def _fly(self, ticks: int) -> None:
+        self.vehicle.advance(ticks * DT_S)
+        self.after_advance()
 
-    def run(self, speed: float = 1.0, duration_s: float | None = None) -> None:
-        """Real time (speed 1) or scaled (speed K): the simulated clock follows the wall
-        clock times ``speed``; messages are handled within a millisecond."""
-        wall0 = time.monotonic()
-        sim0 = self.vehicle.t_s
+    def _wait(self, timeout_s: float) -> None:
+        try:
+            select.select([link.fileno() for link in self.links], [], [], timeout_s)
+        except (OSError, ValueError):
+            time.sleep(timeout_s)
+        self.poll()
+
+    def _set_speed(self, speed: float) -> None:
         self.speed = speed
-        fds = [link.fileno() for link in self.links]
-        while not self._stopping:
-            now = time.monotonic()
-            goal = sim0 + speed * (now - wall0)
-            if duration_s is not None and goal >= sim0 + duration_s:
-                break
-            self.poll()
-            while self.vehicle.t_s + 0.5 * DT_S < goal and not self._stopping:
-                # never past a 10 ms boundary, where streams and state rows fall due
-                ticks = max(1, min(self.vehicle.ticks_to_slot_end(), int((goal - self.vehicle.t_s) / DT_S)))
-                self.vehicle.advance(ticks * DT_S)
-                self.after_advance()
-                self.poll()
-            self.heartbeat_floor(now)
-            wait = max(0.0, min(0.001, (self.vehicle.t_s + DT_S - goal) / speed))
-            try:
-                select.select(fds, [], [], wait)
-            except (OSError, ValueError):
-                time.sleep(wait)
 
     def heartbeat_floor(self, now: float) -> None:
         """A heartbeat when a wall-clock second (``now``, monotonic) passed without one: the
@@ -340,13 +316,8 @@ class MavlinkServer:
             self._send_all(telemetry.heartbeat(self.ctx))
             self._last_heartbeat_wall = now
 
-    def stop(self) -> None:
-        self._stopping = True
-
     def close(self) -> None:
-        self._stopping = True
-        if self._keepalive is not None:
-            self._keepalive.join(timeout=1.0)
+        self._end_loop()
         for link in self.links:
             link.close()
 
