@@ -39,14 +39,13 @@ def setpoint_source(trajectory: Trajectory, rate_hz: float,
     t = np.arange(0.0, trajectory.duration_s + 0.5 / rate_hz, 1.0 / rate_hz)
     s = trajectory.sample(t)
     pos = s.position_ned_m + np.asarray(origin_ned_m, dtype=float)
-    vel, acc, yaw = s.velocity_ned_m_s, s.acceleration_ned_m_s2, s.yaw_rad
+    # a row of Python floats per sample: north, east, down, their rates, accelerations, yaw
+    rows = np.column_stack([pos, s.velocity_ned_m_s, s.acceleration_ned_m_s2, s.yaw_rad]).tolist()
     last = len(t) - 1
 
     def source(t_s: float) -> Setpoint:
-        i = min(max(int(round(t_s * rate_hz)), 0), last)
-        return Setpoint(float(pos[i, 0]), float(pos[i, 1]), float(pos[i, 2]),
-                        (float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2])),
-                        (float(acc[i, 0]), float(acc[i, 1]), float(acc[i, 2])), yaw_rad=float(yaw[i]))
+        n, e, d, vn, ve, vd, an, ae, ad, yaw = rows[min(max(int(round(t_s * rate_hz)), 0), last)]
+        return Setpoint(n, e, d, (vn, ve, vd), (an, ae, ad), yaw_rad=yaw)
 
     return source
 
