@@ -17,13 +17,13 @@ over ``--seconds``:
   tick at which the vehicle's controller began to fly it (POSITION_TARGET_LOCAL_NED's
   time in OFFBOARD, put on the wall clock by the time-stamped messages of the vehicles
   served by the same worker process, which share its clock); the 99th percentile over all
-  vehicles, target at most 5 ms. A setpoint is matched to the tick that took it when sent at most 10 ms after
-  the tick's estimated time (so an estimate up to 10 ms early does not match the setpoint
-  before, 50 ms earlier; one that early counts as 0 ms).
+  vehicles, target at most 5 ms. A setpoint is matched to the tick that took it when sent
+  at most 10 ms after the tick's estimated time (so an estimate up to 10 ms early does not
+  match the setpoint before, 50 ms earlier; one that early counts as 0 ms).
 
 The setpoints of the N vehicles are spread evenly over the 50 ms period, each on its own
-phase. It prints a row per N and the largest N that held all three. The packets are parsed only
-as far as their headers (and a few fields), so that this side keeps up.
+phase. It prints a row per N and the largest N that held all three. The packets are parsed
+only as far as their headers (and a few fields), so that this side keeps up.
 """
 
 from __future__ import annotations

@@ -519,16 +519,16 @@ class Client:
         datagrams = isinstance(conn, mavutil.mavudp)
         while not self._closed:
             try:
-                if datagrams and not conn.mav.buf_len():  # a whole datagram: decoded at once where it can be
+                if datagrams:  # a whole datagram at a time (mavutil's reading: the peer heard is answered)
                     data = conn.recv()
                     if not data:
                         break
                     if conn.first_byte:
                         conn.auto_mavlink_version(data)
-                    msgs = parse_datagram(conn.mav, data)
-                    if msgs is None:  # (anything else: pymavlink's parser, a message a call)
-                        msg = conn.mav.parse_char(data)
-                        msgs = [msg] if msg is not None else []
+                    # (bytes left over from a datagram before: pymavlink's parser carries on from them)
+                    msgs = None if conn.mav.buf_len() else parse_datagram(conn.mav, data)
+                    if msgs is None:
+                        msgs = conn.mav.parse_buffer(data) or []
                 else:
                     msg = conn.recv_msg()
                     if msg is None:

@@ -34,7 +34,6 @@ from fcu.mavlink.fleet import FleetServer
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer
 from fcu.mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
-from fcu.mavlink.wire import parse as parse_datagram
 from fcu.serve import load_params_file
 from fcu.vehicle.fleet import warm_up as warm_up_fleet
 from fcu.vehicle.modes import Flavor
@@ -185,44 +184,6 @@ class FleetClient(Client):
     def service(self) -> None:
         """Take in what has arrived; send what is due (heartbeat, setpoint streams)."""
         self._service()
-
-    def pump(self) -> int:
-        """:meth:`Client.pump`, reading the socket itself: each datagram decoded at once
-        (:func:`fcu.mavlink.wire.parse`, or pymavlink's ``mav.parse_char`` for anything but whole
-        unsigned MAVLink 2 packets), without mavutil's per-message bookkeeping
-        (its message tables and loss counts, which the client does not use). A fleet's
-        clients read after every step: this is most of their cost."""
-        conn, mav = self.conn, self.mav
-        sock = conn.port
-        parse = mav.parse_char
-        n = 0
-        while not self._closed:
-            try:
-                data, peer = sock.recvfrom(65535)
-            except OSError:  # nothing more (EAGAIN), or closed
-                break
-            if peer not in conn.clients:  # as mavutil's udpin: answers go to the peers heard
-                conn.clients.add(peer)
-                conn.clients_last_alive[peer] = time.time()
-            if conn.first_byte:
-                conn.auto_mavlink_version(data)
-            msgs = parse_datagram(mav, data)  # whole unsigned packets: decoded at once
-            if msgs is not None:
-                for msg in msgs:
-                    n += 1
-                    self._handle(msg)
-                continue
-            msg = parse(data)
-            while msg is not None:
-                if msg.get_type() != "BAD_DATA":
-                    n += 1
-                    self._handle(msg)
-                # a datagram holds one message as a rule: look for more only where bytes are left
-                msg = parse(b"") if mav.buf_len() else None
-        if n:
-            with self._state:
-                self._state.notify_all()
-        return n
 
     def next_due_s(self) -> float:
         """The clock time of this client's next periodic message."""

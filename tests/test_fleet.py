@@ -438,8 +438,6 @@ def test_serve_says_what_its_links_carried_at_exit(count):
 
 def _stream_times(server, seconds: float) -> dict[str, list[int]]:
     """Step ``server`` (lock-step) and read back when each message type left: the simulated ms."""
-    import socket
-
     from pymavlink.dialects.v20 import ardupilotmega as apm
 
     ground = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -203,12 +203,10 @@ def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] 
         except Exception:  # what pymavlink would call bad data: its parser says so
             return None
         msg = decoder.cls(*values)
-        attrs = msg.__dict__
-        buf = bytearray(data[i:end])
-        attrs["_header"] = header(msgid, 0, data[i + 3], length, data[i + 4], data[i + 5], data[i + 6])
-        attrs["_msgbuf"] = buf
-        attrs["_payload"] = buf[6:-2]
-        attrs["_crc"] = crc
+        msg._header = header(msgid, 0, data[i + 3], length, data[i + 4], data[i + 5], data[i + 6])
+        msg._msgbuf = bytearray(data[i:end])
+        msg._payload = msg._msgbuf[6:-2]
+        msg._crc = crc
         out.append(msg)
         i = end
     codec.total_bytes_received += n
