@@ -36,7 +36,7 @@ import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any, Protocol
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink picks its MAVLink 2 codec from this
@@ -45,8 +45,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from fcu import frames  # the one frame-conversion module (pure math; no emulator)
-from fcu.mavlink.wire import Kind  # MAVLink 2 packets without a message object (pymavlink only)
-from fcu.mavlink.wire import parse as parse_datagram
+from fcu.mavlink.wire import Frame, Kind  # MAVLink 2 packets, no message object each (pymavlink only)
+from fcu.mavlink.wire import scan as scan_datagram
 from fcu.mavlink.wire import send as send_packed
 
 M = mavlink
@@ -437,8 +437,9 @@ class Client:
         self.target_component = 1
         self.autopilot: int | None = None
         self.vehicle_type: int | None = None
-        self.telemetry = Telemetry()
-        self.latest: dict[str, Any] = {}
+        self._telemetry = Telemetry()
+        self._pending: set[str] = set()  # kinds kept undecoded that telemetry has not taken yet
+        self.latest = LatestMessages()
         self.counts: dict[str, int] = {}
         self._rate_window: deque[tuple[float, str]] = deque()
         self._subscribers: dict[str | None, list[Callable[[Any], None]]] = {}
@@ -526,9 +527,12 @@ class Client:
                     if conn.first_byte:
                         conn.auto_mavlink_version(data)
                     # (bytes left over from a datagram before: pymavlink's parser carries on from them)
-                    msgs = None if conn.mav.buf_len() else parse_datagram(conn.mav, data)
-                    if msgs is None:
-                        msgs = conn.mav.parse_buffer(data) or []
+                    packets = None if conn.mav.buf_len() else scan_datagram(conn.mav, data)
+                    if packets is not None:
+                        for packet in packets:
+                            n += self._take(packet)
+                        continue
+                    msgs = conn.mav.parse_buffer(data) or []
                 else:
                     msg = conn.recv_msg()
                     if msg is None:
@@ -546,6 +550,53 @@ class Client:
                 self._state.notify_all()
         return n
 
+    def _take(self, packet: Frame) -> int:
+        """One packet read off a datagram: decoded and handled at once when something wants
+        each of its kind (the client itself, a subscriber, a recorder); otherwise kept
+        undecoded as the latest of its kind (:class:`LatestMessages`), counted, and its time
+        since boot taken. Returns 1 (a message)."""
+        kind = packet.name
+        if kind in _EAGER or self._recorders or (self._subscribers and (
+                self._subscribers.get(kind) or self._subscribers.get(None))):
+            try:
+                self._handle(packet.message())
+            except ValueError:  # (fields that do not unpack: bad data, not a message)
+                return 0
+            return 1
+        if self.target_system and packet.src_system != self.target_system:
+            return 1
+        self.latest.put_packet(kind, packet)
+        self._book(kind, packet.src_component, packet.time_boot_ms)
+        if kind in _LATEST_HANDLERS:
+            self._pending.add(kind)
+        return 1
+
+    def _book(self, kind: str, component: int, boot_ms: int | None) -> None:
+        """A message of ``kind`` from ``component`` came (time since boot ``boot_ms``, None
+        if it has none): counted, and the vehicle's clock and boot followed."""
+        now = self.clock.now()
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        self._rate_window.append((now, kind))
+        if boot_ms is not None:
+            self._vehicle_time = (boot_ms / 1000.0, now)
+            if self.target_system and component == self.target_component:
+                self._check_boot(boot_ms / 1000.0)
+
+    @property
+    def telemetry(self) -> Telemetry:
+        """The latest of each kind of telemetry. A kind whose messages were kept undecoded is
+        brought up to date from the latest of them when asked for."""
+        pending = self._pending
+        while pending:
+            try:
+                kind = pending.pop()
+            except KeyError:  # (emptied by another thread meanwhile)
+                break
+            msg = self.latest.get(kind)
+            if msg is not None:
+                _LATEST_HANDLERS[kind](self, msg)
+        return self._telemetry
+
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
         src = msg.get_srcSystem()
@@ -559,7 +610,7 @@ class Client:
                 return
             self.autopilot = msg.autopilot
             self.vehicle_type = msg.type
-            t = self.telemetry
+            t = self._telemetry
             t.mode = mavutil.mode_string_v10(msg)
             t.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             t.system_status = msg.system_status
@@ -568,16 +619,12 @@ class Client:
                 self._set_link(True)
         elif self.target_system and src != self.target_system:
             return
-        now = self.clock.now()
-        self.latest[kind] = msg
-        self.counts[kind] = self.counts.get(kind, 0) + 1
-        self._rate_window.append((now, kind))
-        boot_ms = getattr(msg, "time_boot_ms", None)
-        if boot_ms is not None:
-            self._vehicle_time = (boot_ms / 1000.0, now)
-            if self.target_system and msg.get_srcComponent() == self.target_component:
-                self._check_boot(boot_ms / 1000.0)
-        getattr(self, "_on_" + kind.lower(), _ignore)(msg)
+        self.latest.put(kind, msg)
+        self._book(kind, msg.get_srcComponent(), getattr(msg, "time_boot_ms", None))
+        handler = _LATEST_HANDLERS.get(kind) or _EAGER.get(kind)
+        if handler is not None:
+            self._pending.discard(kind)
+            handler(self, msg)
         for rec in self._recorders:
             rec.message(msg, self, outgoing=False)
         for key in (kind, None):
@@ -586,37 +633,37 @@ class Client:
 
     # per-message telemetry updates
     def _on_local_position_ned(self, m: Any) -> None:
-        self.telemetry.position = Position(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        self._telemetry.position = Position(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz)
 
     def _on_attitude(self, m: Any) -> None:
-        self.telemetry.attitude = Attitude(m.time_boot_ms / 1000.0, m.roll, m.pitch, m.yaw,
+        self._telemetry.attitude = Attitude(m.time_boot_ms / 1000.0, m.roll, m.pitch, m.yaw,
                                            m.rollspeed, m.pitchspeed, m.yawspeed)
 
     def _on_global_position_int(self, m: Any) -> None:
-        self.telemetry.global_position = GlobalPosition(m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7,
+        self._telemetry.global_position = GlobalPosition(m.time_boot_ms / 1000.0, m.lat / 1e7, m.lon / 1e7,
                                                         m.alt / 1000.0, m.relative_alt / 1000.0)
 
     def _on_gps_raw_int(self, m: Any) -> None:
-        self.telemetry.gps = Gps(int(m.fix_type), int(m.satellites_visible), m.lat / 1e7, m.lon / 1e7)
+        self._telemetry.gps = Gps(int(m.fix_type), int(m.satellites_visible), m.lat / 1e7, m.lon / 1e7)
 
     def _on_home_position(self, m: Any) -> None:
-        self.telemetry.home = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0, m.x, m.y, m.z)
+        self._telemetry.home = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0, m.x, m.y, m.z)
 
     def _on_extended_sys_state(self, m: Any) -> None:
-        self.telemetry.landed_state = _LANDED_NAMES.get(m.landed_state, str(m.landed_state))
+        self._telemetry.landed_state = _LANDED_NAMES.get(m.landed_state, str(m.landed_state))
 
     def _on_sys_status(self, m: Any) -> None:
         remaining = None if m.battery_remaining < 0 else m.battery_remaining / 100.0
-        self.telemetry.battery = Battery(m.voltage_battery / 1000.0, remaining)
+        self._telemetry.battery = Battery(m.voltage_battery / 1000.0, remaining)
 
     def _on_position_target_local_ned(self, m: Any) -> None:
-        self.telemetry.target = Position(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        self._telemetry.target = Position(m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz)
 
     def _on_statustext(self, m: Any) -> None:
         # MAVLink 2 splits a text longer than 50 characters into chunks with one id and a
         # chunk_seq: put them back together as one text
         chunk_id, seq = int(getattr(m, "id", 0) or 0), int(getattr(m, "chunk_seq", 0) or 0)
-        texts = self.telemetry.status_texts
+        texts = self._telemetry.status_texts
         if chunk_id and seq > 0 and texts and self._text_chunk == (chunk_id, seq - 1):
             t, severity, text = texts[-1]
             texts[-1] = (t, severity, text + m.text)
@@ -634,7 +681,7 @@ class Client:
                 self._boot_s = before  # a reordered datagram: keep the newest
             return
         self.reboots += 1
-        self.telemetry.status_texts.append(
+        self._telemetry.status_texts.append(
             (self.clock.now(), M.MAV_SEVERITY_NOTICE,
              f"vehicle rebooted: time since boot {before:.1f} s -> {boot_s:.1f} s; reading the parameters again"))
         self._params.clear()  # the old boot's values; a new one may have others
@@ -658,7 +705,7 @@ class Client:
             return
         if state[1] <= 0:
             self._param_refresh = None
-            self.telemetry.status_texts.append(
+            self._telemetry.status_texts.append(
                 (now, M.MAV_SEVERITY_WARNING, f"parameters after the reboot: {len(self._params)} of "
                  f"{count if count is not None else '?'} read, giving up"))
             return
@@ -719,7 +766,7 @@ class Client:
             try:
                 self._service()
             except Exception as exc:  # keep the link alive; say what went wrong once per kind
-                self.telemetry.status_texts.append((self.clock.now(), M.MAV_SEVERITY_ERROR, f"client: {exc!r}"))
+                self._telemetry.status_texts.append((self.clock.now(), M.MAV_SEVERITY_ERROR, f"client: {exc!r}"))
             wait = max(0.0, min(0.005, self._due() - self.clock.now()))
             try:  # woken by the next message: an answer is read at once, not after the whole wait
                 self.conn.select(wait)
@@ -1228,5 +1275,58 @@ class Client:
             self._recorders.remove(recorder)
 
 
-def _ignore(msg: Any) -> None:
-    return None
+class LatestMessages(Mapping[str, Any]):
+    """The latest message of each kind that came (kind -> pymavlink message; read-only). A
+    message that nothing handled as it came is kept undecoded and decoded when it is read:
+    of a stream at 50 Hz that is read once a second, one message in fifty is decoded."""
+
+    def __init__(self) -> None:
+        self._msgs: dict[str, Any] = {}
+        self._packets: dict[str, Frame] = {}
+
+    def put(self, kind: str, msg: Any) -> None:
+        self._msgs[kind] = msg
+        self._packets.pop(kind, None)
+
+    def put_packet(self, kind: str, packet: Frame) -> None:
+        self._packets[kind] = packet
+
+    def __getitem__(self, kind: str) -> Any:
+        packet = self._packets.pop(kind, None)
+        if packet is not None:
+            try:
+                self._msgs[kind] = packet.message()
+            except ValueError:  # (fields that do not unpack: the one before stays the latest)
+                pass
+        return self._msgs[kind]
+
+    def __contains__(self, kind: object) -> bool:
+        return kind in self._packets or kind in self._msgs
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list({**self._msgs, **self._packets}))
+
+    def __len__(self) -> int:
+        return len(self._msgs.keys() | self._packets.keys())
+
+
+#: the handlers of the messages that keep only the latest telemetry of their kind (run when
+#: the telemetry is next read, for a kind kept undecoded)
+_LATEST_HANDLERS: dict[str, Callable[[Client, Any], None]] = {
+    "LOCAL_POSITION_NED": Client._on_local_position_ned,
+    "ATTITUDE": Client._on_attitude,
+    "GLOBAL_POSITION_INT": Client._on_global_position_int,
+    "GPS_RAW_INT": Client._on_gps_raw_int,
+    "HOME_POSITION": Client._on_home_position,
+    "EXTENDED_SYS_STATE": Client._on_extended_sys_state,
+    "SYS_STATUS": Client._on_sys_status,
+    "POSITION_TARGET_LOCAL_NED": Client._on_position_target_local_ned,
+}
+#: the kinds the client handles as each comes (every message counts: a heartbeat, a text,
+#: an answer), with their handlers (None: HEARTBEAT, handled in ``_handle`` itself)
+_EAGER: dict[str, Callable[[Client, Any], None] | None] = {
+    "HEARTBEAT": None,
+    "STATUSTEXT": Client._on_statustext,
+    "COMMAND_ACK": Client._on_command_ack,
+    "PARAM_VALUE": Client._on_param_value,
+}

@@ -269,3 +269,39 @@ def test_a_setpoint_framed_without_a_message_object_is_pymavlinks_packet(tmp_pat
     assert [m.get_type() for m in decoded] == ["SET_POSITION_TARGET_LOCAL_NED"] * 2  # both CRCs good
     m = decoded[0]
     assert (m.x, m.y, m.z, m.vx, m.vz, m.yaw, m.target_system) == (1.5, -2.25, -3.0, 0.5, -0.25, 0.75, 3)
+
+
+def _lazy_run(subscribe_all: bool) -> tuple:
+    """A lock-step takeoff and offboard leg at the API link's rates; what the client knows after it."""
+    with Sitl(rates="onboard") as sitl:
+        c = sitl.client
+        seen: list[str] = []
+        before = sum(c.counts.values())  # (the heartbeats and answers of the start)
+        if subscribe_all:  # a subscriber to every kind: each message decoded as it comes
+            c.subscribe(None, lambda msg: seen.append(msg.get_type()))
+        c.arm()
+        c.start_offboard(Setpoint(1.0, -0.5, -2.0, yaw_rad=0.3), 20.0)
+        c.advance(4.0)
+        kept = {kind for kind, packet in c.latest._packets.items() if packet is not None}
+        quaternion = c.latest["ATTITUDE_QUATERNION"]  # decoded here when it was kept
+        left = "ATTITUDE_QUATERNION" in c.latest._packets
+        latest = {kind: bytes(msg.get_msgbuf()) for kind, msg in c.latest.items()}
+        t = c.telemetry
+        known = (t.position, t.attitude, t.global_position, t.gps, t.home, t.landed_state, t.battery, t.target,
+                 t.mode, t.armed)
+        return (latest, dict(c.counts), known, c.vehicle_time_s, len(seen) + before, kept, quaternion.get_type(),
+                left)
+
+
+def test_messages_nobody_handles_are_decoded_when_read():
+    """The client keeps a message that no subscriber, recorder or handler of its own wants
+    undecoded, as the latest of its kind, and decodes it when it is read: what the client
+    then knows (every latest message, byte for byte, the counts, the telemetry, the vehicle's
+    clock) is what it knows when every message is decoded as it comes (the same lock-step run,
+    with a subscriber to every kind)."""
+    eager, lazy = _lazy_run(True), _lazy_run(False)
+    assert eager[4] == sum(eager[1].values()) > 1000  # the subscriber saw every message
+    assert not eager[5] and {"ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "LOCAL_POSITION_NED"} <= lazy[5]
+    assert lazy[6] == "ATTITUDE_QUATERNION" and lazy[7] is False  # decoded on reading, once
+    assert lazy[:4] == eager[:4]
+    assert lazy[2][0] is not None and lazy[2][1] is not None and lazy[2][9] is True

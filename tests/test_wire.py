@@ -117,6 +117,15 @@ def test_every_message_parses_to_what_pymavlinks_parser_gives():
         assert got is not None and [_decoded(m) for m in got] == [_decoded(m) for m in expected]
         assert (ours.total_bytes_received, ours.total_packets_received) == (
             theirs.total_bytes_received, theirs.total_packets_received)
+        # undecoded: what a frame reads from the bytes is what the decoded message says
+        scanner = apm.MAVLink(None)
+        frames = wire.scan(scanner, datagram)
+        assert frames is not None and (scanner.total_bytes_received, scanner.total_packets_received) == (
+            theirs.total_bytes_received, theirs.total_packets_received)
+        for frame, msg in zip(frames, expected, strict=True):
+            assert (frame.name, frame.src_system, frame.src_component, frame.time_boot_ms) == (
+                msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), getattr(msg, "time_boot_ms", None))
+            assert _decoded(frame.message()) == _decoded(msg)
         compared += len(got)
     assert compared == 3 * len(_CLASSES)
 
@@ -137,7 +146,7 @@ def test_parse_leaves_to_pymavlink_what_it_does_not_take():
              "unknown id": bytes(unknown), "a marker alone": b"\xfd"}
     for what, datagram in cases.items():
         codec = apm.MAVLink(None)
-        assert wire.parse(codec, datagram) is None, what
+        assert wire.parse(codec, datagram) is None and wire.scan(codec, datagram) is None, what
         assert codec.total_bytes_received == 0 and codec.total_packets_received == 0, what
     checking = apm.MAVLink(None)
     checking.signing.secret_key = bytes(32)  # a codec that checks signatures: pymavlink's

@@ -269,8 +269,11 @@ class MavlinkServer(ClockedLoop):
             self._announce()
 
     def step(self, seconds: float) -> None:
-        """Lock-step: handle messages, fly ``seconds`` of simulated time in 10 ms chunks,
-        sending streams and events as they fall due."""
+        """Lock-step: handle the messages that have arrived, then fly ``seconds`` of simulated
+        time in 10 ms chunks, sending streams and events as they fall due. The links are read
+        once, before the flight: what a lock-step peer sends comes between steps, and a
+        message arriving during one is handled at the start of the next, at a simulated time
+        that does not depend on the wall clock."""
         with self.lock:
             self.poll()
             remaining = int(round(seconds / DT_S))
@@ -279,7 +282,7 @@ class MavlinkServer(ClockedLoop):
                 self.vehicle.advance(n * DT_S)
                 remaining -= n
                 self.after_advance()
-                self.poll()
+                self.service()  # the protocols' timers and paced lists, on the simulated clock
 
     def send_heartbeat(self) -> None:
         """A heartbeat on every link now (a lock-step caller's "the vehicle has booted")."""

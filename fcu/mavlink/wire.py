@@ -133,10 +133,11 @@ class _Decoder:
     a payload (zeros truncated away put back, the fields in the constructor's order, numeric
     arrays as lists, char arrays cut at the first trailing zeros), precomputed."""
 
-    __slots__ = ("cls", "crc_extra", "plain", "size", "spans", "strings", "unpack")
+    __slots__ = ("boot_at", "cls", "crc_extra", "name", "plain", "size", "spans", "strings", "unpack")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
+        self.name: str = cls.msgname
         self.crc_extra = bytes((cls.crc_extra,))
         self.unpack = cls.unpacker.unpack
         self.size: int = cls.unpacker.size
@@ -148,6 +149,13 @@ class _Decoder:
         self.plain = tuple(orders) if sum(lengths) == len(lengths) else None
         self.spans = [(sum(lengths[:o]), None if lengths[o] == 1 or chars[i] else lengths[o])
                       for i, o in enumerate(orders)]
+        # where a time_boot_ms field lies in the (untruncated) payload; -1: the type has none
+        wire_names = list(cls.ordered_fieldnames)
+        self.boot_at = -1
+        if "time_boot_ms" in wire_names:
+            before = wire_names.index("time_boot_ms")
+            self.boot_at = sum(struct.calcsize("<" + chr(cls.native_format[1 + j])) * cls.lengths[j]
+                               for j in range(before))
 
     def fields(self, payload: bytes) -> list:
         if len(payload) < self.size:
@@ -166,12 +174,60 @@ class _Decoder:
 _DECODERS: dict[type, tuple[type, dict[int, _Decoder]]] = {}
 
 
-def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] | None:
-    """The messages of one datagram, decoded as ``codec.parse_buffer`` decodes them (the same
-    message objects, the codec's counters advanced alike), when the datagram holds only whole,
-    unsigned MAVLink 2 packets with good CRCs of message types the codec's dialect knows, and
-    the codec checks no signatures; otherwise None, and nothing is changed: pymavlink's parser
-    is then the one to read it (with its counting of bad data, its signing, MAVLink 1)."""
+class Frame:
+    """One packet of a datagram, framing and CRC checked, not decoded yet: its type, its
+    sender and its time since boot read from the bytes, and :meth:`message` to decode it
+    (into what ``codec.parse_buffer`` would give). A client that keeps only the latest of a
+    kind decodes one of them when it is asked for, not every one that arrived."""
+
+    __slots__ = ("_data", "_decoder", "_end", "_header", "_start")
+
+    def __init__(self, header: type, decoder: _Decoder, data: bytes, start: int, end: int) -> None:
+        self._header, self._decoder, self._data, self._start, self._end = header, decoder, data, start, end
+
+    @property
+    def name(self) -> str:
+        return self._decoder.name
+
+    @property
+    def src_system(self) -> int:
+        return self._data[self._start + 5]
+
+    @property
+    def src_component(self) -> int:
+        return self._data[self._start + 6]
+
+    @property
+    def time_boot_ms(self) -> int | None:
+        """The message's time_boot_ms field (None: its type has none)."""
+        at = self._decoder.boot_at
+        if at < 0:
+            return None
+        i = self._start + 10 + at
+        field = self._data[i : min(i + 4, self._end - 2)]  # (a truncated payload: its zeros cut)
+        return int.from_bytes(field, "little")
+
+    def message(self) -> mavlink.MAVLink_message:
+        """The pymavlink message, as ``parse`` gives it (``ValueError`` if its fields do not unpack)."""
+        data, i, end, decoder = self._data, self._start, self._end, self._decoder
+        try:
+            values = decoder.fields(data[i + 10 : end - 2])
+        except Exception as exc:
+            raise ValueError(f"{decoder.name}: its payload does not unpack ({exc})") from None
+        msg = decoder.cls(*values)
+        msg._header = self._header(decoder.cls.id, 0, data[i + 3], data[i + 1], data[i + 4], data[i + 5], data[i + 6])
+        msg._msgbuf = bytearray(data[i:end])
+        msg._payload = msg._msgbuf[6:-2]
+        msg._crc = data[end - 2] | data[end - 1] << 8
+        return msg
+
+
+def scan(codec: mavlink.MAVLink, data: bytes) -> list[Frame] | None:
+    """The packets of one datagram, undecoded (:class:`Frame`), when the datagram holds only
+    whole, unsigned MAVLink 2 packets with good CRCs of message types the codec's dialect
+    knows, and the codec checks no signatures (its counters then advanced as its parser
+    would advance them); otherwise None, and nothing is changed: pymavlink's parser is then
+    the one to read it (with its counting of bad data, its signing, MAVLink 1)."""
     if codec.signing.secret_key is not None or codec.callback is not None:
         return None
     known = _DECODERS.get(type(codec))
@@ -184,8 +240,7 @@ def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] 
     while i < n:
         if n - i < 12 or data[i] != _STX_V2 or data[i + 2]:  # (incompat flags: signed, or unknown)
             return None
-        length = data[i + 1]
-        end = i + 12 + length
+        end = i + 12 + data[i + 1]
         if end > n:
             return None
         msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
@@ -195,23 +250,28 @@ def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] 
             if cls is None:
                 return None
             decoder = decoders[msgid] = _Decoder(cls)
-        crc = data[end - 2] | data[end - 1] << 8
-        if _crc_on(decoder.crc_extra, _crc_on(data[i + 1 : end - 2])) != crc:
+        if _crc_on(decoder.crc_extra, _crc_on(data[i + 1 : end - 2])) != (data[end - 2] | data[end - 1] << 8):
             return None
-        try:
-            values = decoder.fields(data[i + 10 : end - 2])
-        except Exception:  # what pymavlink would call bad data: its parser says so
-            return None
-        msg = decoder.cls(*values)
-        msg._header = header(msgid, 0, data[i + 3], length, data[i + 4], data[i + 5], data[i + 6])
-        msg._msgbuf = bytearray(data[i:end])
-        msg._payload = msg._msgbuf[6:-2]
-        msg._crc = crc
-        out.append(msg)
+        out.append(Frame(header, decoder, data, i, end))
         i = end
     codec.total_bytes_received += n
     codec.total_packets_received += len(out)
     return out
+
+
+def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] | None:
+    """The messages of one datagram, decoded as ``codec.parse_buffer`` decodes them (the same
+    message objects, the codec's counters advanced alike), for the datagrams :func:`scan`
+    takes; otherwise None, and nothing is changed."""
+    total = codec.total_bytes_received, codec.total_packets_received
+    frames = scan(codec, data)
+    if frames is None:
+        return None
+    try:
+        return [frame.message() for frame in frames]
+    except ValueError:  # what pymavlink would call bad data: its parser says so
+        codec.total_bytes_received, codec.total_packets_received = total
+        return None
 
 
 def frame_with(system: int, component: int, seq: int, signing, packed: Packed) -> bytes:
@@ -244,4 +304,4 @@ def send(codec: mavlink.MAVLink, packed: Packed) -> None:
     codec.total_bytes_sent += len(data)
 
 
-__all__ = ["KINDS", "Kind", "Kinds", "Packed", "frame_with", "parse", "send"]
+__all__ = ["KINDS", "Frame", "Kind", "Kinds", "Packed", "frame_with", "parse", "scan", "send"]
