@@ -126,18 +126,22 @@ def flu_euler_from_frd(roll: float, pitch: float, yaw: float) -> tuple[float, fl
     return float(roll), -float(pitch), wrap_pi(-yaw)
 
 
-def rotation_nwu_from_flu(phi: float, theta: float, psi: float) -> np.ndarray:
-    """The paper's eq 2: ``R = Rz(psi) Ry(theta) Rx(phi)``, body FLU vectors to world NWU (3x3)."""
+def _rotation_rows(phi: float, theta: float, psi: float) -> tuple[tuple[float, float, float], ...]:
+    """The paper's eq 2: ``R = Rz(psi) Ry(theta) Rx(phi)``, body FLU vectors to world NWU, as
+    three rows of Python floats."""
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(psi), math.cos(psi)
-    return np.array(
-        [
-            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-            [-st, ct * sf, ct * cf],
-        ]
+    return (
+        (cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
+        (sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
+        (-st, ct * sf, ct * cf),
     )
+
+
+def rotation_nwu_from_flu(phi: float, theta: float, psi: float) -> np.ndarray:
+    """The paper's eq 2: ``R = Rz(psi) Ry(theta) Rx(phi)``, body FLU vectors to world NWU (3x3)."""
+    return np.array(_rotation_rows(phi, theta, psi))
 
 
 def quaternion_frd(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
@@ -221,9 +225,10 @@ def specific_force_frd(
     ``f = R^T (a - g_vec)`` with ``g_vec = (0, 0, -g)`` and R of eq 2, then FLU -> FRD.
     At rest and level this is ``(0, 0, -g)``; in free fall it is zero.
     """
-    rot = rotation_nwu_from_flu(phi, theta, psi)
-    f_flu = rot.T @ np.array([ax, ay, az + g], dtype=float)
-    return float(f_flu[0]), -float(f_flu[1]), -float(f_flu[2])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation_rows(phi, theta, psi)
+    vz = az + g
+    return (float(r00 * ax + r10 * ay + r20 * vz), -float(r01 * ax + r11 * ay + r21 * vz),
+            -float(r02 * ax + r12 * ay + r22 * vz))
 
 
 # ---------------------------------------------------------------- geodesy (PX4's sphere)

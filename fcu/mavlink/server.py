@@ -363,22 +363,27 @@ class MavlinkServer(ClockedLoop):
                 self._next_heartbeat_s += self.stream_phase_s
         cache: dict[str, telemetry.Message | None] = {}
         soon = t + 1e-9
-        for streams in self.streams:
-            heap = streams.due
-            while heap and heap[0][0] <= soon:
-                due, order, name, version = heapq.heappop(heap)
-                if not streams.current(name, version):
-                    continue  # its interval changed since: a newer entry stands for it
-                if name not in cache:
-                    cache[name] = telemetry.BUILDERS[name](self.ctx)
-                msg = cache[name]
-                if msg is not None:
-                    streams.link.send(msg)
-                interval = streams.interval_s[name]
-                nxt = due + interval
-                if due == -math.inf:  # the first sent: from the next on, at the vehicle's offset
-                    nxt = t + interval + self.stream_phase_s % interval
-                heapq.heappush(heap, (nxt if nxt > t else t + interval, order, name, version))
+        ctx = self.ctx
+        ctx.shared = {}  # the slot's builders share what they have in common
+        try:
+            for streams in self.streams:
+                heap = streams.due
+                while heap and heap[0][0] <= soon:
+                    due, order, name, version = heapq.heappop(heap)
+                    if not streams.current(name, version):
+                        continue  # its interval changed since: a newer entry stands for it
+                    if name not in cache:
+                        cache[name] = telemetry.BUILDERS[name](ctx)
+                    msg = cache[name]
+                    if msg is not None:
+                        streams.link.send(msg)
+                    interval = streams.interval_s[name]
+                    nxt = due + interval
+                    if due == -math.inf:  # the first sent: from the next on, at the vehicle's offset
+                        nxt = t + interval + self.stream_phase_s % interval
+                    heapq.heappush(heap, (nxt if nxt > t else t + interval, order, name, version))
+        finally:
+            ctx.shared = None
 
     def _announce(self) -> None:
         cmd = self.vehicle.commander

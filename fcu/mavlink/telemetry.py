@@ -8,6 +8,7 @@ import math
 import struct
 import time
 from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
@@ -81,6 +82,9 @@ class Context:
         self.home_lla = home_lla  # latitude deg, longitude deg, altitude m AMSL of the spawn point
         self.origin_nwu = vehicle.position_m  # the local frame's origin (MAVLink LOCAL_NED 0,0,0)
         self.geo = frames.GeoFrame(home_lla, self.origin_nwu, vehicle.vehicle.ground_z_m)
+        #: while a slot's streams are built (the server sets it, then None): what several of
+        #: them share, worked out once (the attitude in FRD, the estimated position on the globe)
+        self.shared: dict[str, Any] | None = None
 
     @property
     def time_boot_ms(self) -> int:
@@ -101,6 +105,30 @@ class Context:
 
     def nwu_from_lla(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
         return self.geo.nwu_from_lla(lat, lon, alt)
+
+    def attitude_frd(self) -> tuple[float, float, float, float, float, float]:
+        """Roll, pitch, yaw (rad, FRD to NED) and the body rates p, q, r (rad/s, FRD) now."""
+        shared = self.shared
+        out = None if shared is None else shared.get("attitude_frd")
+        if out is None:
+            v = self.vehicle
+            phi, theta, psi = v.attitude_rad
+            roll, pitch, yaw = frames.frd_euler_from_flu(phi, theta, psi)
+            p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
+            out = (roll, pitch, yaw, p, q, r)
+            if shared is not None:
+                shared["attitude_frd"] = out
+        return out
+
+    def estimated_lla(self) -> tuple[float, float, float]:
+        """The estimated position now, on the globe (latitude, longitude deg, altitude m AMSL)."""
+        shared = self.shared
+        out = None if shared is None else shared.get("estimated_lla")
+        if out is None:
+            out = self.geo.lla(self.vehicle.estimated_position_m)
+            if shared is not None:
+                shared["estimated_lla"] = out
+        return out
 
 
 def base_mode(ctx: Context) -> int:
@@ -134,20 +162,13 @@ def heartbeat(ctx: Context) -> Message:
     )
 
 
-def _attitude_frd(v: SimVehicle):
-    phi, theta, psi = v.attitude_rad
-    roll, pitch, yaw = frames.frd_euler_from_flu(phi, theta, psi)
-    p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
-    return roll, pitch, yaw, p, q, r
-
-
 def attitude(ctx: Context) -> Message:
-    roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
+    roll, pitch, yaw, p, q, r = ctx.attitude_frd()
     return K.ATTITUDE(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
 def attitude_quaternion(ctx: Context) -> Message:
-    roll, pitch, yaw, p, q, r = _attitude_frd(ctx.vehicle)
+    roll, pitch, yaw, p, q, r = ctx.attitude_frd()
     w, x, y, z = frames.quaternion_frd(roll, pitch, yaw)
     return K.ATTITUDE_QUATERNION(ctx.time_boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
 
@@ -165,7 +186,7 @@ def _cdeg(value: float) -> int:
 
 def global_position_int(ctx: Context) -> Message:
     v = ctx.vehicle
-    lat, lon, alt = ctx.lla(v.estimated_position_m)
+    lat, lon, alt = ctx.estimated_lla()
     rel = v.position_m[2] - v.commander.home_m[2]
     vn, ve, vd = frames.ned_from_nwu(*v.estimated_velocity_m_s)
     hdg = int(round(frames.heading_ned_deg(v.attitude_rad[2]) * 100.0)) % 36000
@@ -181,7 +202,7 @@ def _clip16(value: float) -> int:
 
 def gps_raw_int(ctx: Context) -> Message:
     v = ctx.vehicle
-    lat, lon, alt = ctx.lla(v.estimated_position_m)
+    lat, lon, alt = ctx.estimated_lla()
     vn, ve, _ = frames.ned_from_nwu(*v.estimated_velocity_m_s)
     speed = math.hypot(vn, ve)
     cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if speed > 0.2 else 65535
@@ -254,7 +275,7 @@ def _imu(ctx: Context) -> tuple[tuple[float, float, float], tuple[float, float, 
     phi, theta, psi = v.attitude_rad
     force = frames.specific_force_frd(phi, theta, psi, *v.acceleration_m_s2, v.vehicle.gravity_m_s2)
     rates = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
-    _, _, alt = ctx.lla(v.position_m)
+    alt = ctx.geo.amsl_from_z(v.position_m[2])
     return force, rates, alt, 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
 
 
@@ -285,7 +306,7 @@ def scaled_pressure(ctx: Context) -> Message:
 def vfr_hud(ctx: Context) -> Message:
     v = ctx.vehicle
     vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
-    _, _, alt = ctx.lla(v.position_m)
+    alt = ctx.geo.amsl_from_z(v.position_m[2])
     u1 = float(v.cs[CS.U1])  # the commanded thrust, N: as a fraction of full scale, as attitude setpoints give it
     throttle = int(round(100 * max(0.0, min(1.0, u1 / full_thrust_n(v.params))))) if v.armed else 0
     heading = int(round(frames.heading_ned_deg(v.attitude_rad[2]))) % 360
@@ -369,8 +390,8 @@ def ahrs2(ctx: Context) -> Message | None:
     position (m AMSL; degE7), here the same estimate as ATTITUDE and GLOBAL_POSITION_INT."""
     if not ctx.vehicle.commander.ardupilot:
         return None
-    roll, pitch, yaw, _p, _q, _r = _attitude_frd(ctx.vehicle)
-    lat, lon, alt = ctx.lla(ctx.vehicle.estimated_position_m)
+    roll, pitch, yaw, _p, _q, _r = ctx.attitude_frd()
+    lat, lon, alt = ctx.estimated_lla()
     return K.AHRS2(roll, pitch, yaw, alt, _cdeg(lat), _cdeg(lon))
 
 
