@@ -888,13 +888,17 @@ def test_default_stream_rates_are_px4s_and_no_stream_goes_past_100_hz():
     onboard, normal = Rig(), Rig(rates=RATES_NORMAL)
     try:
         assert count(onboard, "ATTITUDE") == pytest.approx(100, abs=1)
-        assert count(onboard, "GPS_RAW_INT") == pytest.approx(100, abs=1)  # PX4's "unlimited"
+        # PX4's "unlimited": a fix each time the simulated receiver has a new one, at 8 Hz
+        assert count(onboard, "GPS_RAW_INT") == pytest.approx(8, abs=0.5)
         assert count(onboard, "HIGHRES_IMU") == pytest.approx(50, abs=1)
         assert count(normal, "ATTITUDE") == pytest.approx(15, abs=1)
         assert count(normal, "GPS_RAW_INT") == pytest.approx(5, abs=1)
         ack = normal.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_VFR_HUD, 1000)  # 1 kHz asked
         assert ack.result == M.MAV_RESULT_ACCEPTED
         assert count(normal, "VFR_HUD") == pytest.approx(100, abs=1)
+        ack = normal.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GPS_RAW_INT, 20_000)  # 50 Hz asked
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert count(normal, "GPS_RAW_INT") == pytest.approx(8, abs=0.5)  # no faster than its fixes
     finally:
         onboard.close()
         normal.close()

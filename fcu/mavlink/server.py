@@ -87,12 +87,18 @@ def _used_fields_finite(msg, mask: int, groups) -> bool:
 class LinkStreams:
     """The stream table of one link: message name -> interval (s of simulated time, at
     least :data:`telemetry.STREAM_TICK_S`: no stream is faster than 100 Hz), and when each
-    falls due next (a heap: a 10 ms tick looks only at the streams due)."""
+    falls due next (a heap: a 10 ms tick looks only at the streams due). A message that
+    carries a sensor's samples goes no faster than the samples come (``sample_interval_s``,
+    message name -> s: PX4 sends GPS_RAW_INT when its receiver has a new fix): its
+    ``period_s`` is the longer of the two."""
 
-    def __init__(self, link: Link, rates_hz: dict[str, float]) -> None:
+    def __init__(self, link: Link, rates_hz: dict[str, float], sample_interval_s: dict[str, float] | None = None
+                 ) -> None:
         self.link = link
         self.default_hz = dict(rates_hz)
         self.interval_s: dict[str, float] = {}
+        self.period_s: dict[str, float] = {}
+        self._sample_interval_s = sample_interval_s or {}
         self._order = {name: i for i, name in enumerate(telemetry.BUILDERS)}  # ties go in the table's order
         #: (due s, order, name, version): an entry whose version is not the stream's is stale
         self.due: list[tuple[float, int, str, int]] = []
@@ -106,8 +112,10 @@ class LinkStreams:
         self._version[name] = version
         if interval_s is None:
             self.interval_s.pop(name, None)
+            self.period_s.pop(name, None)
         else:
             self.interval_s[name] = interval_s
+            self.period_s[name] = max(interval_s, self._sample_interval_s.get(name, interval_s))
             heapq.heappush(self.due, (-math.inf, self._order.get(name, len(self._order)), name, version))
 
     def current(self, name: str, version: int) -> bool:
@@ -176,7 +184,8 @@ class MavlinkServer(ClockedLoop):
         vehicle.commander.set_geo(self.ctx.geo)
         self._mission_revision = vehicle.commander.navigator.revision
         self._home_revision = vehicle.commander.home_revision  # HOME_POSITION goes out when home changes
-        self.streams = [LinkStreams(link, rates) for link, rates in links]
+        samples = telemetry.PX4_SAMPLE_INTERVAL_S if flavor is Flavor.PX4 else None
+        self.streams = [LinkStreams(link, rates, samples) for link, rates in links]
         self.links = [s.link for s in self.streams]
         for link in self.links:  # a flooded link's warning reaches every ground station
             link.on_overflow = self._overflow_warning
@@ -377,7 +386,7 @@ class MavlinkServer(ClockedLoop):
                     msg = cache[name]
                     if msg is not None:
                         streams.link.send(msg)
-                    interval = streams.interval_s[name]
+                    interval = streams.period_s[name]
                     nxt = due + interval
                     if due == -math.inf:  # the first sent: from the next on, at the vehicle's offset
                         nxt = t + interval + self.stream_phase_s % interval

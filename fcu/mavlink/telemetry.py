@@ -506,8 +506,13 @@ BUILDER_IDS = {getattr(M, f"MAVLINK_MSG_ID_{name}", None) or getattr(ardupilotme
 
 #: the shortest stream interval (s of simulated time): no stream goes faster than 100 Hz
 STREAM_TICK_S = 0.01
-#: PX4's "unlimited" rate (a message for every new sample): here every STREAM_TICK_S
+#: PX4's "unlimited" rate (a message for every new sample): here every STREAM_TICK_S, or
+#: every new sample of the sensor behind it (PX4_SAMPLE_INTERVAL_S)
 UNLIMITED = math.inf
+#: how often PX4 SITL's simulated sensors give a new sample (s), for the messages that carry
+#: them: PX4 sends such a message only with a new sample, whatever its rate asks. GPS_RAW_INT:
+#: the simulated GNSS receiver (sensor_gps_sim, as SIH and Gazebo runs use) publishes at 8 Hz.
+PX4_SAMPLE_INTERVAL_S = {"GPS_RAW_INT": 0.125}
 
 #: PX4's default stream rates (Hz; src/modules/mavlink/mavlink_main.cpp, configure_streams_to_default,
 #: v1.15 to v1.16) for a ground-station link (MAVLINK_MODE_NORMAL) and an API link (MAVLINK_MODE_ONBOARD).
