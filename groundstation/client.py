@@ -448,6 +448,7 @@ class Client:
         self._streams: list[SetpointStream | MessageStream] = []
         self._next_heartbeat_s = self.clock.now()
         self._last_heartbeat_s: float | None = None
+        self._last_heartbeat_wall = 0.0  # (time.monotonic of it)
         self._vehicle_time: tuple[float, float] | None = None  # (vehicle time_boot s, clock s) of the last stamp
         self._boot_s: float | None = None  # the autopilot's latest time since boot (reboot detection)
         self.reboots = 0  # reboots of the vehicle seen since connecting
@@ -615,6 +616,7 @@ class Client:
             t.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             t.system_status = msg.system_status
             self._last_heartbeat_s = self.clock.now()
+            self._last_heartbeat_wall = time.monotonic()
             if not self._link_ok:
                 self._set_link(True)
         elif self.target_system and src != self.target_system:
@@ -751,7 +753,10 @@ class Client:
                 s.fire()
             if s.stopped:
                 self._streams.remove(s)
-        if self._link_ok and self._last_heartbeat_s is not None and now - self._last_heartbeat_s > LINK_TIMEOUT_S:
+        if self._link_ok and self._last_heartbeat_s is not None and now - self._last_heartbeat_s > LINK_TIMEOUT_S \
+                and (self.clock.lockstep or time.monotonic() - self._last_heartbeat_wall > LINK_TIMEOUT_S):
+            # (and on the wall clock too: a vehicle run faster than real time that stalls a moment
+            # stops its own clock, though the client's, run at its rate, goes on)
             self._set_link(False)
         if self._param_refresh is not None:
             self._refresh_params()
@@ -828,7 +833,8 @@ class Client:
 
     @property
     def link_ok(self) -> bool:
-        """A heartbeat arrived within the last LINK_TIMEOUT_S."""
+        """A heartbeat arrived within the last LINK_TIMEOUT_S (of the client's clock, and of the
+        wall clock unless in lock-step)."""
         return self._link_ok
 
     def on_link_change(self, listener: Callable[[bool], None]) -> None:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
-from .client import Client, CommandRefused, GroundStationError, Setpoint
+from .client import Client, CommandRefused, GroundStationError, LinkTimeout, Setpoint
 from .record import Recorder
 from .trajectory import Trajectory
 
@@ -116,11 +116,16 @@ def fly_trajectory(
                 client.advance_until(covered, 2.0, "telemetry up to the end of the trajectory")
             except GroundStationError as exc:
                 warn(f"{exc}; the score covers less")
-            if finish == "hold":
-                client.hold()
-            elif finish == "land":
-                client.land()
-                client.advance_until(lambda: not client.telemetry.armed, 120.0, "landing and disarm")
+            try:
+                if finish == "hold":
+                    client.hold()
+                elif finish == "land":
+                    client.land()
+                    client.advance_until(lambda: not client.telemetry.armed, 120.0, "landing and disarm")
+            except LinkTimeout as exc:  # the vehicle went silent as the trajectory ended
+                outcome.completed = False
+                outcome.reason = "link lost"
+                warn(f"link lost at the end of the trajectory ({exc}); the vehicle's offboard-loss failsafe holds it")
     except KeyboardInterrupt:
         client.stop_streams()
         try:

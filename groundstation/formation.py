@@ -37,7 +37,7 @@ import numpy as np
 from fcu import frames
 
 from . import analysis
-from .client import Client, CommandRefused, GroundStationError, Home, Setpoint
+from .client import Client, CommandRefused, GroundStationError, Home, LinkTimeout, Setpoint
 from .flying import TELEMETRY_HZ, setpoint_source
 from .record import Recorder
 from .trajectory import Samples, Trajectory, TrajectoryError, resolve, waypoints
@@ -465,14 +465,23 @@ def fly_formation(
             for client in clients.values():
                 client.stop_streams()
             _wait_covered(clients, vehicles, total, warn)
-            if finish == "hold":
-                for client in clients.values():
-                    client.hold()
-            elif finish == "land":
-                for client in clients.values():
-                    client.land()
-                for client in clients.values():
-                    client.advance_until(lambda c=client: not c.telemetry.armed, 120.0, "landing and disarm")
+            silent: list[int] = []  # the vehicles that went silent as the formation ended
+            for system, client in clients.items():
+                try:
+                    if finish == "hold":
+                        client.hold()
+                    elif finish == "land":
+                        client.land()
+                except LinkTimeout:
+                    silent.append(system)
+            if finish == "land":
+                for system, client in clients.items():
+                    if system not in silent:
+                        client.advance_until(lambda c=client: not c.telemetry.armed, 120.0, "landing and disarm")
+            if silent:
+                outcome.completed, outcome.reason, outcome.lost = False, "link lost", silent
+                warn(f"link lost to system{'s' if len(silent) > 1 else ''} {', '.join(map(str, silent))} at the end "
+                     f"(no answer to {finish}); its offboard-loss failsafe holds it")
     except KeyboardInterrupt:
         _stop_all(clients, hold=list(clients))
         raise

@@ -244,3 +244,43 @@ def test_read_state_csv_refuses_what_is_not_a_state_log(tmp_path):
                     + "\n")
     with pytest.raises(ValueError, match="line 2"):
         flightlog.read_state_csv(good)
+
+
+def test_a_sped_up_vehicle_that_stalls_a_moment_is_not_a_lost_link():
+    """A vehicle at 4x real time heard by a client whose clock runs at the vehicle's rate (as
+    ``quadgcs fly`` has it): stopped for 1.2 s of wall time (4.8 s of the client's clock), its
+    own clock stopped too, it is not lost; stopped for 4 s (past LINK_TIMEOUT_S of the wall
+    clock as well), it is, and comes back."""
+    from groundstation.cli import VehicleRateClock
+
+    port = free_udp_port()
+    clock = VehicleRateClock()
+    client = Client(f"udpin:127.0.0.1:{port}", clock=clock)
+    client.subscribe(None, clock.observe)
+    changes: list[bool] = []
+    client.on_link_change(changes.append)
+    vehicle = _serve(port, "--speed", "4")
+    try:
+        client.wait_heartbeat(60)
+        deadline = time.monotonic() + 10.0
+        while not clock.measured and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert clock.measured and clock.rate == pytest.approx(4.0, rel=0.05)
+        changes.clear()
+        vehicle.send_signal(signal.SIGSTOP)
+        time.sleep(1.2)
+        vehicle.send_signal(signal.SIGCONT)
+        time.sleep(1.0)
+        assert changes == [] and client.link_ok  # a stall, not a loss
+        vehicle.send_signal(signal.SIGSTOP)
+        time.sleep(4.0)
+        assert changes == [False] and not client.link_ok
+        vehicle.send_signal(signal.SIGCONT)
+        deadline = time.monotonic() + 5.0
+        while not client.link_ok and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert changes == [False, True]
+    finally:
+        vehicle.send_signal(signal.SIGCONT)
+        client.close()
+        stop(vehicle)

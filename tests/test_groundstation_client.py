@@ -305,3 +305,23 @@ def test_messages_nobody_handles_are_decoded_when_read():
     assert lazy[6] == "ATTITUDE_QUATERNION" and lazy[7] is False  # decoded on reading, once
     assert lazy[:4] == eager[:4]
     assert lazy[2][0] is not None and lazy[2][1] is not None and lazy[2][9] is True
+
+
+def test_a_vehicle_silent_when_the_trajectory_ends_is_a_lost_link_not_an_error(tmp_path):
+    """fly_trajectory (``quadgcs fly``): the vehicle stops answering as the last setpoint goes
+    (its MAVLink handling turned off, lock-step): the hold asked at the end gets no answer, and
+    the outcome is a lost link, with a warning, not a LinkTimeout out of the flight."""
+    from groundstation.flying import fly_trajectory
+    from groundstation.trajectory import waypoints
+
+    trajectory = waypoints([0.0, 2.0, 4.0], [(0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (1.0, 0.0, -1.0)], [0.0] * 3)
+    warnings: list[str] = []
+    with Sitl() as sitl:
+        def deaf_at_the_end(t: float, total: float) -> None:
+            if t >= total:
+                sitl.server.handle = lambda link, msg: None  # hears nothing from now on
+
+        outcome = fly_trajectory(sitl.client, trajectory, tmp_path, on_progress=deaf_at_the_end,
+                                 on_warning=warnings.append)
+    assert outcome.reason == "link lost" and not outcome.completed
+    assert any("link lost at the end of the trajectory" in w and "DO_SET_MODE" in w for w in warnings), warnings

@@ -36,7 +36,7 @@ LONG_CSV = """\
 t_s,north_m,east_m,down_m
 0,0,0,0
 3,0,0,-1
-15,2,0,-1
+30,2,0,-1
 """
 
 
@@ -388,7 +388,7 @@ def test_report_and_plot_of_the_recorded_log(flown, tmp_path):
 def _fly_long(tmp_path: Path, url: str) -> tuple[Proc, Path]:
     (tmp_path / "long.csv").write_text(LONG_CSV)
     proc = gcs_start("fly", tmp_path / "long.csv", "--out", tmp_path / "out", "--connect", url)
-    proc.wait_for("t =   1.0 / 15.0 s")
+    proc.wait_for("t =   1.0 / 30.0 s")
     return proc, tmp_path / "out" / "long.tlog"
 
 

@@ -53,8 +53,9 @@ class VehicleRateClock:
     timeouts and the scoring window are all in the vehicle's seconds. The rate comes from
     SYSTEM_TIME where the vehicle sends it (its UNIX time against its boot time: exact);
     otherwise it is the slope of time_boot_ms over the wall clock of reception across the
-    last few seconds, between the least-delayed messages. It is kept when nothing arrives
-    (so a lost link is declared after LINK_TIMEOUT_S of the vehicle's time).
+    last few seconds, between the least-delayed messages. It is kept when nothing arrives,
+    so a lost link is declared after LINK_TIMEOUT_S of the vehicle's time, and of the wall
+    clock too (a vehicle run faster than real time that stalls a moment is not lost).
     """
 
     lockstep = False
