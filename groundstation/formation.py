@@ -45,6 +45,7 @@ from .trajectory import Samples, Trajectory, TrajectoryError, resolve, waypoints
 JOIN_PEAK_SPEED_M_S = 1.0  # the fastest a joining vehicle moves
 JOIN_ALTITUDE_M = 1.0  # the lowest altitude of the join's crossing leg (formation frame, above its origin)
 JOIN_TOLERANCE_M = 0.3  # a start this close to the vehicle needs no join
+GROUND_CLEARANCE_M = 0.2  # a start less than this above its vehicle's home is on the ground
 DEFAULT_MIN_SEPARATION_M = 1.0
 LAYOUTS = ("line", "column", "grid")
 #: how far back the separation meter extrapolates a position by its velocity (s)
@@ -226,6 +227,14 @@ def climb_end_s(trajectory: Trajectory, step_s: float = 0.01) -> float:
     return float(t[candidates[0]]) if candidates.size else 0.0
 
 
+def lift_off_s(trajectory: Trajectory, height_m: float = JOIN_ALTITUDE_M, step_s: float = 0.01) -> float:
+    """The first time a trajectory is ``height_m`` above its start (0 if it never is)."""
+    t = np.arange(0.0, trajectory.duration_s, step_s)
+    down = trajectory.sample(t).position_ned_m[:, 2]
+    risen = np.flatnonzero(down <= down[0] - height_m)
+    return float(t[risen[0]]) if risen.size else 0.0
+
+
 @dataclasses.dataclass(frozen=True)
 class Plan:
     """What one vehicle flies: ``trajectory`` (the join, then its own from ``skip_s`` on)
@@ -258,7 +267,10 @@ def plan(members: Sequence[Member], present_ned_m: dict[int, tuple[float, float,
     """Each member's flight: its shift into its own LOCAL_NED (``present_ned_m``: where each
     is now in its own LOCAL_NED; ``origins_ned_m``: its origin in the formation frame), and
     the join where a slot is away from its vehicle. A joining vehicle skips its
-    trajectory's opening climb (:func:`climb_end_s`): the join ends at the top of it."""
+    trajectory's opening climb (:func:`climb_end_s`): the join ends at the top of it. One
+    that starts on the ground without a straight climb is joined where it is first
+    JOIN_ALTITUDE_M up (:func:`lift_off_s`): the join does not land a vehicle at its start
+    to take off again."""
     leader = members[0].system_id
     anchor = np.add(present_ned_m[leader], origins_ned_m[leader]) if relative else np.zeros(3)
     shifts, heres = {}, {}
@@ -274,8 +286,13 @@ def plan(members: Sequence[Member], present_ned_m: dict[int, tuple[float, float,
     def start(m: Member, at_s: float) -> np.ndarray:  # formation frame
         return m.trajectory.sample(at_s).position_ned_m[0] + shifts[m.system_id] + origins_ned_m[m.system_id]
 
+    def opening_s(m: Member) -> float:  # what the join flies instead of the trajectory's start
+        climb = climb_end_s(m.trajectory)
+        on_ground = start(m, 0.0)[2] > origins_ned_m[m.system_id][2] - GROUND_CLEARANCE_M  # (down: NED)
+        return climb if climb > 0.0 or not on_ground else lift_off_s(m.trajectory)
+
     joining = any(math.dist(start(m, 0.0), heres[m.system_id]) > JOIN_TOLERANCE_M for m in members)
-    skips = {m.system_id: climb_end_s(m.trajectory) if joining else 0.0 for m in members}
+    skips = {m.system_id: opening_s(m) if joining else 0.0 for m in members}
     starts = {m.system_id: start(m, skips[m.system_id]) for m in members}
     legs: list[tuple[int, float]] = []  # (leg 0 up, 1 across, 2 down; its duration s), the same for all
     points: dict[int, list[np.ndarray]] = {}

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from groundstation import analysis
 from groundstation.cli import main
@@ -98,3 +99,34 @@ def test_two_vehicles_fly_a_formation_in_one_frame(tmp_path):
         rec = analysis.read_tlog(v["tlog"])
         end = rec.position[-1, 1:4]
         np.testing.assert_allclose(end, [1.5, east_m, -1.0], atol=0.2)
+
+
+def test_a_ground_start_without_a_straight_climb_is_joined_in_the_air():
+    """A trajectory that climbs away diagonally from the ground, flown by two vehicles on the
+    ground whose slots are away from them: the join ends where the trajectory is first
+    JOIN_ALTITUDE_M up (it skips the part below), so no vehicle lands at its start to take
+    off again; with a straight climb the join still ends at the top of the climb."""
+    from groundstation.formation import JOIN_ALTITUDE_M, Member, plan
+    from groundstation.trajectory import waypoints
+
+    diagonal = waypoints([0.0, 4.0, 6.0], [(0.0, 0.0, 0.0), (2.0, 0.0, -2.0), (2.0, 1.0, -2.0)], [0.0] * 3,
+                         interpolation="linear")
+    members = [Member(1, diagonal, (0.0, 0.0, 0.0)), Member(2, diagonal, (0.0, 2.0, 0.0))]
+    present = {1: (0.0, 0.0, 0.0), 2: (0.0, 0.0, 0.0)}  # each on the ground at its home
+    origins = {1: (0.0, 0.0, 0.0), 2: (0.0, 3.0, 0.0)}  # vehicle 2 spawned 3 m east
+    plans = plan(members, present, origins, relative=True)
+    for p in plans:
+        assert p.join_s > 1.0 and p.skip_s == pytest.approx(2.0, abs=0.011)  # 1 m up at t = 2 s
+        t = np.arange(0.0, p.join_s + p.scored_s, 0.01)
+        height = -p.formation_positions(t)[:, 2]
+        up = np.flatnonzero(height >= 0.5 * JOIN_ALTITUDE_M)[0]
+        assert height[up:].min() >= 0.5 * JOIN_ALTITUDE_M - 1e-6, p.system_id  # never back on the ground
+        # the trajectory after the join is the given one from its skip on, in the slot
+        after = p.formation_positions(np.array([p.join_s, p.join_s + 2.0]))
+        slot = np.add(p.shift_ned_m, p.origin_ned_m)
+        np.testing.assert_allclose(after, diagonal.sample(np.array([2.0, 4.0])).position_ned_m + slot, atol=1e-6)
+    straight = waypoints([0.0, 2.0, 3.0, 5.0], [(0, 0, 0), (0, 0, -1), (0, 0, -1), (1.5, 0, -1)], [0.0] * 4,
+                         interpolation="linear")
+    climbing = plan([Member(1, straight, (0.0, 0.0, 0.0)), Member(2, straight, (0.0, 2.0, 0.0))], present, origins,
+                    relative=True)
+    assert all(p.skip_s == pytest.approx(2.0, abs=0.011) for p in climbing)  # the top of the climb
