@@ -106,29 +106,38 @@ class Context:
     def nwu_from_lla(self, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
         return self.geo.nwu_from_lla(lat, lon, alt)
 
+    def _shared_value(self, key: str, compute: Callable[[], Any]) -> Any:
+        """``compute()``, once per slot while the slot's streams are built (:attr:`shared`)."""
+        shared = self.shared
+        if shared is None:
+            return compute()
+        out = shared.get(key)
+        if out is None:
+            out = shared[key] = compute()
+        return out
+
     def attitude_frd(self) -> tuple[float, float, float, float, float, float]:
         """Roll, pitch, yaw (rad, FRD to NED) and the body rates p, q, r (rad/s, FRD) now."""
-        shared = self.shared
-        out = None if shared is None else shared.get("attitude_frd")
-        if out is None:
-            v = self.vehicle
-            phi, theta, psi = v.attitude_rad
-            roll, pitch, yaw = frames.frd_euler_from_flu(phi, theta, psi)
-            p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
-            out = (roll, pitch, yaw, p, q, r)
-            if shared is not None:
-                shared["attitude_frd"] = out
-        return out
+        return self._shared_value("attitude_frd", self._attitude_frd)
+
+    def _attitude_frd(self) -> tuple[float, float, float, float, float, float]:
+        v = self.vehicle
+        phi, theta, psi = v.attitude_rad
+        roll, pitch, yaw = frames.frd_euler_from_flu(phi, theta, psi)
+        p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
+        return roll, pitch, yaw, p, q, r
+
+    def estimate(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The estimated position and velocity now (inside frame: world NWU, m and m/s)."""
+        return self._shared_value("estimate", self.vehicle.estimated_position_velocity)
 
     def estimated_lla(self) -> tuple[float, float, float]:
         """The estimated position now, on the globe (latitude, longitude deg, altitude m AMSL)."""
-        shared = self.shared
-        out = None if shared is None else shared.get("estimated_lla")
-        if out is None:
-            out = self.geo.lla(self.vehicle.estimated_position_m)
-            if shared is not None:
-                shared["estimated_lla"] = out
-        return out
+        return self._shared_value("estimated_lla", lambda: self.geo.lla(self.estimate()[0]))
+
+    def estimated_velocity_ned(self) -> tuple[float, float, float]:
+        """The estimated velocity now, NED (m/s)."""
+        return self._shared_value("estimated_velocity_ned", lambda: frames.ned_from_nwu(*self.estimate()[1]))
 
 
 def base_mode(ctx: Context) -> int:
@@ -174,9 +183,8 @@ def attitude_quaternion(ctx: Context) -> Message:
 
 
 def local_position_ned(ctx: Context) -> Message:
-    v = ctx.vehicle
-    n, e, d = ctx.ned(v.estimated_position_m)
-    vn, ve, vd = frames.ned_from_nwu(*v.estimated_velocity_m_s)
+    n, e, d = ctx.ned(ctx.estimate()[0])
+    vn, ve, vd = ctx.estimated_velocity_ned()
     return K.LOCAL_POSITION_NED(ctx.time_boot_ms, n, e, d, vn, ve, vd)
 
 
@@ -188,7 +196,7 @@ def global_position_int(ctx: Context) -> Message:
     v = ctx.vehicle
     lat, lon, alt = ctx.estimated_lla()
     rel = v.position_m[2] - v.commander.home_m[2]
-    vn, ve, vd = frames.ned_from_nwu(*v.estimated_velocity_m_s)
+    vn, ve, vd = ctx.estimated_velocity_ned()
     hdg = int(round(frames.heading_ned_deg(v.attitude_rad[2]) * 100.0)) % 36000
     return K.GLOBAL_POSITION_INT(
         ctx.time_boot_ms, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), int(round(rel * 1000)),
@@ -203,7 +211,7 @@ def _clip16(value: float) -> int:
 def gps_raw_int(ctx: Context) -> Message:
     v = ctx.vehicle
     lat, lon, alt = ctx.estimated_lla()
-    vn, ve, _ = frames.ned_from_nwu(*v.estimated_velocity_m_s)
+    vn, ve, _ = ctx.estimated_velocity_ned()
     speed = math.hypot(vn, ve)
     cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if speed > 0.2 else 65535
     if v.commander.failures.off(FailureUnit.SENSOR_GPS):  # an injected GPS failure: no fix

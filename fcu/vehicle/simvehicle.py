@@ -197,12 +197,17 @@ class SimVehicle:
     @property
     def estimated_position_m(self) -> tuple[float, float, float]:
         s = self._estimate()
-        return (s[X.PX], s[X.PY], s[X.PZ])
+        return (s[_X_PX], s[_X_PY], s[_X_PZ])
 
     @property
     def estimated_velocity_m_s(self) -> tuple[float, float, float]:
         s = self._estimate()
-        return (s[X.VX], s[X.VY], s[X.VZ])
+        return (s[_X_VX], s[_X_VY], s[_X_VZ])
+
+    def estimated_position_velocity(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """:attr:`estimated_position_m` and :attr:`estimated_velocity_m_s` from one estimate."""
+        s = self._estimate()
+        return (s[_X_PX], s[_X_PY], s[_X_PZ]), (s[_X_VX], s[_X_VY], s[_X_VZ])
 
     @property
     def attitude_rad(self) -> tuple[float, float, float]:
@@ -217,8 +222,8 @@ class SimVehicle:
     @property
     def acceleration_m_s2(self) -> tuple[float, float, float]:
         """World acceleration over the last tick (0 at rest on the ground)."""
-        v = self.velocity_m_s
-        return tuple((v[i] - self.last_v[i]) / DT_S for i in range(3))  # type: ignore[return-value]
+        (vx, vy, vz), (lx, ly, lz) = self.velocity_m_s, self.last_v.tolist()
+        return ((vx - lx) / DT_S, (vy - ly) / DT_S, (vz - lz) / DT_S)
 
     @property
     def rotor_speeds_rad_s(self) -> tuple[float, float, float, float]:
