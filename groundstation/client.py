@@ -530,8 +530,7 @@ class Client:
                     # (bytes left over from a datagram before: pymavlink's parser carries on from them)
                     packets = None if conn.mav.buf_len() else scan_datagram(conn.mav, data)
                     if packets is not None:
-                        for packet in packets:
-                            n += self._take(packet)
+                        n += self._take(packets)
                         continue
                     msgs = conn.mav.parse_buffer(data) or []
                 else:
@@ -551,31 +550,37 @@ class Client:
                 self._state.notify_all()
         return n
 
-    def _take(self, packet: Frame) -> int:
-        """One packet read off a datagram: decoded and handled at once when something wants
-        each of its kind (the client itself, a subscriber, a recorder); otherwise kept
+    def _take(self, packets: list[Frame]) -> int:
+        """The packets of one datagram: each decoded and handled at once when something wants
+        every one of its kind (the client itself, a subscriber, a recorder); otherwise kept
         undecoded as the latest of its kind (:class:`LatestMessages`), counted, and its time
-        since boot taken. Returns 1 (a message)."""
-        kind = packet.name
-        if kind in _EAGER or self._recorders or (self._subscribers and (
-                self._subscribers.get(kind) or self._subscribers.get(None))):
-            try:
-                self._handle(packet.message())
-            except ValueError:  # (fields that do not unpack: bad data, not a message)
-                return 0
-            return 1
-        if self.target_system and packet.src_system != self.target_system:
-            return 1
-        self.latest.put_packet(kind, packet)
-        self._book(kind, packet.src_component, packet.time_boot_ms)
-        if kind in _LATEST_HANDLERS:
-            self._pending.add(kind)
-        return 1
-
-    def _book(self, kind: str, component: int, boot_ms: int | None) -> None:
-        """A message of ``kind`` from ``component`` came (time since boot ``boot_ms``, None
-        if it has none): counted, and the vehicle's clock and boot followed."""
+        since boot taken. Returns how many messages."""
+        subscribers = self._subscribers
+        everything = bool(self._recorders) or bool(subscribers.get(None))
         now = self.clock.now()
+        n = 0
+        for packet in packets:
+            kind = packet.name
+            if everything or kind in _EAGER or subscribers.get(kind):
+                try:
+                    self._handle(packet.message())
+                except ValueError:  # (fields that do not unpack: bad data, not a message)
+                    continue
+                n += 1
+                continue
+            n += 1
+            if self.target_system and packet.src_system != self.target_system:
+                continue
+            self.latest.put_packet(kind, packet)
+            self._book(kind, packet.src_component, packet.time_boot_ms, now)
+            if kind in _LATEST_HANDLERS:
+                self._pending.add(kind)
+        return n
+
+    def _book(self, kind: str, component: int, boot_ms: int | None, now: float) -> None:
+        """A message of ``kind`` from ``component`` came at ``now`` (the client's clock; its
+        time since boot ``boot_ms``, None if it has none): counted, and the vehicle's clock and
+        boot followed."""
         self.counts[kind] = self.counts.get(kind, 0) + 1
         self._rate_window.append((now, kind))
         if boot_ms is not None:
@@ -622,7 +627,7 @@ class Client:
         elif self.target_system and src != self.target_system:
             return
         self.latest.put(kind, msg)
-        self._book(kind, msg.get_srcComponent(), getattr(msg, "time_boot_ms", None))
+        self._book(kind, msg.get_srcComponent(), getattr(msg, "time_boot_ms", None), self.clock.now())
         handler = _LATEST_HANDLERS.get(kind) or _EAGER.get(kind)
         if handler is not None:
             self._pending.discard(kind)

@@ -180,22 +180,13 @@ class Frame:
     (into what ``codec.parse_buffer`` would give). A client that keeps only the latest of a
     kind decodes one of them when it is asked for, not every one that arrived."""
 
-    __slots__ = ("_data", "_decoder", "_end", "_header", "_start")
+    __slots__ = ("_data", "_decoder", "_end", "_header", "_start", "name", "src_component", "src_system")
 
     def __init__(self, header: type, decoder: _Decoder, data: bytes, start: int, end: int) -> None:
         self._header, self._decoder, self._data, self._start, self._end = header, decoder, data, start, end
-
-    @property
-    def name(self) -> str:
-        return self._decoder.name
-
-    @property
-    def src_system(self) -> int:
-        return self._data[self._start + 5]
-
-    @property
-    def src_component(self) -> int:
-        return self._data[self._start + 6]
+        self.name: str = decoder.name
+        self.src_system: int = data[start + 5]
+        self.src_component: int = data[start + 6]
 
     @property
     def time_boot_ms(self) -> int | None:
