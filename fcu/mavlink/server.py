@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import math
+import operator
 import select
 import struct
 import time
@@ -79,9 +80,19 @@ _GLOBAL_FIELDS = ((_IGN_X | _IGN_Y | _IGN_Z, ("alt",)), (_IGN_VX | _IGN_VY | _IG
                   (_IGN_A, ("afx", "afy", "afz")), (_IGN_YAW, ("yaw",)), (_IGN_YAW_RATE, ("yaw_rate",)))
 
 
+#: per field table: a type_mask -> the fields it uses, read in one call (a tuple however
+#: many: attrgetter gives one value bare, so the first is read twice)
+_USED_GETTERS: dict[int, dict[int, Callable[[object], tuple]]] = {id(_LOCAL_FIELDS): {}, id(_GLOBAL_FIELDS): {}}
+
+
 def _used_fields_finite(msg, mask: int, groups) -> bool:
     """No field that the type_mask uses is NaN or infinite."""
-    return all(math.isfinite(getattr(msg, name)) for bits, names in groups if not mask & bits for name in names)
+    getters = _USED_GETTERS[id(groups)]
+    used = getters.get(mask)
+    if used is None:
+        names = [name for bits, group in groups if not mask & bits for name in group]
+        used = getters[mask] = operator.attrgetter(*names, *names[:1]) if names else (lambda m: ())
+    return all(map(math.isfinite, used(msg)))
 
 
 class LinkStreams:
