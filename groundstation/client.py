@@ -368,14 +368,15 @@ def _normalise(url: str) -> str:
     return f"{'udpin' if scheme == 'udp' else scheme}:{host}:{port}"
 
 
-def _probe_udp_port(host: str, port: int, url: str) -> None:
+def _probe_udp_port(host: str, port: int, url: str) -> int:
     """mavutil binds with SO_REUSEADDR, which would share a port already taken; bind once
-    without it to find out."""
-    if port == 0:
-        return
+    without it to find out. Port 0 (any free port): the one the probe is given, which no
+    other socket holds (bound with SO_REUSEADDR, port 0 may be given a port another such
+    socket holds, and the datagrams for one go to the other)."""
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         probe.bind((host, port))
+        return int(probe.getsockname()[1])
     except OSError as exc:
         if exc.errno == errno.EADDRINUSE:
             raise ConnectError(
@@ -398,7 +399,7 @@ def open_link(url: str, system_id: int = GCS_SYSTEM_ID, component_id: int = GCS_
         baud = int(rate)
     elif device.startswith("udpin:"):
         host, _, port = device[6:].rpartition(":")
-        _probe_udp_port(host, int(port), url)
+        device = f"udpin:{host}:{_probe_udp_port(host, int(port), url)}"
     try:
         return mavutil.mavlink_connection(device, baud=baud, source_system=system_id,
                                           source_component=component_id, dialect="common", autoreconnect=False)

@@ -325,3 +325,23 @@ def test_a_vehicle_silent_when_the_trajectory_ends_is_a_lost_link_not_an_error(t
                                  on_warning=warnings.append)
     assert outcome.reason == "link lost" and not outcome.completed
     assert any("link lost at the end of the trajectory" in w and "DO_SET_MODE" in w for w in warnings), warnings
+
+
+def test_links_on_any_free_port_each_get_a_port_of_their_own():
+    """``udpin:HOST:0`` (the harness's clients, a fleet's): mavutil binds with SO_REUSEADDR, and
+    Linux may give such a socket bound to port 0 a port that another one holds (a fleet's
+    client then heard nothing: its heartbeats went to another client). Every link opened on
+    port 0 at once has a port of its own."""
+    from fcu.mavlink.links import UdpInLink
+    from groundstation.client import open_link
+
+    links, vehicle_links = [], []
+    try:
+        for _ in range(600):
+            links.append(open_link("udpin:127.0.0.1:0"))
+            vehicle_links.append(UdpInLink("127.0.0.1", 0, 1, 1))  # a vehicle's udpin link, the same way
+        ports = [link.port.getsockname()[1] for link in links] + [link.local_port for link in vehicle_links]
+        assert len(set(ports)) == len(ports)
+    finally:
+        for link in links + vehicle_links:
+            link.close()

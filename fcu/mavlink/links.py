@@ -241,7 +241,8 @@ class _UdpLink(Link):
         super().__init__(name, system_id, component_id)
         self.remote: tuple[str, int] | None = None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        if self.learn_peer:
+        if self.learn_peer and bind[1] != 0:  # (any free port: bound with SO_REUSEADDR, port 0 may be
+            # given one another such socket holds, and the datagrams for one then go to the other)
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.setblocking(False)
         self.sock.bind(bind)
