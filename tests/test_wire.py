@@ -243,3 +243,15 @@ def test_a_servers_slot_leaves_in_one_datagram_per_link():
     finally:
         server.close()
         ground.close()
+
+
+def test_the_crc_without_fastcrc_is_the_same():
+    from pymavlink.generator.mavcrc import mcrf4xx
+
+    rng = random.Random(3)
+    for _ in range(50):
+        data = bytes(rng.randrange(256) for _ in range(rng.randint(0, 80)))
+        start = rng.randrange(0x10000)
+        assert wire._crc_in_python(data, start) == wire._crc_on(data, start)
+        if mcrf4xx is not None:
+            assert wire._crc_on(data, start) == mcrf4xx(data, start)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import struct
 import sys
+from collections.abc import Callable
 from operator import itemgetter
 
 from pymavlink.dialects.v20 import ardupilotmega
@@ -32,15 +33,16 @@ _STX_V2 = 253
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 
 
-def _crc_on(data: bytes, crc: int = 0xFFFF) -> int:
-    """MAVLink's CRC-16/MCRF4XX of ``data``, continued from ``crc`` (pymavlink's: compiled through
-    fastcrc when it is installed, as it is with pymavlink)."""
-    if mcrf4xx is not None:
-        return mcrf4xx(data, crc)
+def _crc_in_python(data: bytes, crc: int = 0xFFFF) -> int:
     acc = x25crc()
     acc.crc = crc
     acc.accumulate(data)
     return acc.crc
+
+
+#: MAVLink's CRC-16/MCRF4XX of ``data``, continued from ``crc`` (default 0xFFFF): pymavlink's,
+#: compiled through fastcrc when it is installed (as it is with pymavlink), else its Python one
+_crc_on: Callable[..., int] = mcrf4xx if mcrf4xx is not None else _crc_in_python
 
 
 class Kind:
