@@ -10,6 +10,22 @@ its own cache (tests/test_mavsdk_missions.py).
 
 from __future__ import annotations
 
+import os
+
+import pytest
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_xdist_auto_num_workers(config) -> int | None:
+    """``-n auto``: one worker more than the cores. The slowest tests are ground tools
+    (DroneKit, MAVSDK, MAVProxy) flying a vehicle on the wall clock, waiting most of the
+    time: a third worker on two cores takes the suite from about 9 to 7.5 minutes.
+    PYTEST_XDIST_AUTO_NUM_WORKERS, when set, decides instead."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None  # (xdist's own reading of it)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return cores + 1
+
 
 def pytest_configure(config) -> None:
     if hasattr(config, "workerinput"):  # a pytest-xdist worker: the controller has done it
