@@ -514,8 +514,9 @@ class Client:
 
     def pump(self) -> int:
         """Read and handle everything that has arrived; returns how many messages. On UDP each
-        datagram is decoded at once (:func:`fcu.mavlink.wire.parse`, or pymavlink's parser for
-        anything but whole unsigned MAVLink 2 packets), without mavutil's per-message bookkeeping
+        datagram is read whole (:func:`fcu.mavlink.wire.scan`, or pymavlink's parser for
+        anything but whole unsigned MAVLink 2 packets) and its messages taken (:meth:`_take`:
+        decoded only where something wants them), without mavutil's per-message bookkeeping
         (its message tables and loss counts: the client keeps its own, ``latest`` and ``counts``)."""
         n = 0
         conn = self.conn

@@ -4,6 +4,7 @@ faults"; the flood is in tests/test_flood.py)."""
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -284,3 +285,20 @@ def test_a_sped_up_vehicle_that_stalls_a_moment_is_not_a_lost_link():
         vehicle.send_signal(signal.SIGCONT)
         client.close()
         stop(vehicle)
+
+
+def test_setpoint_masks_from_the_wire_do_not_grow_the_vehicles_memory():
+    """Every SET_POSITION_TARGET's type_mask picks the fields checked for NaN (one getter per
+    mask, kept): all 65,536 masks keep at most one getter per combination of the 11 bits that
+    choose fields, not one per mask."""
+    from fcu.mavlink import server
+
+    msg = M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0, 1.0, 2.0, 3.0, 0.1, 0.2, 0.3,
+                                                          0.0, 0.0, 0.0, 0.5, 0.0)
+    for mask in range(1 << 16):
+        assert server._used_fields_finite(msg, mask, server._LOCAL_FIELDS)
+    relevant, getters = server._USED_GETTERS[id(server._LOCAL_FIELDS)]
+    assert bin(relevant).count("1") == 11 and len(getters) <= 1 << 11
+    msg.vx = math.nan
+    assert not server._used_fields_finite(msg, 0, server._LOCAL_FIELDS)  # velocity used: refused
+    assert server._used_fields_finite(msg, 0b111000, server._LOCAL_FIELDS)  # velocity ignored

@@ -9,6 +9,7 @@ vehicle's simulated time: streams, timeouts and ``time_boot_ms`` all run on it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import heapq
 import math
 import operator
@@ -80,14 +81,18 @@ _GLOBAL_FIELDS = ((_IGN_X | _IGN_Y | _IGN_Z, ("alt",)), (_IGN_VX | _IGN_VY | _IG
                   (_IGN_A, ("afx", "afy", "afz")), (_IGN_YAW, ("yaw",)), (_IGN_YAW_RATE, ("yaw_rate",)))
 
 
-#: per field table: a type_mask -> the fields it uses, read in one call (a tuple however
-#: many: attrgetter gives one value bare, so the first is read twice)
-_USED_GETTERS: dict[int, dict[int, Callable[[object], tuple]]] = {id(_LOCAL_FIELDS): {}, id(_GLOBAL_FIELDS): {}}
+#: per field table: its type_mask bits, and those bits of a type_mask -> the fields it uses,
+#: read in one call (a tuple however many: attrgetter gives one value bare, so the first is
+#: read twice); at most 2^11 entries each (the bits that choose fields), whatever masks arrive
+_USED_GETTERS: dict[int, tuple[int, dict[int, Callable[[object], tuple]]]] = {
+    id(table): (functools.reduce(operator.or_, (bits for bits, _ in table)), {})
+    for table in (_LOCAL_FIELDS, _GLOBAL_FIELDS)}
 
 
 def _used_fields_finite(msg, mask: int, groups) -> bool:
     """No field that the type_mask uses is NaN or infinite."""
-    getters = _USED_GETTERS[id(groups)]
+    relevant, getters = _USED_GETTERS[id(groups)]
+    mask &= relevant
     used = getters.get(mask)
     if used is None:
         names = [name for bits, group in groups if not mask & bits for name in group]
