@@ -255,3 +255,36 @@ def test_the_crc_without_fastcrc_is_the_same():
         assert wire._crc_in_python(data, start) == wire._crc_on(data, start)
         if mcrf4xx is not None:
             assert wire._crc_on(data, start) == mcrf4xx(data, start)
+
+
+def test_a_slots_streams_sharing_their_work_give_the_bytes_each_gives_alone():
+    """The builders of one slot share the attitude in FRD, the estimate and its place on the
+    globe (``Context.shared``): every stream built after the others in a shared slot packs the
+    payload it packs built alone, in flight and with a wrong GPS fix injected."""
+    from fcu.mavlink import telemetry
+    from groundstation.sitl import Sitl
+
+    def payload(msg) -> bytes | None:
+        if msg is None:
+            return None
+        return msg.payload if isinstance(msg, wire.Packed) else bytes(msg.pack(apm.MAVLink(None)))[10:-2]
+
+    with Sitl() as sitl:
+        client = sitl.client
+        client.arm()
+        client.takeoff(3.0)
+        client.advance(4.0)
+        ctx = sitl.server.ctx
+        for wrong_gps in (False, True):
+            if wrong_gps:
+                sitl.inject("gps", "wrong")
+                client.advance(0.5)
+            alone = {name: payload(build(ctx)) for name, build in telemetry.BUILDERS.items()}
+            assert alone["GPS_RAW_INT"] and alone["HIGHRES_IMU"]
+            ctx.shared = {}
+            try:
+                for name, build in [*telemetry.BUILDERS.items()][::-1]:  # (the other order too)
+                    assert payload(build(ctx)) == alone[name], (name, wrong_gps)
+                assert {"attitude_frd", "estimate", "estimated_lla", "estimated_velocity_ned"} <= set(ctx.shared)
+            finally:
+                ctx.shared = None

@@ -83,7 +83,7 @@ class Context:
         self.origin_nwu = vehicle.position_m  # the local frame's origin (MAVLink LOCAL_NED 0,0,0)
         self.geo = frames.GeoFrame(home_lla, self.origin_nwu, vehicle.vehicle.ground_z_m)
         #: while a slot's streams are built (the server sets it, then None): what several of
-        #: them share, worked out once (the attitude in FRD, the estimated position on the globe)
+        #: them share, worked out once (the attitude in FRD, the estimate, its place on the globe)
         self.shared: dict[str, Any] | None = None
 
     @property
