@@ -265,11 +265,13 @@ class MavlinkServer(ClockedLoop):
         self._handlers["MISSION_SET_CURRENT"] = self._mission_set_current
 
     # -- the loop ---------------------------------------------------------------------
-    def poll(self) -> int:
-        """Handle every message that has arrived; returns how many."""
+    def poll(self, udp: bool = True) -> int:
+        """Handle every message that has arrived (``udp`` False: on the links but the UDP
+        ones); returns how many."""
         n = 0
         for link in self.links:
-            n += self.receive(link)
+            if udp or not link.datagrams:
+                n += self.receive(link)
         self.service(n)
         return n
 
@@ -295,10 +297,12 @@ class MavlinkServer(ClockedLoop):
 
     def step(self, seconds: float) -> None:
         """Lock-step: handle the messages that have arrived, then fly ``seconds`` of simulated
-        time in 10 ms chunks, sending streams and events as they fall due. The links are read
-        once, before the flight: what a lock-step peer sends comes between steps, and a
-        message arriving during one is handled at the start of the next, at a simulated time
-        that does not depend on the wall clock."""
+        time in 10 ms chunks, sending streams and events as they fall due. UDP links are read
+        once, before the flight: a lock-step peer's datagram is there as soon as it is sent,
+        between steps, and one arriving during a step is handled at the start of the next, at
+        a simulated time that does not depend on the wall clock. A serial line's bytes come
+        through the terminal driver a moment after they are written, so the other links are
+        read after every 10 ms as well."""
         with self.lock:
             self.poll()
             remaining = int(round(seconds / DT_S))
@@ -307,7 +311,7 @@ class MavlinkServer(ClockedLoop):
                 self.vehicle.advance(n * DT_S)
                 remaining -= n
                 self.after_advance()
-                self.service()  # the protocols' timers and paced lists, on the simulated clock
+                self.poll(udp=False)  # (and the protocols' timers and paced lists, on the simulated clock)
 
     def send_heartbeat(self) -> None:
         """A heartbeat on every link now (a lock-step caller's "the vehicle has booted")."""
