@@ -190,7 +190,9 @@ class SharedLink:
             data, peer = self.conn.port.recvfrom(65535)
         except (BlockingIOError, InterruptedError):
             return []
-        msgs = parse_datagram(self.conn.mav, data)  # whole unsigned packets: decoded at once
+        # whole unsigned packets: decoded at once (bytes left over from a datagram before:
+        # pymavlink's parser carries on from them, as the client's reading does)
+        msgs = None if self.conn.mav.buf_len() else parse_datagram(self.conn.mav, data)
         if msgs is None:
             msgs = self.conn.mav.parse_buffer(data) or []
         return [(msg, peer) for msg in msgs]

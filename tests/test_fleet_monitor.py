@@ -88,8 +88,11 @@ def test_monitor_shows_a_row_per_vehicle_and_each_ones_link():
         assert drawn.returncode == 0 and "Traceback" not in err, err
         assert f"3 vehicles via udpin:127.0.0.1:{unknown_port}" in out and "\x1b[" in out
         stop(fleet)  # every vehicle goes silent
-        lost = {live.wait_for(f"system {s} LINK LOST", timeout=15) for s in (1, 2, 3)}
-        assert len(lost) == 3
+        lost: set[str] = set()  # (the three lines come in any order)
+        while len(lost) < 3:
+            line = live.wait_for("LINK LOST", timeout=15)
+            lost |= {f"system {s}" for s in (1, 2, 3) if f"system {s} LINK LOST" in line}
+        assert lost == {"system 1", "system 2", "system 3"}
         live.wait_for("link LOST")
         live.popen.terminate()
         live.finish(10)

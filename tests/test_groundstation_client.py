@@ -282,7 +282,7 @@ def _lazy_run(subscribe_all: bool) -> tuple:
         c.arm()
         c.start_offboard(Setpoint(1.0, -0.5, -2.0, yaw_rad=0.3), 20.0)
         c.advance(4.0)
-        kept = {kind for kind, packet in c.latest._packets.items() if packet is not None}
+        kept = set(c.latest._packets)  # the kinds whose latest is still undecoded
         quaternion = c.latest["ATTITUDE_QUATERNION"]  # decoded here when it was kept
         left = "ATTITUDE_QUATERNION" in c.latest._packets
         latest = {kind: bytes(msg.get_msgbuf()) for kind, msg in c.latest.items()}

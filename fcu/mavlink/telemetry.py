@@ -519,7 +519,7 @@ STREAM_TICK_S = 0.01
 UNLIMITED = math.inf
 #: how often PX4 SITL's simulated sensors give a new sample (s), for the messages that carry
 #: them: PX4 sends such a message only with a new sample, whatever its rate asks. GPS_RAW_INT:
-#: the simulated GNSS receiver (sensor_gps_sim, as SIH and Gazebo runs use) publishes at 8 Hz.
+#: PX4's simulated GNSS receiver (the sensor_gps_sim module) publishes at 8 Hz.
 PX4_SAMPLE_INTERVAL_S = {"GPS_RAW_INT": 0.125}
 
 #: PX4's default stream rates (Hz; src/modules/mavlink/mavlink_main.cpp, configure_streams_to_default,

@@ -196,13 +196,11 @@ class SimVehicle:
 
     @property
     def estimated_position_m(self) -> tuple[float, float, float]:
-        s = self._estimate()
-        return (s[_X_PX], s[_X_PY], s[_X_PZ])
+        return self.estimated_position_velocity()[0]
 
     @property
     def estimated_velocity_m_s(self) -> tuple[float, float, float]:
-        s = self._estimate()
-        return (s[_X_VX], s[_X_VY], s[_X_VZ])
+        return self.estimated_position_velocity()[1]
 
     def estimated_position_velocity(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """:attr:`estimated_position_m` and :attr:`estimated_velocity_m_s` from one estimate."""
