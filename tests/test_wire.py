@@ -219,10 +219,12 @@ def test_held_packets_leave_packed_into_datagrams_of_whole_packets():
         ground.close()
 
 
-def test_a_servers_slot_leaves_in_one_datagram_per_link():
+def test_a_lockstep_step_leaves_in_as_few_datagrams_as_it_fits():
+    """A lock-step step's packets leave together at its end, packed up to DATAGRAM_PACK_BYTES
+    a datagram; on the wall clock each 10 ms slot's leave at the slot's end."""
     import socket
 
-    from fcu.mavlink.links import UdpOutLink
+    from fcu.mavlink.links import DATAGRAM_PACK_BYTES, UdpOutLink
     from fcu.mavlink.server import MavlinkServer
     from fcu.mavlink.telemetry import RATES_ONBOARD
     from fcu.vehicle.simvehicle import SimVehicle
@@ -233,13 +235,21 @@ def test_a_servers_slot_leaves_in_one_datagram_per_link():
     server = MavlinkServer(SimVehicle(), [(UdpOutLink("127.0.0.1", ground.getsockname()[1], 1, 1),
                                            dict(RATES_ONBOARD))], system_id=1)
     try:
+        codec = apm.MAVLink(None)
         server.step(0.2)
         grams = _datagrams(ground)
-        codec = apm.MAVLink(None)
         per_gram = [len(codec.parse_buffer(g) or []) for g in grams]
-        assert sum(per_gram) == server.links[0].stats.sent
-        assert max(per_gram) >= 4  # at onboard rates a slot carries several streams
-        assert len(grams) <= 21  # a datagram per 10 ms slot (and the boot heartbeat's)
+        assert sum(per_gram) == server.links[0].stats.sent > 50
+        assert 2 <= len(grams) < 10  # (one per slot before: 20)
+        assert all(len(g) <= DATAGRAM_PACK_BYTES for g in grams)
+        # full but the last: another packet (at most MAVLink 2's 280 bytes) would not have fitted
+        assert all(len(g) > DATAGRAM_PACK_BYTES - 280 for g in grams[:-1])
+        sent = server.links[0].stats.sent
+        for _ in range(20):  # the wall-clock loop's way: a slot at a time, each slot's together
+            server._fly(10)
+        grams = _datagrams(ground)
+        assert len(grams) == 20
+        assert sum(len(codec.parse_buffer(g) or []) for g in grams) == server.links[0].stats.sent - sent
     finally:
         server.close()
         ground.close()

@@ -87,15 +87,22 @@ class FleetServer(ClockedLoop):
 
     def step(self, seconds: float) -> None:
         """Lock-step: handle messages, fly every vehicle ``seconds`` of simulated time in
-        10 ms chunks, sending streams and events as they fall due."""
+        10 ms chunks, sending streams and events as they fall due; each vehicle's packets of
+        the step leave together at its end (:meth:`MavlinkServer.step`)."""
         with self.lock:
-            self.poll()
-            remaining = int(round(seconds / DT_S))
-            while remaining > 0:
-                n = min(remaining, self.fleet.ticks_to_slot_end())
-                self._fly(n)
-                remaining -= n
+            for server in self.servers:
+                server.hold_links()
+            try:
                 self.poll()
+                remaining = int(round(seconds / DT_S))
+                while remaining > 0:
+                    n = min(remaining, self.fleet.ticks_to_slot_end())
+                    self._fly(n)
+                    remaining -= n
+                    self.poll()
+            finally:
+                for server in self.servers:
+                    server.release_links()
 
     # -- the wall-clock loop's hooks (fcu.mavlink.clocked) ------------------------------
     def _ticks_to_slot_end(self) -> int:

@@ -214,6 +214,7 @@ class MavlinkServer(ClockedLoop):
         #: the fleet's messages come a few vehicles at a time rather than all in the same slots
         self.stream_phase_s = 0.0
         self._last_heartbeat_wall = 0.0
+        self._holding = 0  # nested holds of the links' packets (hold_links)
         self._last_mode = (vehicle.commander.mode, vehicle.commander.armed)
         # (source system, source component, command, COMMAND_INT?) -> (packed fields, result, simulated time)
         self._recent_commands: dict[tuple[int, int, int, bool], tuple[bytes, int, float]] = {}
@@ -302,16 +303,35 @@ class MavlinkServer(ClockedLoop):
         between steps, and one arriving during a step is handled at the start of the next, at
         a simulated time that does not depend on the wall clock. A serial line's bytes come
         through the terminal driver a moment after they are written, so the other links are
-        read after every 10 ms as well."""
+        read after every 10 ms as well. The step's packets leave together at its end (a
+        lock-step peer reads nothing before then): packed into as few datagrams as they fit."""
         with self.lock:
-            self.poll()
-            remaining = int(round(seconds / DT_S))
-            while remaining > 0:
-                n = min(remaining, self.vehicle.ticks_to_slot_end())  # chunks end on the 10 ms grid
-                self.vehicle.advance(n * DT_S)
-                remaining -= n
-                self.after_advance()
-                self.poll(udp=False)  # (and the protocols' timers and paced lists, on the simulated clock)
+            self.hold_links()
+            try:
+                self.poll()
+                remaining = int(round(seconds / DT_S))
+                while remaining > 0:
+                    n = min(remaining, self.vehicle.ticks_to_slot_end())  # chunks end on the 10 ms grid
+                    self.vehicle.advance(n * DT_S)
+                    remaining -= n
+                    self.after_advance()
+                    self.poll(udp=False)  # (and the protocols' timers and paced lists, on the simulated clock)
+            finally:
+                self.release_links()
+
+    def hold_links(self) -> None:
+        """Keep what every link sends until the matching :meth:`release_links` (holds nest: the
+        outermost release writes), then write it together (:meth:`Link.hold`)."""
+        self._holding += 1
+        if self._holding == 1:
+            for link in self.links:
+                link.hold()
+
+    def release_links(self) -> None:
+        self._holding -= 1
+        if self._holding == 0:
+            for link in self.links:
+                link.flush()
 
     def send_heartbeat(self) -> None:
         """A heartbeat on every link now (a lock-step caller's "the vehicle has booted")."""
@@ -355,16 +375,14 @@ class MavlinkServer(ClockedLoop):
 
     def after_advance(self) -> None:
         """The work at the end of a 10 ms slot: events, streams, the log's state row. The
-        slot's messages leave together, a datagram per link (:meth:`Link.hold`)."""
-        links = self.links
-        for link in links:
-            link.hold()
+        slot's messages leave together, a datagram per link (:meth:`hold_links`; in a
+        lock-step :meth:`step`, with the rest of the step's)."""
+        self.hold_links()
         try:
             self._announce()
             self._emit_streams()
         finally:
-            for link in links:
-                link.flush()
+            self.release_links()
         if self.log is not None:
             # a row whenever the simulated time enters the next 10 ms slot, however the vehicle
             # was advanced (the wall-clock loop moves one tick at a time when it is on time)
