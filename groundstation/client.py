@@ -555,29 +555,53 @@ class Client:
     def _take(self, packets: list[Frame]) -> int:
         """The packets of one datagram: each decoded and handled at once when something wants
         every one of its kind (the client itself, a subscriber, a recorder); otherwise kept
-        undecoded as the latest of its kind (:class:`LatestMessages`), counted, and its time
-        since boot taken. Returns how many messages."""
+        undecoded as the latest of its kind (:class:`LatestMessages`) and counted, and the
+        vehicle's clock followed from the last of them to carry a time since boot (as
+        :meth:`_book` would follow it message by message). Returns how many messages."""
         subscribers = self._subscribers
         everything = bool(self._recorders) or bool(subscribers.get(None))
         now = self.clock.now()
         n = 0
+        target = self.target_system
+        kept = self.latest._packets
+        counts = self.counts
+        window = self._rate_window
+        pending = self._pending
+        stamped: Frame | None = None  # the last packet kept undecoded that has a time since boot
         for packet in packets:
             kind = packet.name
             if everything or kind in _EAGER or subscribers.get(kind):
+                if stamped is not None:  # (the clock followed in the packets' order)
+                    self._book_stamp(stamped, now)
+                    stamped = None
                 try:
                     self._handle(packet.message())
                 except ValueError:  # (fields that do not unpack: bad data, not a message)
                     continue
                 n += 1
+                target = self.target_system
                 continue
             n += 1
-            if self.target_system and packet.src_system != self.target_system:
+            if target and packet.src_system != target:
                 continue
-            self.latest.put_packet(kind, packet)
-            self._book(kind, packet.src_component, packet.time_boot_ms, now)
+            kept[kind] = packet
+            counts[kind] = counts.get(kind, 0) + 1
+            window.append((now, kind))
+            if packet.has_boot_time:
+                stamped = packet
             if kind in _LATEST_HANDLERS:
-                self._pending.add(kind)
+                pending.add(kind)
+        if stamped is not None:
+            self._book_stamp(stamped, now)
         return n
+
+    def _book_stamp(self, packet: Frame, now: float) -> None:
+        """The vehicle's clock and boot followed from a packet's time since boot (counted apart)."""
+        boot_ms = packet.time_boot_ms
+        assert boot_ms is not None
+        self._vehicle_time = (boot_ms / 1000.0, now)
+        if self.target_system and packet.src_component == self.target_component:
+            self._check_boot(boot_ms / 1000.0)
 
     def _book(self, kind: str, component: int, boot_ms: int | None, now: float) -> None:
         """A message of ``kind`` from ``component`` came at ``now`` (the client's clock; its
@@ -1300,9 +1324,6 @@ class LatestMessages(Mapping[str, Any]):
     def put(self, kind: str, msg: Any) -> None:
         self._msgs[kind] = msg
         self._packets.pop(kind, None)
-
-    def put_packet(self, kind: str, packet: Frame) -> None:
-        self._packets[kind] = packet
 
     def __getitem__(self, kind: str) -> Any:
         packet = self._packets.pop(kind, None)

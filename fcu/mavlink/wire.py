@@ -191,6 +191,11 @@ class Frame:
         self.src_component: int = data[start + 6]
 
     @property
+    def has_boot_time(self) -> bool:
+        """Whether its type has a time_boot_ms field."""
+        return self._decoder.boot_at >= 0
+
+    @property
     def time_boot_ms(self) -> int | None:
         """The message's time_boot_ms field (None: its type has none)."""
         at = self._decoder.boot_at
