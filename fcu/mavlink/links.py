@@ -158,7 +158,7 @@ class Link:
             return
         try:
             if type(msg) is wire.Packed:
-                wire.send(self.codec, msg)
+                wire.send(self.codec, msg, self._out)  # (its bytes already: not through the codec's file)
             else:
                 self.codec.send(msg)
         except OSError:

@@ -118,14 +118,14 @@ class LinkStreams:
         self._order = {name: i for i, name in enumerate(telemetry.BUILDERS)}  # ties go in the table's order
         #: (due s, order, name, version): an entry whose version is not the stream's is stale
         self.due: list[tuple[float, int, str, int]] = []
-        self._version: dict[str, int] = {}
+        self.versions: dict[str, int] = {}  # name -> the version of its current entry in due
         for name, hz in rates_hz.items():
             self.set_interval(name, telemetry.interval_s(hz))
 
     def set_interval(self, name: str, interval_s: float | None) -> None:
         """A stream's new interval (None: off), due at once."""
-        version = self._version.get(name, 0) + 1
-        self._version[name] = version
+        version = self.versions.get(name, 0) + 1
+        self.versions[name] = version
         if interval_s is None:
             self.interval_s.pop(name, None)
             self.period_s.pop(name, None)
@@ -133,9 +133,6 @@ class LinkStreams:
             self.interval_s[name] = interval_s
             self.period_s[name] = max(interval_s, self._sample_interval_s.get(name, interval_s))
             heapq.heappush(self.due, (-math.inf, self._order.get(name, len(self._order)), name, version))
-
-    def current(self, name: str, version: int) -> bool:
-        return self._version.get(name) == version
 
     def default(self, name: str) -> None:
         self.set_interval(name, telemetry.interval_s(self.default_hz.get(name, 0.0)))
@@ -408,27 +405,35 @@ class MavlinkServer(ClockedLoop):
             if not self._heartbeat_phased:  # the first, at boot: the next ones at the vehicle's offset
                 self._heartbeat_phased = True
                 self._next_heartbeat_s += self.stream_phase_s
-        cache: dict[str, telemetry.Message | None] = {}
         soon = t + 1e-9
+        if not any(streams.due and streams.due[0][0] <= soon for streams in self.streams):
+            return
+        cache: dict[str, telemetry.Message | None] = {}
+        builders = telemetry.BUILDERS
         ctx = self.ctx
         ctx.shared = {}  # the slot's builders share what they have in common
         try:
             for streams in self.streams:
                 heap = streams.due
+                versions = streams.versions
+                periods = streams.period_s
+                send = streams.link.send
                 while heap and heap[0][0] <= soon:
-                    due, order, name, version = heapq.heappop(heap)
-                    if not streams.current(name, version):
-                        continue  # its interval changed since: a newer entry stands for it
-                    if name not in cache:
-                        cache[name] = telemetry.BUILDERS[name](ctx)
-                    msg = cache[name]
+                    due, order, name, version = heap[0]
+                    if versions.get(name) != version:  # its interval changed since: a newer entry stands for it
+                        heapq.heappop(heap)
+                        continue
+                    if name in cache:  # (another link's, this slot)
+                        msg = cache[name]
+                    else:
+                        msg = cache[name] = builders[name](ctx)
                     if msg is not None:
-                        streams.link.send(msg)
-                    interval = streams.period_s[name]
+                        send(msg)
+                    interval = periods[name]
                     nxt = due + interval
                     if due == -math.inf:  # the first sent: from the next on, at the vehicle's offset
                         nxt = t + interval + self.stream_phase_s % interval
-                    heapq.heappush(heap, (nxt if nxt > t else t + interval, order, name, version))
+                    heapq.heapreplace(heap, (nxt if nxt > t else t + interval, order, name, version))
         finally:
             ctx.shared = None
 

@@ -67,6 +67,8 @@ class Kind:
         self._flat = tuple(arrays)
 
     def __call__(self, *fields) -> Packed:
+        if self._wire is None and not self._flat:  # (most streams: the fields as they come)
+            return Packed(self, self._pack(*fields))
         return Packed(self, self.payload(fields))
 
     def payload(self, fields: tuple) -> bytes:
@@ -291,12 +293,13 @@ def frame_with(system: int, component: int, seq: int, signing, packed: Packed) -
     return data
 
 
-def send(codec: mavlink.MAVLink, packed: Packed) -> None:
+def send(codec: mavlink.MAVLink, packed: Packed, write: Callable[[bytes], object] | None = None) -> None:
     """What ``codec.send`` does with a message, for ``packed``: frame it as the codec's next
-    packet (:func:`frame_with`), write it to the codec's file, then advance its sequence
-    number and counters (not if the write raised)."""
+    packet (:func:`frame_with`), write it to the codec's file (or with ``write``, where the
+    caller owns what the file would do), then advance its sequence number and counters (not
+    if the write raised)."""
     data = frame_with(codec.srcSystem, codec.srcComponent, codec.seq, codec.signing, packed)
-    codec.file.write(data)
+    (write or codec.file.write)(data)
     codec.seq = (codec.seq + 1) % 256
     codec.total_packets_sent += 1
     codec.total_bytes_sent += len(data)
