@@ -130,3 +130,34 @@ def test_a_ground_start_without_a_straight_climb_is_joined_in_the_air():
     climbing = plan([Member(1, straight, (0.0, 0.0, 0.0)), Member(2, straight, (0.0, 2.0, 0.0))], present, origins,
                     relative=True)
     assert all(p.skip_s == pytest.approx(2.0, abs=0.011) for p in climbing)  # the top of the climb
+
+
+def test_a_vehicle_silent_when_the_formation_ends_is_a_lost_link(tmp_path):
+    """fly_formation: one vehicle of two stops answering as the trajectories end (its MAVLink
+    handling turned off; a fleet at 4x real time): the hold asked of it gets no answer, and
+    the outcome is a lost link naming it, with a warning, not a LinkTimeout out of the
+    flight; the other vehicle is still asked to hold, and holds."""
+    from groundstation.formation import Member, fly_formation, origins_from_homes, plan
+    from groundstation.sitl import SitlFleet
+    from groundstation.trajectory import waypoints
+
+    climb = waypoints([0.0, 2.0, 3.0], [(0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.0, -1.0)], [0.0] * 3,
+                      interpolation="linear")
+    warnings: list[str] = []
+    with SitlFleet(2, speed=4.0) as fleet:
+        clients = {m.system_id: m.client for m in fleet}
+        for c in clients.values():
+            c.advance_until(lambda c=c: c.telemetry.home is not None, 10.0, "home")
+        origins = origins_from_homes({s: c.telemetry.home for s, c in clients.items()}, 1)
+        present = {s: (0.0, 0.0, 0.0) for s in clients}
+        plans = plan([Member(s, climb) for s in clients], present, origins, relative=True)
+
+        def deaf_at_the_end(t: float, total: float) -> None:
+            if t >= total:
+                fleet[1].server.handle = lambda link, msg: None  # system 2 hears nothing from now on
+
+        outcome = fly_formation(clients, plans, tmp_path, on_progress=deaf_at_the_end, on_warning=warnings.append)
+        held = clients[1].telemetry.mode
+    assert outcome.reason == "link lost" and not outcome.completed and outcome.lost == [2]
+    assert any("link lost to system 2 at the end" in w and "no answer to hold" in w for w in warnings), warnings
+    assert held == clients[1].hold_mode, held
