@@ -406,8 +406,11 @@ class MavlinkServer(ClockedLoop):
                 self._heartbeat_phased = True
                 self._next_heartbeat_s += self.stream_phase_s
         soon = t + 1e-9
-        if not any(streams.due and streams.due[0][0] <= soon for streams in self.streams):
-            return
+        for streams in self.streams:
+            if streams.due and streams.due[0][0] <= soon:
+                break
+        else:
+            return  # (most slots at a ground link's rates: nothing due)
         cache: dict[str, telemetry.Message | None] = {}
         builders = telemetry.BUILDERS
         ctx = self.ctx
