@@ -13,7 +13,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.state import R
+from sim.state import R, X
 
 from .. import frames
 from ..control.controller import CS
@@ -116,15 +116,20 @@ class Context:
             out = shared[key] = compute()
         return out
 
+    def state(self) -> list[float]:
+        """The vehicle's state now as Python floats, laid out as :class:`sim.state.X` (inside
+        frame: world NWU, body FLU), read once per slot while the slot's streams are built."""
+        return self._shared_value("state", self.vehicle.x.tolist)
+
     def attitude_frd(self) -> tuple[float, float, float, float, float, float]:
         """Roll, pitch, yaw (rad, FRD to NED) and the body rates p, q, r (rad/s, FRD) now."""
         return self._shared_value("attitude_frd", self._attitude_frd)
 
     def _attitude_frd(self) -> tuple[float, float, float, float, float, float]:
-        v = self.vehicle
-        phi, theta, psi = v.attitude_rad
+        x = self.state()
+        phi, theta, psi = x[_PHI], x[_THETA], x[_PSI]
         roll, pitch, yaw = frames.frd_euler_from_flu(phi, theta, psi)
-        p, q, r = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
+        p, q, r = frames.body_rates_frd(phi, theta, psi, x[_DPHI], x[_DTHETA], x[_DPSI])
         return roll, pitch, yaw, p, q, r
 
     def estimate(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -138,6 +143,10 @@ class Context:
     def estimated_velocity_ned(self) -> tuple[float, float, float]:
         """The estimated velocity now, NED (m/s)."""
         return self._shared_value("estimated_velocity_ned", lambda: frames.ned_from_nwu(*self.estimate()[1]))
+
+
+_PHI, _THETA, _PSI, _DPHI, _DTHETA, _DPSI, _PZ = (int(i) for i in (X.PHI, X.THETA, X.PSI, X.DPHI, X.DTHETA, X.DPSI,
+                                                                   X.PZ))
 
 
 def base_mode(ctx: Context) -> int:
@@ -193,11 +202,11 @@ def _cdeg(value: float) -> int:
 
 
 def global_position_int(ctx: Context) -> Message:
-    v = ctx.vehicle
+    x = ctx.state()
     lat, lon, alt = ctx.estimated_lla()
-    rel = v.position_m[2] - v.commander.home_m[2]
+    rel = x[_PZ] - ctx.vehicle.commander.home_m[2]
     vn, ve, vd = ctx.estimated_velocity_ned()
-    hdg = int(round(frames.heading_ned_deg(v.attitude_rad[2]) * 100.0)) % 36000
+    hdg = int(round(frames.heading_ned_deg(x[_PSI]) * 100.0)) % 36000
     return K.GLOBAL_POSITION_INT(
         ctx.time_boot_ms, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), int(round(rel * 1000)),
         _clip16(vn * 100), _clip16(ve * 100), _clip16(vd * 100), hdg,
@@ -280,10 +289,11 @@ def _imu(ctx: Context) -> tuple[tuple[float, float, float], tuple[float, float, 
     """The IMU's specific force (m/s^2, FRD: -g on z at rest) and body rates (rad/s, FRD),
     the altitude (m AMSL) and the static pressure there (hPa, the standard atmosphere)."""
     v = ctx.vehicle
-    phi, theta, psi = v.attitude_rad
+    x = ctx.state()
+    phi, theta, psi = x[_PHI], x[_THETA], x[_PSI]
     force = frames.specific_force_frd(phi, theta, psi, *v.acceleration_m_s2, v.vehicle.gravity_m_s2)
-    rates = frames.body_rates_frd(phi, theta, psi, *v.euler_rates_rad_s)
-    alt = ctx.geo.amsl_from_z(v.position_m[2])
+    rates = frames.body_rates_frd(phi, theta, psi, x[_DPHI], x[_DTHETA], x[_DPSI])
+    alt = ctx.geo.amsl_from_z(x[_PZ])
     return force, rates, alt, 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
 
 
