@@ -49,8 +49,11 @@ def export(rev: str, into: Path) -> Path:
                           capture_output=True, text=True)
     if done.returncode:
         raise SystemExit(f"ab: git cannot export {rev!r}: {done.stderr.strip()}")
-    with tarfile.open(archive) as tar:
-        tar.extractall(out, filter="data")
+    with tarfile.open(archive) as tar:  # (git's own archive; the "data" filter where tarfile has it)
+        if hasattr(tarfile, "data_filter"):
+            tar.extractall(out, filter="data")
+        else:
+            tar.extractall(out)
     return out
 
 
