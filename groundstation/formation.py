@@ -322,6 +322,41 @@ def plan(members: Sequence[Member], present_ned_m: dict[int, tuple[float, float,
     return plans
 
 
+def assign_slots(members: Sequence[Member], present_ned_m: dict[int, tuple[float, float, float]],
+                 origins_ned_m: dict[int, tuple[float, float, float]], relative: bool) -> list[Member]:
+    """``members`` with their slots given to the vehicles anew: the assignment that makes the
+    sum of the squared horizontal distances from each vehicle to the start of its trajectory
+    in its slot least (the members' order and trajectories kept; members without a slot
+    keep none). That is the assignment of CAPT (Turpin, Michael and Kumar, "Concurrent
+    assignment and planning of trajectories for multiple robots", IJRR 2014): vehicles that
+    move at once on straight legs of the same duration, as the join's crossing leg moves
+    them, do not meet when their starts and their goals are far enough apart. A layout of
+    slots given in the order of ``--fleet`` may send a vehicle across another's path; this
+    one does not."""
+    from scipy.optimize import linear_sum_assignment
+
+    placed = [i for i, m in enumerate(members) if m.offset_ned_m is not None]
+    if len(placed) < 2:
+        return list(members)
+    leader = members[0].system_id
+    anchor = np.add(present_ned_m[leader], origins_ned_m[leader]) if relative else np.zeros(3)
+    offsets = [np.asarray(members[i].offset_ned_m) for i in placed]
+    cost = np.empty((len(placed), len(placed)))
+    for row, i in enumerate(placed):
+        m = members[i]
+        here = np.add(present_ned_m[m.system_id], origins_ned_m[m.system_id])
+        start = m.trajectory.sample(0.0).position_ned_m[0] + anchor  # (plus the slot's offset)
+        for col, offset in enumerate(offsets):
+            d = start + offset - here
+            cost[row, col] = d[0] ** 2 + d[1] ** 2
+    rows, cols = linear_sum_assignment(cost)
+    out = list(members)
+    for row, col in zip(rows, cols):
+        i = placed[row]
+        out[i] = dataclasses.replace(members[i], offset_ned_m=members[placed[col]].offset_ned_m)
+    return out
+
+
 def planned_separation(plans: Sequence[Plan], step_s: float = 0.05) -> tuple[float, int, int, float]:
     """The closest the references of two vehicles come: (distance m, system, system, time s
     from the start); (inf, 0, 0, 0) for one vehicle."""

@@ -39,6 +39,11 @@ def test_bad_formations_are_refused_before_connecting(tmp_path, capsys):
         "spacing alone": (["fly", route, "--offset-spacing", "2"], "give --fleet IDS too"),
         "zero spacing": (["fly", route, "--fleet", "1-2", "--offset-spacing", "0"], "must be a number > 0"),
         "no trajectory": (["fly", "--fleet", "1-2"], "give the trajectory"),
+        "assigning a file's slots": (["fly", route, "--formation", tmp_path / "close.toml", "--assign-slots",
+                                      "nearest"], "--assign-slots is for --offset-spacing"),
+        "assigning no slots": (["fly", route, "--fleet", "1-2", "--assign-slots", "nearest"],
+                               "give --offset-spacing M too"),
+        "assigning one vehicle": (["fly", route, "--assign-slots", "nearest"], "give --fleet IDS and"),
     }
     for name, (args, message) in cases.items():  # in process: the command line's own entry point
         try:
@@ -81,8 +86,24 @@ def test_two_vehicles_fly_a_formation_in_one_frame(tmp_path):
         proc.check_clean()
         assert proc.rc == 0, (proc.stdout, proc.stderr)
         assert "minimum separation flown" in proc.stdout and "ISE per vehicle" in proc.stdout
+
+        # led by system 2 (3 m east of system 1), slots 2 m apart: in the order of --fleet system 1
+        # would fly through system 2 in the join (refused); given by distance, both move east
+        crossing = gcs_start("fly", route, "--fleet", "2,1", "--offset-spacing", "2", "--relative", "--connect", url,
+                             "--timeout", "60", "--out", tmp_path / "c").finish(60)
+        crossing.check_clean()
+        assert crossing.rc == 2 and "in the join" in crossing.stderr, crossing.stderr
+        near = tmp_path / "nearest"
+        nearest = gcs_start("fly", route, "--fleet", "2,1", "--offset-spacing", "2", "--assign-slots", "nearest",
+                            "--relative", "--rate", "25", "--interpolation", "linear", "--connect", url, "--out", near,
+                            "--json", near / "n.json").finish(120)
+        nearest.check_clean()
+        assert nearest.rc == 0, (nearest.stdout, nearest.stderr)
+        assert "system 2 to the slot at north/east/down 0/2/0 m" in nearest.stdout, nearest.stdout
     finally:
         stop(fleet)
+    flown_apart = json.loads((near / "n.json").read_text())["min_separation_m"]["flown"]["distance_m"]
+    assert flown_apart > 1.5, flown_apart
     summary = json.loads((out / "f.json").read_text())
     assert "origin of system 1" in summary["frame"] and "HOME_POSITION" in summary["frame"]
     v1, v2 = summary["vehicles"]
@@ -161,3 +182,50 @@ def test_a_vehicle_silent_when_the_formation_ends_is_a_lost_link(tmp_path):
     assert outcome.reason == "link lost" and not outcome.completed and outcome.lost == [2]
     assert any("link lost to system 2 at the end" in w and "no answer to hold" in w for w in warnings), warnings
     assert held == clients[1].hold_mode, held
+
+
+def test_slots_given_by_distance_keep_the_joins_apart():
+    """--assign-slots nearest (CAPT's assignment: the least sum of squared distances): system 2
+    spawned 3 m east of system 1 leads a line 2 m apart (``--fleet 2,1``). In the order of
+    --fleet system 1 takes the slot 2 m east of system 2 and crosses it in the join, which
+    the plan refuses; given by distance, system 2 moves 2 m east and system 1 takes its place,
+    and the two stay 2 m apart throughout. With three vehicles in a column the assignment is
+    the one of least cost among all six."""
+    import itertools
+
+    from groundstation.formation import FormationError, Member, assign_slots, check_plan, layout_offsets, plan
+    from groundstation.trajectory import waypoints
+
+    route = waypoints([0.0, 2.0, 3.0, 5.0], [(0, 0, 0), (0, 0, -1), (0, 0, -1), (1.5, 0, -1)], [0.0] * 4,
+                      interpolation="linear")
+    origins = {2: (0.0, 0.0, 0.0), 1: (0.0, -3.0, 0.0)}  # the leader's origin is the formation frame's
+    present = {2: (0.0, 0.0, 0.0), 1: (0.0, 0.0, 0.0)}  # each on the ground at its home
+    in_order = [Member(s, route, o) for s, o in zip([2, 1], layout_offsets(2, 2.0))]
+    with pytest.raises(FormationError, match=r"come .* close in the join"):
+        check_plan(plan(in_order, present, origins, relative=True), 1.0)
+    given = assign_slots(in_order, present, origins, relative=True)
+    assert [(m.system_id, m.offset_ned_m) for m in given] == [(2, (0.0, 2.0, 0.0)), (1, (0.0, 0.0, 0.0))]
+    closest = check_plan(plan(given, present, origins, relative=True), 1.0)
+    assert closest[0] == pytest.approx(2.0, abs=0.05)
+
+    # a column of three to the south, the vehicles spawned along it out of order (system 3 between
+    # 1 and 2, a metre aside): in the order of --fleet 2 and 3 would cross; given by distance,
+    # the assignment of least cost of all six
+    origins3 = {1: (0.0, 0.0, 0.0), 2: (-5.0, 0.0, 0.0), 3: (-2.5, 1.0, 0.0)}
+    present3 = {s: (0.0, 0.0, 0.0) for s in origins3}
+    offsets = layout_offsets(3, 2.5, "column")
+    members = [Member(s, route, o) for s, o in zip([1, 2, 3], offsets)]
+
+    def cost(ms: list[Member]) -> float:
+        return sum((o[0] + 0.0 - origins3[m.system_id][0]) ** 2 + (o[1] - origins3[m.system_id][1]) ** 2
+                   for m in ms for o in [m.offset_ned_m])
+
+    costs = sorted(cost([Member(m.system_id, route, o) for m, o in zip(members, p)])
+                   for p in itertools.permutations(offsets))
+    assert costs[0] < costs[1]  # one best
+    with pytest.raises(FormationError, match="systems 2 and 3 come"):
+        check_plan(plan(members, present3, origins3, relative=True), 1.0)
+    given3 = assign_slots(members, present3, origins3, relative=True)
+    assert sorted(m.offset_ned_m for m in given3) == sorted(offsets)  # every slot taken once
+    assert cost(given3) == pytest.approx(costs[0])
+    check_plan(plan(given3, present3, origins3, relative=True), 1.0)

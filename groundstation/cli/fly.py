@@ -188,6 +188,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise UsageError("fly: give the trajectory: SCENARIO, FILE, SHAPE or PLAN")
     if args.offset_spacing is not None:
         raise UsageError("--offset-spacing places a formation's vehicles: give --fleet IDS too")
+    if args.assign_slots != "order":
+        raise UsageError("--assign-slots gives a formation's vehicles their slots: give --fleet IDS and "
+                         "--offset-spacing M too")
     if is_plan_file(args.trajectory):  # a plan is flown as a mission, not in offboard
         return fly_plan(args)
     try:
@@ -362,6 +365,10 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], share
     fleet.add_argument("--offset-layout", choices=["line", "column", "grid"], default="line",
                        help="the slots of --offset-spacing: line abreast to the east (default), column to the "
                        "south, or a square grid")
+    fleet.add_argument("--assign-slots", choices=["order", "nearest"], default="order",
+                       help="which vehicle takes which slot of --offset-spacing: in the order of --fleet (default), or "
+                       "nearest: the least sum of squared distances to the slots, so that no vehicle's join crosses "
+                       "another's (CAPT)")
     fleet.add_argument("--formation", type=Path, default=None, metavar="FILE",
                        help="a TOML or JSON file of [[vehicle]] tables: system, its slot north_m/east_m/down_m "
                        "(formation frame, m) and its trajectory (default: the one given here)")

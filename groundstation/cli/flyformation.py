@@ -20,6 +20,7 @@ from ..formation import (
     FormationOutcome,
     Member,
     Plan,
+    assign_slots,
     check_plan,
     check_slots,
     fly_formation,
@@ -47,6 +48,8 @@ def members_of(args: argparse.Namespace) -> list[Member]:
         if args.formation is not None:
             if args.offset_spacing is not None:
                 raise UsageError("--formation FILE gives the slots: leave out --offset-spacing")
+            if args.assign_slots != "order":
+                raise UsageError("--formation FILE gives each system its slot: --assign-slots is for --offset-spacing")
             members = read_formation(args.formation, default, args.interpolation)
             listed = [m.system_id for m in members]
             if fleet is not None and sorted(fleet) != sorted(listed):
@@ -57,6 +60,8 @@ def members_of(args: argparse.Namespace) -> list[Member]:
                 raise UsageError("--offset-spacing needs --fleet IDS (the vehicles to place)")
             if default is None:
                 raise UsageError("fly --fleet: give the trajectory (SCENARIO, FILE or SHAPE) or --formation FILE")
+            if args.offset_spacing is None and args.assign_slots != "order":
+                raise UsageError("--assign-slots gives the slots of --offset-spacing: give --offset-spacing M too")
             offsets = (layout_offsets(len(fleet), args.offset_spacing, args.offset_layout)
                        if args.offset_spacing is not None else [None] * len(fleet))
             members = [Member(system, default, offset) for system, offset in zip(fleet, offsets)]
@@ -115,6 +120,15 @@ def cmd_fly_formation(args: argparse.Namespace) -> int:
             p = client.position()
             present[system] = (p.north_m, p.east_m, p.down_m)
         origins = origins_from_homes(homes, leader)
+        if args.assign_slots == "nearest":
+            given = assign_slots(members, present, origins, relative)
+            moved = [(m.system_id, m.offset_ned_m) for m, before in zip(given, members)
+                     if m.offset_ned_m != before.offset_ned_m]
+            if moved:
+                console.print("slots given by distance (--assign-slots nearest): " + ", ".join(
+                    f"system {system} to the slot at north/east/down {'/'.join(f'{v:g}' for v in offset)} m"
+                    for system, offset in moved if offset is not None))
+            members = given
         try:
             plans = plan(members, present, origins, relative)
             closest = check_plan(plans, args.min_separation)
