@@ -381,7 +381,8 @@ def check_plan(plans: Sequence[Plan], min_separation_m: float) -> tuple[float, i
         when = f"in the join, at t = {t:.1f} s" if t < join_s else f"at t = {t - join_s:.1f} s of the trajectory"
         raise FormationError(
             f"formation: the references of systems {a} and {b} come {d:.2f} m close {when}, less than the minimum "
-            f"separation {min_separation_m:g} m (other offsets, another order of --fleet, or --min-separation)")
+            f"separation {min_separation_m:g} m (other offsets, another order of --fleet or, with --offset-spacing, "
+            "--assign-slots nearest; or --min-separation)")
     return closest
 
 

@@ -93,6 +93,7 @@ def test_two_vehicles_fly_a_formation_in_one_frame(tmp_path):
                              "--timeout", "60", "--out", tmp_path / "c").finish(60)
         crossing.check_clean()
         assert crossing.rc == 2 and "in the join" in crossing.stderr, crossing.stderr
+        assert "--assign-slots nearest" in crossing.stderr  # the way out, named
         near = tmp_path / "nearest"
         nearest = gcs_start("fly", route, "--fleet", "2,1", "--offset-spacing", "2", "--assign-slots", "nearest",
                             "--relative", "--rate", "25", "--interpolation", "linear", "--connect", url, "--out", near,
