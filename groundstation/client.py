@@ -556,8 +556,8 @@ class Client:
         """The packets of one datagram: each decoded and handled at once when something wants
         every one of its kind (the client itself, a subscriber, a recorder); otherwise kept
         undecoded as the latest of its kind (:class:`LatestMessages`) and counted, and the
-        vehicle's clock followed from the last of them to carry a time since boot (as
-        :meth:`_book` would follow it message by message). Returns how many messages."""
+        vehicle's clock and boot followed from the last of them to carry a time since boot
+        (as :meth:`_book` would follow them message by message). Returns how many messages."""
         subscribers = self._subscribers
         everything = bool(self._recorders) or bool(subscribers.get(None))
         now = self.clock.now()
@@ -567,13 +567,16 @@ class Client:
         counts = self.counts
         window = self._rate_window
         pending = self._pending
-        stamped: Frame | None = None  # the last packet kept undecoded that has a time since boot
+        # the last packets kept undecoded that have a time since boot: of any component (the
+        # clock), of the vehicle's own (its boot)
+        stamped: Frame | None = None
+        own: Frame | None = None
         for packet in packets:
             kind = packet.name
             if everything or kind in _EAGER or subscribers.get(kind):
                 if stamped is not None:  # (the clock followed in the packets' order)
-                    self._book_stamp(stamped, now)
-                    stamped = None
+                    self._book_stamps(stamped, own, now)
+                    stamped = own = None
                 try:
                     self._handle(packet.message())
                 except ValueError:  # (fields that do not unpack: bad data, not a message)
@@ -589,19 +592,23 @@ class Client:
             window.append((now, kind))
             if packet.has_boot_time:
                 stamped = packet
+                if target and packet.src_component == self.target_component:
+                    own = packet
             if kind in _LATEST_HANDLERS:
                 pending.add(kind)
         if stamped is not None:
-            self._book_stamp(stamped, now)
+            self._book_stamps(stamped, own, now)
         return n
 
-    def _book_stamp(self, packet: Frame, now: float) -> None:
-        """The vehicle's clock and boot followed from a packet's time since boot (counted apart)."""
-        boot_ms = packet.time_boot_ms
+    def _book_stamps(self, last: Frame, own: Frame | None, now: float) -> None:
+        """The vehicle's clock followed from the ``last`` packet with a time since boot, and
+        its boot from ``own``, the last of them from the vehicle's component (if any)."""
+        boot_ms = last.time_boot_ms
         assert boot_ms is not None
         self._vehicle_time = (boot_ms / 1000.0, now)
-        if self.target_system and packet.src_component == self.target_component:
-            self._check_boot(boot_ms / 1000.0)
+        own_ms = own.time_boot_ms if own is not None else None
+        if own_ms is not None:
+            self._check_boot(own_ms / 1000.0)
 
     def _book(self, kind: str, component: int, boot_ms: int | None, now: float) -> None:
         """A message of ``kind`` from ``component`` came at ``now`` (the client's clock; its
