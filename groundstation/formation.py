@@ -151,11 +151,12 @@ def check_slots(members: Sequence[Member], min_separation_m: float) -> None:
         if a.trajectory is b.trajectory and gap < min_separation_m:
             raise FormationError(
                 f"formation: systems {a.system_id} and {b.system_id} have slots {gap:.2f} m apart "
-                f"(north/east/down {_triple(a.offset_ned_m)} and {_triple(b.offset_ned_m)}), less than the minimum "
-                f"separation {min_separation_m:g} m")
+                f"(north/east/down {triple_text(a.offset_ned_m)} and {triple_text(b.offset_ned_m)}), less than the "
+                f"minimum separation {min_separation_m:g} m")
 
 
-def _triple(v: Sequence[float]) -> str:
+def triple_text(v: Sequence[float]) -> str:
+    """A slot or offset as north/east/down text (``0/2/0``)."""
     return "/".join(f"{x:g}" for x in v)
 
 
@@ -262,6 +263,14 @@ class Plan:
         return self.trajectory.sample(t_s).position_ned_m + np.add(self.shift_ned_m, self.origin_ned_m)
 
 
+def _reference_point(members: Sequence[Member], present_ned_m: dict[int, tuple[float, float, float]],
+                     origins_ned_m: dict[int, tuple[float, float, float]], relative: bool) -> np.ndarray:
+    """What the slots are offsets from, in the formation frame: the leader's present position
+    (relative), or the frame's origin."""
+    leader = members[0].system_id
+    return np.add(present_ned_m[leader], origins_ned_m[leader]) if relative else np.zeros(3)
+
+
 def plan(members: Sequence[Member], present_ned_m: dict[int, tuple[float, float, float]],
          origins_ned_m: dict[int, tuple[float, float, float]], relative: bool) -> list[Plan]:
     """Each member's flight: its shift into its own LOCAL_NED (``present_ned_m``: where each
@@ -271,8 +280,7 @@ def plan(members: Sequence[Member], present_ned_m: dict[int, tuple[float, float,
     that starts on the ground without a straight climb is joined where it is first
     JOIN_ALTITUDE_M up (:func:`lift_off_s`): the join does not land a vehicle at its start
     to take off again."""
-    leader = members[0].system_id
-    anchor = np.add(present_ned_m[leader], origins_ned_m[leader]) if relative else np.zeros(3)
+    anchor = _reference_point(members, present_ned_m, origins_ned_m, relative)
     shifts, heres = {}, {}
     for m in members:
         origin, here = np.asarray(origins_ned_m[m.system_id]), np.asarray(present_ned_m[m.system_id])
@@ -338,8 +346,7 @@ def assign_slots(members: Sequence[Member], present_ned_m: dict[int, tuple[float
     placed = [i for i, m in enumerate(members) if m.offset_ned_m is not None]
     if len(placed) < 2:
         return list(members)
-    leader = members[0].system_id
-    anchor = np.add(present_ned_m[leader], origins_ned_m[leader]) if relative else np.zeros(3)
+    anchor = _reference_point(members, present_ned_m, origins_ned_m, relative)
     offsets = [np.asarray(members[i].offset_ned_m) for i in placed]
     cost = np.empty((len(placed), len(placed)))
     for row, i in enumerate(placed):

@@ -28,6 +28,7 @@ from ..formation import (
     origins_from_homes,
     plan,
     read_formation,
+    triple_text,
 )
 from ..trajectory import SHAPES, TrajectoryError, resolve
 from .common import EXIT_INTERRUPTED, EXIT_LINK, EXIT_OK, UsageError, _console, _err, _say, _warning
@@ -123,11 +124,11 @@ def cmd_fly_formation(args: argparse.Namespace) -> int:
         if args.assign_slots == "nearest":
             given = assign_slots(members, present, origins, relative)
             moved = [(m.system_id, m.offset_ned_m) for m, before in zip(given, members)
-                     if m.offset_ned_m != before.offset_ned_m]
+                     if m.offset_ned_m is not None and m.offset_ned_m != before.offset_ned_m]
             if moved:
                 console.print("slots given by distance (--assign-slots nearest): " + ", ".join(
-                    f"system {system} to the slot at north/east/down {'/'.join(f'{v:g}' for v in offset)} m"
-                    for system, offset in moved if offset is not None))
+                    f"system {system} to the slot at north/east/down {triple_text(offset)} m"
+                    for system, offset in moved))
             members = given
         try:
             plans = plan(members, present, origins, relative)
@@ -205,7 +206,7 @@ def _report(console: Any, name: str, plans: list[Plan], outcome: FormationOutcom
         m = v.metrics or {}
         ise: dict[str, float] = m.get("ise", {})  # type: ignore[assignment]
         offset = p.member.offset_ned_m
-        table.add_row(str(p.system_id), "-" if offset is None else "/".join(f"{x:g}" for x in offset),
+        table.add_row(str(p.system_id), "-" if offset is None else triple_text(offset),
                       *(f"{ise[a]:.4f}" for a in ("x", "y", "z", "psi")),
                       f"{m.get('max_position_error_after_settle_m', math.nan):.3f}",
                       f"{outcome.separation.nearest[p.system_id]:.2f}")
