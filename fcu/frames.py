@@ -34,7 +34,9 @@ geodesy. Altitude is flat-earth, as in PX4: ``alt = home_alt - d``. The projecti
 undefined with home at a pole.
 
 All functions are pure (math only) and take and return plain floats, SI units and
-radians, except where a name says degrees.
+radians, except where a name says degrees. Those marked ``@jitable`` are called by the
+compiled telemetry (:mod:`fcu.mavlink.statestreams`) too, compiled into it; from Python
+they are the plain functions.
 """
 
 from __future__ import annotations
@@ -44,16 +46,18 @@ import math
 import numpy as np
 
 from sim import dynamics
+from sim.jit import jitable
 
 #: ``angle`` (rad) wrapped into (-pi, pi]: the kernel's one definition, run here as the
 #: plain Python it is written in (the same arithmetic, as fast from Python as the compiled
 #: form, about 0.5 us a call; a ground-station process then never loads the compiled one,
 #: which took tens of ms at its first call, in the middle of whatever it was doing)
-wrap_pi = getattr(dynamics.wrap_pi, "py_func", dynamics.wrap_pi)  # (numba's jit off: the function itself)
+wrap_pi = jitable(getattr(dynamics.wrap_pi, "py_func", dynamics.wrap_pi))  # (numba's jit off: the function itself)
 
 __all__ = [
     "EARTH_RADIUS_M",
     "GeoFrame",
+    "attitude_frd",
     "body_rates_frd",
     "euler_from_quaternion_frd",
     "euler_rates_from_body_frd",
@@ -80,6 +84,7 @@ EARTH_RADIUS_M = 6371000.0
 # ---------------------------------------------------------------- positions, velocities
 
 
+@jitable
 def ned_from_nwu(x: float, y: float, z: float) -> tuple[float, float, float]:
     """A world NWU vector (position m, velocity m/s, ...) in NED: ``(x, -y, -z)``."""
     return float(x), -float(y), -float(z)
@@ -116,6 +121,7 @@ def yaw_flu_from_ned(yaw_ned: float) -> float:
 # ---------------------------------------------------------------- attitude
 
 
+@jitable
 def frd_euler_from_flu(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Inside Euler angles (rad) to MAVLink (roll, pitch, yaw) rad: ``(phi, -theta, -psi)``, yaw in (-pi, pi]."""
     return float(phi), -float(theta), wrap_pi(-psi)
@@ -126,6 +132,7 @@ def flu_euler_from_frd(roll: float, pitch: float, yaw: float) -> tuple[float, fl
     return float(roll), -float(pitch), wrap_pi(-yaw)
 
 
+@jitable
 def _rotation_rows(phi: float, theta: float, psi: float) -> tuple[tuple[float, float, float], ...]:
     """The paper's eq 2: ``R = Rz(psi) Ry(theta) Rx(phi)``, body FLU vectors to world NWU, as
     three rows of Python floats."""
@@ -144,6 +151,7 @@ def rotation_nwu_from_flu(phi: float, theta: float, psi: float) -> np.ndarray:
     return np.array(_rotation_rows(phi, theta, psi))
 
 
+@jitable
 def quaternion_frd(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """The unit quaternion (w, x, y, z) of ATTITUDE_QUATERNION from FRD Euler angles (rad).
 
@@ -174,6 +182,7 @@ def euler_from_quaternion_frd(q) -> tuple[float, float, float]:
     return roll, pitch, wrap_pi(yaw)
 
 
+@jitable
 def heading_ned_deg(psi: float) -> float:
     """Compass heading in degrees, [0, 360) (north 0, east 90), of the inside yaw ``psi`` (rad)."""
     heading = math.degrees(-psi) % 360.0
@@ -183,6 +192,18 @@ def heading_ned_deg(psi: float) -> float:
 # ---------------------------------------------------------------- rates, forces
 
 
+@jitable
+def attitude_frd(
+    phi: float, theta: float, psi: float, dphi: float, dtheta: float, dpsi: float
+) -> tuple[float, float, float, float, float, float]:
+    """MAVLink's ATTITUDE of the inside attitude and its rates: roll, pitch, yaw (rad, FRD to
+    NED, yaw in (-pi, pi]) and the body rates p, q, r (rad/s, FRD)."""
+    roll, pitch, yaw = frd_euler_from_flu(phi, theta, psi)
+    p, q, r = body_rates_frd(phi, theta, psi, dphi, dtheta, dpsi)
+    return roll, pitch, yaw, p, q, r
+
+
+@jitable
 def body_rates_frd(
     phi: float, theta: float, psi: float, dphi: float, dtheta: float, dpsi: float
 ) -> tuple[float, float, float]:
@@ -217,6 +238,7 @@ def euler_rates_from_body_frd(
     return dphi, dtheta, dpsi
 
 
+@jitable
 def specific_force_frd(
     phi: float, theta: float, psi: float, ax: float, ay: float, az: float, g: float
 ) -> tuple[float, float, float]:
@@ -234,6 +256,7 @@ def specific_force_frd(
 # ---------------------------------------------------------------- geodesy (PX4's sphere)
 
 
+@jitable
 def global_from_local_ned(
     n: float, e: float, d: float, home_lat_deg: float, home_lon_deg: float, home_alt_m: float
 ) -> tuple[float, float, float]:

@@ -24,13 +24,12 @@ from .frames import global_from_local_ned, yaw_flu_from_ned
 from .mavlink import flightlog, signing
 from .mavlink.fleet import FleetServer
 from .mavlink.links import Link, LinkStats, UdpOutLink, parse_link
-from .mavlink.server import MavlinkServer
+from .mavlink.server import MavlinkServer, warm_up
 from .mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD, flavor_rates
 from .paramfile import read_params_file
 from .presets import PRESETS, preset_values
-from .vehicle.fleet import warm_up as warm_up_fleet
 from .vehicle.modes import Flavor
-from .vehicle.simvehicle import SimVehicle, warm_up
+from .vehicle.simvehicle import SimVehicle
 from .vehicle.spawn import DEFAULT_SPACING_M, Spawn, grid, read_spawn_file
 
 GCS_PORT = 14550
@@ -224,7 +223,7 @@ def _server(args: argparse.Namespace, index: int, spawn: Spawn | None,
     params_file = spawn.params if spawn is not None and spawn.params is not None else args.params
     params = _base_params(args, scenario, params_file)
     if index == 0:  # the kernels compiled or loaded before any link is open
-        warm_up_fleet(params) if spawn is not None else warm_up(params)
+        warm_up(params, fleet=spawn is not None)
     if scenario is not None:
         vehicle = SimVehicle(scenario, params=params)
     else:
@@ -307,7 +306,7 @@ def run_workers(args: argparse.Namespace, count: int, workers: int) -> int:
     logs are what one process would give them; the workers' clocks start at the same
     wall-clock instant, so every vehicle keeps the fleet's simulated time. A worker that
     cannot start (a port taken, a bad file) stops them all."""
-    warm_up_fleet(_base_params(args, None, args.params))  # loaded once, before the processes fork
+    warm_up(_base_params(args, None, args.params), fleet=True)  # loaded once, before the processes fork
     shares = worker_shares(count, workers)
     ctx = multiprocessing.get_context("fork")
     ready = ctx.Barrier(workers + 1)

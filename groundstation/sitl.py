@@ -32,10 +32,9 @@ from fcu.control.params import DEFAULTS, ParamSet
 from fcu.frames import global_from_local_ned, yaw_flu_from_ned
 from fcu.mavlink.fleet import FleetServer
 from fcu.mavlink.links import UdpOutLink
-from fcu.mavlink.server import MavlinkServer
+from fcu.mavlink.server import MavlinkServer, warm_up
 from fcu.mavlink.telemetry import RATES_NORMAL, RATES_ONBOARD
 from fcu.serve import load_params_file
-from fcu.vehicle.fleet import warm_up as warm_up_fleet
 from fcu.vehicle.modes import Flavor
 from fcu.vehicle.simvehicle import DT_S, SimVehicle
 from fcu.vehicle.spawn import DEFAULT_SPACING_M, Spawn, grid
@@ -90,7 +89,7 @@ class Sitl:
             if lockstep:
                 self.server.send_heartbeat()  # the vehicle has booted: no simulated time passes
             else:
-                SimVehicle().advance(0.01)  # the kernels loaded (or compiled) before the clock starts
+                warm_up()  # the kernels loaded (or compiled) before the clock starts
                 self.server.keep_alive()
                 self._thread = threading.Thread(target=self.server.run, kwargs={"speed": speed},
                                                 name="quadfcu vehicle", daemon=True)
@@ -289,7 +288,7 @@ class SitlFleet(Sequence[FleetMember]):
                 for server in servers:
                     server.send_heartbeat()  # the vehicles have booted: no simulated time passes
             else:
-                warm_up_fleet(params)  # the kernels loaded (or compiled) before the clock starts
+                warm_up(params, fleet=True)  # the kernels loaded (or compiled) before the clock starts
                 self._thread = threading.Thread(target=self.server.run, kwargs={"speed": speed},
                                                 name="quadfcu fleet", daemon=True)
                 self._thread.start()

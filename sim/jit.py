@@ -154,6 +154,17 @@ def parallel_jit_for(module_globals: dict[str, Any]) -> Callable[[F], F]:
     return numba.njit(cache=True, nogil=True, parallel=True, error_model="numpy")  # type: ignore[return-value]
 
 
+def jitable(fn: F) -> F:
+    """A scalar helper that kernels may call as well as Python: a Python caller gets the
+    function itself (no compiled dispatch, no first-call compile in a process that flies
+    nothing), a kernel that calls it compiles it into itself (numba's ``register_jitable``).
+    What it calls must be a kernel or jitable too."""
+    from numba.extending import register_jitable
+
+    register_jitable(fn)
+    return fn
+
+
 def is_plain(module_globals: dict[str, Any]) -> bool:
     """True inside a plain twin."""
     return bool(module_globals.get(_PLAIN_FLAG, False))

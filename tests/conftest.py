@@ -31,7 +31,7 @@ def pytest_configure(config) -> None:
     if hasattr(config, "workerinput"):  # a pytest-xdist worker: the controller has done it
         return
     from fcu.lab.flight import fly_batch
-    from fcu.vehicle.simvehicle import warm_up
+    from fcu.mavlink.server import warm_up
     from sim import scenarios
 
     warm_up()

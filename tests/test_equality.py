@@ -157,6 +157,9 @@ def test_the_kernel_cache_depends_on_what_the_kernels_compile_in():
     assert {"fcu/control/controller.py", "fcu/control/mixer.py", "fcu/control/position.py", "fcu/control/attitude.py",
             "fcu/control/cmdfilter.py", "fcu/control/shaping.py", "fcu/control/closed_loop.py", "sim/dynamics.py",
             "fcu/control/params.py", "sim/state.py", "sim/vehicle.py", "sim/errors.py", "sim/jit.py"} <= sources
-    # nothing of the vehicle logic, the MAVLink edge or the command line: editing them recompiles nothing
-    assert not [s for s in sources if s.startswith(("fcu/vehicle/", "fcu/mavlink/", "fcu/lab/"))]
+    # the compiled state streams and the frame conversions they compile in
+    assert {"fcu/mavlink/statestreams.py", "fcu/frames.py"} <= sources
+    # nothing else of the vehicle logic, the MAVLink edge or the command line: editing them recompiles nothing
+    assert not [s for s in sources if s.startswith(("fcu/vehicle/", "fcu/mavlink/", "fcu/lab/"))
+                and s != "fcu/mavlink/statestreams.py"]
     assert "fcu/cli.py" not in sources

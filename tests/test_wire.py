@@ -268,9 +268,10 @@ def test_the_crc_without_fastcrc_is_the_same():
 
 
 def test_a_slots_streams_sharing_their_work_give_the_bytes_each_gives_alone():
-    """The builders of one slot share the attitude in FRD, the estimate and its place on the
-    globe (``Context.shared``): every stream built after the others in a shared slot packs the
-    payload it packs built alone, in flight and with a wrong GPS fix injected."""
+    """The builders of one slot share the compiled state streams' payloads, the estimate and
+    its place on the globe (``Context.shared``): every stream built after the others in a
+    shared slot packs the payload it packs built alone, in flight and with a wrong GPS fix
+    injected."""
     from fcu.mavlink import telemetry
     from groundstation.sitl import Sitl
 
@@ -295,6 +296,6 @@ def test_a_slots_streams_sharing_their_work_give_the_bytes_each_gives_alone():
             try:
                 for name, build in [*telemetry.BUILDERS.items()][::-1]:  # (the other order too)
                     assert payload(build(ctx)) == alone[name], (name, wrong_gps)
-                assert {"attitude_frd", "estimate", "estimated_lla", "estimated_velocity_ned"} <= set(ctx.shared)
+                assert {"state_payloads", "estimate", "estimated_lla", "estimated_velocity_ned"} <= set(ctx.shared)
             finally:
                 ctx.shared = None

@@ -165,6 +165,29 @@ class Link:
             return  # a peer that went away; UDP is best effort
         self.stats.sent += 1
 
+    @property
+    def takes_frames(self) -> bool:
+        """Whether :meth:`send_frames` may send for it: it does not sign, and no flight log
+        records its packets one by one (:func:`fcu.mavlink.flightlog.attach`)."""
+        return not self.codec.signing.sign_outgoing and "_flightlog" not in vars(self)
+
+    def send_frames(self, data: bytes, count: int) -> None:
+        """Send ``count`` whole unsigned packets framed by the caller, one after the other in
+        ``data``, numbered from this link's next sequence number on (the compiled state
+        streams: :mod:`fcu.mavlink.statestreams`); the sequence number and the counters move
+        on as ``count`` sends would move them. Only where :attr:`takes_frames`."""
+        if not self.can_send:
+            return
+        try:
+            self._out(data)
+        except OSError:
+            return
+        codec = self.codec
+        codec.seq = (codec.seq + count) % 256
+        codec.total_packets_sent += count
+        codec.total_bytes_sent += len(data)
+        self.stats.sent += count
+
     def receive(self) -> list[mavlink.MAVLink_message]:
         """Every complete, valid message that arrived since the last call."""
         out: list[mavlink.MAVLink_message] = []

@@ -24,7 +24,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.errors import ConfigError
 
 from .. import frames
-from ..control.params import SPEC_BY_NAME, SPECS, ParamSpec
+from ..control.params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet, ParamSpec
+from ..vehicle import fleet as vehicle_fleet
+from ..vehicle import simvehicle
 from ..vehicle.ardupilot import ALIASES, Alias
 from ..vehicle.commander import Outcome, Refusal, Setpoint
 from ..vehicle.failures import SIM_PARAMS, SimParam
@@ -33,7 +35,7 @@ from ..vehicle.modes import Flavor, Mode, mode_from_custom, mode_name, px4_mode
 from ..vehicle.plans import PlanItem, height_m
 from ..vehicle.simvehicle import DT_S, SimVehicle
 from ..vehicle.sticks import Sticks
-from . import ftp, telemetry
+from . import ftp, statestreams, telemetry
 from .attitude import Refused, attitude_setpoint
 from .clocked import ClockedLoop
 from .flightlog import FlightLog
@@ -173,6 +175,19 @@ class StreamRate:
 TableEntry = ParamSpec | Alias | SimParam | StreamRate
 #: MAV_PARAM_TYPE of an integer entry's kind (fcu.mavlink.ftp.PACKED_TYPES)
 _PARAM_TYPE = {"int8": M.MAV_PARAM_TYPE_INT8, "int16": M.MAV_PARAM_TYPE_INT16, "int32": M.MAV_PARAM_TYPE_INT32}
+
+
+def warm_up(params: ParamSet = DEFAULTS, fleet: bool = False) -> None:
+    """Compile (or load from the kernel cache) every kernel a served vehicle runs (a fleet's
+    too with ``fleet``) before any link is open or any clock starts: the vehicle's
+    (:func:`fcu.vehicle.simvehicle.warm_up`) and its state streams'."""
+    (vehicle_fleet.warm_up if fleet else simvehicle.warm_up)(params)
+    statestreams.warm_up()
+
+
+#: the state streams a link that takes frames gets framed together (fcu.mavlink.statestreams)
+_STATE_BITS = {name: 1 << k for k, name in enumerate(statestreams.NAMES)}
+_NO_BITS: dict[str, int] = {}
 
 
 class MavlinkServer(ClockedLoop):
@@ -420,23 +435,34 @@ class MavlinkServer(ClockedLoop):
                 heap = streams.due
                 versions = streams.versions
                 periods = streams.period_s
-                send = streams.link.send
+                link = streams.link
+                send = link.send
+                # the state streams framed by one compiled call, after the slot's others
+                framed = _STATE_BITS if link.takes_frames else _NO_BITS
+                mask = 0
                 while heap and heap[0][0] <= soon:
                     due, order, name, version = heap[0]
                     if versions.get(name) != version:  # its interval changed since: a newer entry stands for it
                         heapq.heappop(heap)
                         continue
-                    if name in cache:  # (another link's, this slot)
-                        msg = cache[name]
+                    bit = framed.get(name)
+                    if bit is not None:
+                        mask |= bit
                     else:
-                        msg = cache[name] = builders[name](ctx)
-                    if msg is not None:
-                        send(msg)
+                        if name in cache:  # (another link's, this slot)
+                            msg = cache[name]
+                        else:
+                            msg = cache[name] = builders[name](ctx)
+                        if msg is not None:
+                            send(msg)
                     interval = periods[name]
                     nxt = due + interval
                     if due == -math.inf:  # the first sent: from the next on, at the vehicle's offset
                         nxt = t + interval + self.stream_phase_s % interval
                     heapq.heapreplace(heap, (nxt if nxt > t else t + interval, order, name, version))
+                if mask:
+                    link.send_frames(ctx.state_frames(mask, link.codec.seq, link.codec.srcSystem,
+                                                      link.codec.srcComponent), mask.bit_count())
         finally:
             ctx.shared = None
 

@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -25,7 +26,9 @@ from ..vehicle.modes import Flavor, Mode, custom_mode
 from ..vehicle.navigator import MissionState
 from ..vehicle.plans import PlanType
 from ..vehicle.simvehicle import SimVehicle
+from . import statestreams
 from .extensions import MissionCurrent
+from .statestreams import MAG_GAUSS, TEMPERATURE_C
 from .wire import KINDS as K
 from .wire import Packed
 
@@ -85,6 +88,13 @@ class Context:
         #: while a slot's streams are built (the server sets it, then None): what several of
         #: them share, worked out once (the attitude in FRD, the estimate, its place on the globe)
         self.shared: dict[str, Any] | None = None
+        # what the compiled state streams read and write (fcu.mavlink.statestreams)
+        G = statestreams.G
+        self._work = np.zeros(statestreams.N_WORK)
+        self._work[[G.OX, G.OY, G.OZ]] = self.origin_nwu
+        self._work[[G.LAT, G.LON, G.ALT]] = home_lla
+        self._payloads = np.zeros(statestreams.PAYLOAD_BYTES, dtype=np.uint8)
+        self._frames = np.zeros(statestreams.FRAMES_BYTES, dtype=np.uint8)
 
     @property
     def time_boot_ms(self) -> int:
@@ -127,10 +137,26 @@ class Context:
 
     def _attitude_frd(self) -> tuple[float, float, float, float, float, float]:
         x = self.state()
-        phi, theta, psi = x[_PHI], x[_THETA], x[_PSI]
-        roll, pitch, yaw = frames.frd_euler_from_flu(phi, theta, psi)
-        p, q, r = frames.body_rates_frd(phi, theta, psi, x[_DPHI], x[_DTHETA], x[_DPSI])
-        return roll, pitch, yaw, p, q, r
+        return frames.attitude_frd(x[_PHI], x[_THETA], x[_PSI], x[_DPHI], x[_DTHETA], x[_DPSI])
+
+    def state_payloads(self) -> bytes:
+        """The payloads of the state streams now (:mod:`fcu.mavlink.statestreams`: one
+        compiled call), untruncated, one after the other; once per slot."""
+        return self._shared_value("state_payloads", self._state_payloads)
+
+    def _state_payloads(self) -> bytes:
+        v = self.vehicle
+        self._work[statestreams.G.HOME_Z] = v.commander.home_m[2]
+        statestreams.payloads(v.x, v.last_v, v.vp, self._work, v.t_s, self._payloads)
+        return self._payloads.tobytes()
+
+    def state_frames(self, mask: int, seq: int, system: int, component: int) -> bytes:
+        """The state streams in ``mask`` (bit k: ``statestreams.NAMES[k]``) now, framed as
+        unsigned MAVLink 2 packets from ``system``/``component`` with sequence numbers from
+        ``seq`` (:func:`fcu.mavlink.statestreams.frame`), one after the other."""
+        self.state_payloads()  # (the slot's, worked out once for every link)
+        n = statestreams.frame(self._payloads, mask, seq, system, component, self._frames)
+        return self._frames[:n].tobytes()
 
     def estimate(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """The estimated position and velocity now (inside frame: world NWU, m and m/s)."""
@@ -180,37 +206,8 @@ def heartbeat(ctx: Context) -> Message:
     )
 
 
-def attitude(ctx: Context) -> Message:
-    roll, pitch, yaw, p, q, r = ctx.attitude_frd()
-    return K.ATTITUDE(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
-
-
-def attitude_quaternion(ctx: Context) -> Message:
-    roll, pitch, yaw, p, q, r = ctx.attitude_frd()
-    w, x, y, z = frames.quaternion_frd(roll, pitch, yaw)
-    return K.ATTITUDE_QUATERNION(ctx.time_boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
-
-
-def local_position_ned(ctx: Context) -> Message:
-    n, e, d = ctx.ned(ctx.estimate()[0])
-    vn, ve, vd = ctx.estimated_velocity_ned()
-    return K.LOCAL_POSITION_NED(ctx.time_boot_ms, n, e, d, vn, ve, vd)
-
-
 def _cdeg(value: float) -> int:
     return int(round(value * 1e7))
-
-
-def global_position_int(ctx: Context) -> Message:
-    x = ctx.state()
-    lat, lon, alt = ctx.estimated_lla()
-    rel = x[_PZ] - ctx.vehicle.commander.home_m[2]
-    vn, ve, vd = ctx.estimated_velocity_ned()
-    hdg = int(round(frames.heading_ned_deg(x[_PSI]) * 100.0)) % 36000
-    return K.GLOBAL_POSITION_INT(
-        ctx.time_boot_ms, _cdeg(lat), _cdeg(lon), int(round(alt * 1000)), int(round(rel * 1000)),
-        _clip16(vn * 100), _clip16(ve * 100), _clip16(vd * 100), hdg,
-    )
 
 
 def _clip16(value: float) -> int:
@@ -280,28 +277,33 @@ def battery_status(ctx: Context) -> Message:
     )
 
 
-#: the simulated magnetometer's reading (gauss, FRD, level and facing north) and temperature (degC)
-MAG_GAUSS = (0.21, 0.0, 0.42)
-TEMPERATURE_C = 25.0
-
-
 def _imu(ctx: Context) -> tuple[tuple[float, float, float], tuple[float, float, float], float, float]:
     """The IMU's specific force (m/s^2, FRD: -g on z at rest) and body rates (rad/s, FRD),
     the altitude (m AMSL) and the static pressure there (hPa, the standard atmosphere)."""
     v = ctx.vehicle
     x = ctx.state()
-    phi, theta, psi = x[_PHI], x[_THETA], x[_PSI]
-    force = frames.specific_force_frd(phi, theta, psi, *v.acceleration_m_s2, v.vehicle.gravity_m_s2)
-    rates = frames.body_rates_frd(phi, theta, psi, x[_DPHI], x[_DTHETA], x[_DPSI])
     alt = ctx.geo.amsl_from_z(x[_PZ])
-    return force, rates, alt, 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+    fx, fy, fz, p, q, r, pressure = statestreams.imu(x[_PHI], x[_THETA], x[_PSI], x[_DPHI], x[_DTHETA], x[_DPSI],
+                                                     *v.acceleration_m_s2, v.vehicle.gravity_m_s2, alt)
+    return (fx, fy, fz), (p, q, r), alt, pressure
 
 
-def highres_imu(ctx: Context) -> Message:
-    (fx, fy, fz), (p, q, r), alt, pressure_hpa = _imu(ctx)
-    return K.HIGHRES_IMU(
-        ctx.time_usec, fx, fy, fz, p, q, r, *MAG_GAUSS, pressure_hpa, 0.0, alt, TEMPERATURE_C, 0x1FFF, 0
-    )
+def _state_stream(name: str) -> Callable[[Context], Message]:
+    """The builder of one of the state streams: its payload cut from the slot's
+    (:meth:`Context.state_payloads`)."""
+    kind = getattr(K, name)
+    start, end = statestreams.SPANS[statestreams.NAMES.index(name)]
+
+    def build(ctx: Context) -> Message:
+        return Packed(kind, ctx.state_payloads()[start:end])
+
+    build.__name__ = name.lower()
+    build.__doc__ = f"{name}, from the slot's state payloads (fcu.mavlink.statestreams)."
+    return build
+
+
+attitude, attitude_quaternion, local_position_ned, global_position_int, highres_imu = (
+    _state_stream(name) for name in statestreams.NAMES)
 
 
 def raw_imu(ctx: Context) -> Message:

@@ -1,0 +1,286 @@
+"""The state streams' payloads, compiled: one kernel call per slot packs all of them.
+
+ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and HIGHRES_IMU
+are most of what a vehicle sends at PX4's API-link rates (ATTITUDE at 100 Hz, the others at
+30-50 Hz), and each reads nothing but the plant's state, the estimate and the vehicle's
+place on the globe. Built message by message in Python, each cost about 8 us in a flight:
+the frame conversions, the packing, and above all the calls between. Here :func:`payloads`
+works out every field of all five (:func:`fields`, the frames converted through the
+``@jitable`` functions of :mod:`fcu.frames`, compiled in) and packs them as pymavlink
+packs them (:func:`pack`, the layout read from pymavlink's classes by :func:`layout`) into
+one buffer, which the builders of :mod:`fcu.mavlink.telemetry` cut into the five payloads.
+Framing, signing and logging stay with the links (:mod:`fcu.mavlink.wire`).
+
+Loaded through :func:`sim.jit.plain`, the same source runs as Python: the twin the
+equality tests compare the compiled form with.
+"""
+
+from __future__ import annotations
+
+import enum
+import struct
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega
+
+from sim import dynamics
+from sim.jit import dependency, jit_for, jitable
+from sim.state import N_S, X
+from sim.vehicle import VP
+
+from .. import frames
+from ..control.closed_loop import DT_S
+
+kernel = jit_for(globals())
+dyn = dependency(globals(), dynamics)
+
+#: the messages, in the order of their values and of their payloads in the buffer
+NAMES = ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HIGHRES_IMU")
+
+#: the simulated magnetometer's reading (gauss, FRD, level and facing north) and temperature (degC)
+MAG_GAUSS = (0.21, 0.0, 0.42)
+TEMPERATURE_C = 25.0
+#: HIGHRES_IMU's fields_updated: every field of it (bits 0-12)
+_IMU_FIELDS = 0x1FFF
+
+
+class G(enum.IntEnum):
+    """The geometry the kernel reads besides the vehicle's arrays (world NWU, m; degrees)."""
+
+    OX = 0  # the local frame's origin (MAVLink LOCAL_NED 0, 0, 0) in the inside frame
+    OY = 1
+    OZ = 2
+    LAT = 3  # that origin on the globe: latitude, longitude (deg), altitude (m AMSL)
+    LON = 4
+    ALT = 5
+    HOME_Z = 6  # the home's height (GLOBAL_POSITION_INT's relative altitude counts from it)
+
+
+N_G = len(G)
+
+# where each message's values start in the values array (its constructor's fields in order,
+# an array field one value per element); checked against pymavlink's classes below
+_ATT, _AQ, _LPN, _GPI, _IMU, N_VALUES = 0, 7, 19, 26, 35, 51
+
+
+@jitable
+def static_pressure_hpa(alt_amsl_m: float) -> float:
+    """The standard atmosphere's static pressure (hPa) at ``alt_amsl_m``."""
+    return 1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
+
+
+@jitable
+def imu(phi, theta, psi, dphi, dtheta, dpsi, ax, ay, az, g, alt_amsl_m):
+    """What the IMU reads: the specific force (m/s^2, FRD: -g on z at rest) of the world NWU
+    acceleration (ax, ay, az), the body rates (rad/s, FRD), and the static pressure (hPa) at
+    the altitude, as ``(fx, fy, fz, p, q, r, pressure)``."""
+    fx, fy, fz = frames.specific_force_frd(phi, theta, psi, ax, ay, az, g)
+    p, q, r = frames.body_rates_frd(phi, theta, psi, dphi, dtheta, dpsi)
+    return fx, fy, fz, p, q, r, static_pressure_hpa(alt_amsl_m)
+
+
+@jitable
+def _clip16(value: float) -> float:
+    return float(max(-32768, min(32767, round(value))))
+
+
+@kernel
+def fields(x, last_v, vp, work, t_s):
+    """Every field of the five messages at simulated time ``t_s`` (s), from the plant state
+    ``x`` (:class:`sim.state.X`), the velocity a tick ago ``last_v`` (world NWU), the vehicle
+    array ``vp`` (gravity, the GPS fault) and ``work`` (:data:`N_WORK`): its first entries the
+    geometry (:class:`G`), then the estimate (N_S: the truth, or with the GPS fault applied
+    as :meth:`fcu.vehicle.simvehicle.SimVehicle.estimated_position_velocity` gives it), then
+    the values (:data:`N_VALUES`, integers as exact floats)."""
+    geo = work[:N_G]
+    s = work[N_G : N_G + N_S]
+    v = work[N_G + N_S :]
+    time_boot_ms = float(np.int64(t_s * 1000.0) & 0xFFFFFFFF)
+    time_usec = float(np.int64(t_s * 1e6))
+    phi, theta, psi = x[X.PHI], x[X.THETA], x[X.PSI]
+    dphi, dtheta, dpsi = x[X.DPHI], x[X.DTHETA], x[X.DPSI]
+    for i in range(N_S):
+        s[i] = x[i]
+    if vp[VP.GPS_FAULT] != 0.0:
+        dyn.gps_fault(vp, s)
+    roll, pitch, yaw, p, q, r = frames.attitude_frd(phi, theta, psi, dphi, dtheta, dpsi)
+    # ATTITUDE
+    v[_ATT] = time_boot_ms
+    v[_ATT + 1], v[_ATT + 2], v[_ATT + 3] = roll, pitch, yaw
+    v[_ATT + 4], v[_ATT + 5], v[_ATT + 6] = p, q, r
+    # ATTITUDE_QUATERNION (no representation offset)
+    w, qx, qy, qz = frames.quaternion_frd(roll, pitch, yaw)
+    v[_AQ] = time_boot_ms
+    v[_AQ + 1], v[_AQ + 2], v[_AQ + 3], v[_AQ + 4] = w, qx, qy, qz
+    v[_AQ + 5], v[_AQ + 6], v[_AQ + 7] = p, q, r
+    for i in range(4):
+        v[_AQ + 8 + i] = 0.0
+    # LOCAL_POSITION_NED: the estimate about the local frame's origin
+    n, e, d = frames.ned_from_nwu(s[X.PX] - geo[G.OX], s[X.PY] - geo[G.OY], s[X.PZ] - geo[G.OZ])
+    vn, ve, vd = frames.ned_from_nwu(s[X.VX], s[X.VY], s[X.VZ])
+    v[_LPN] = time_boot_ms
+    v[_LPN + 1], v[_LPN + 2], v[_LPN + 3] = n, e, d
+    v[_LPN + 4], v[_LPN + 5], v[_LPN + 6] = vn, ve, vd
+    # GLOBAL_POSITION_INT: the estimate on the globe; the height above home and the heading true
+    lat, lon, alt = frames.global_from_local_ned(n, e, d, geo[G.LAT], geo[G.LON], geo[G.ALT])
+    v[_GPI] = time_boot_ms
+    v[_GPI + 1] = float(round(lat * 1e7))
+    v[_GPI + 2] = float(round(lon * 1e7))
+    v[_GPI + 3] = float(round(alt * 1000))
+    v[_GPI + 4] = float(round((x[X.PZ] - geo[G.HOME_Z]) * 1000))
+    v[_GPI + 5], v[_GPI + 6], v[_GPI + 7] = _clip16(vn * 100), _clip16(ve * 100), _clip16(vd * 100)
+    v[_GPI + 8] = float(round(frames.heading_ned_deg(psi) * 100.0) % 36000)
+    # HIGHRES_IMU: the true state's accelerometer and gyro, the barometer at its altitude
+    alt_amsl = geo[G.ALT] + (x[X.PZ] - geo[G.OZ])
+    fx, fy, fz, p, q, r, pressure = imu(phi, theta, psi, dphi, dtheta, dpsi, (x[X.VX] - last_v[0]) / DT_S,
+                                        (x[X.VY] - last_v[1]) / DT_S, (x[X.VZ] - last_v[2]) / DT_S, vp[VP.G],
+                                        alt_amsl)
+    v[_IMU] = time_usec
+    v[_IMU + 1], v[_IMU + 2], v[_IMU + 3] = fx, fy, fz
+    v[_IMU + 4], v[_IMU + 5], v[_IMU + 6] = p, q, r
+    v[_IMU + 7], v[_IMU + 8], v[_IMU + 9] = MAG_GAUSS[0], MAG_GAUSS[1], MAG_GAUSS[2]
+    v[_IMU + 10], v[_IMU + 11], v[_IMU + 12], v[_IMU + 13] = pressure, 0.0, alt_amsl, TEMPERATURE_C
+    v[_IMU + 14], v[_IMU + 15] = _IMU_FIELDS, 0.0
+
+
+# the wire types a value is packed as (struct's letters)
+_F32, _F64, _U8, _I8, _U16, _I16, _U32, _I32, _U64, _I64 = range(10)
+_CODES = {"f": _F32, "d": _F64, "B": _U8, "b": _I8, "H": _U16, "h": _I16, "I": _U32, "i": _I32, "Q": _U64,
+          "q": _I64}
+
+
+@kernel
+def pack(v, rows, out):
+    """Each row of ``rows`` (value index, byte offset, wire type) packs that value of ``v``
+    into ``out`` at that offset, little-endian, as ``struct`` packs it."""
+    for j in range(rows.shape[0]):
+        value = v[rows[j, 0]]
+        at = rows[j, 1]
+        code = rows[j, 2]
+        if code == _F32:
+            out[at : at + 4].view(np.float32)[0] = value
+        elif code == _F64:
+            out[at : at + 8].view(np.float64)[0] = value
+        elif code == _U8:
+            out[at] = np.uint8(np.int64(value))
+        elif code == _I8:
+            out[at : at + 1].view(np.int8)[0] = np.int8(np.int64(value))
+        elif code == _U16:
+            out[at : at + 2].view(np.uint16)[0] = np.uint16(np.int64(value))
+        elif code == _I16:
+            out[at : at + 2].view(np.int16)[0] = np.int16(np.int64(value))
+        elif code == _U32:
+            out[at : at + 4].view(np.uint32)[0] = np.uint32(np.int64(value))
+        elif code == _I32:
+            out[at : at + 4].view(np.int32)[0] = np.int32(np.int64(value))
+        elif code == _U64:
+            out[at : at + 8].view(np.uint64)[0] = np.uint64(np.int64(value))
+        else:
+            out[at : at + 8].view(np.int64)[0] = np.int64(value)
+
+
+@kernel
+def payloads(x, last_v, vp, work, t_s, out):
+    """:func:`fields`, then :func:`pack`: the five payloads, untruncated, into ``out``
+    (:data:`PAYLOAD_BYTES`)."""
+    fields(x, last_v, vp, work, t_s)
+    pack(work[N_G + N_S :], ROWS, out)
+
+
+@kernel
+def crc_mcrf4xx(data, start, end, crc):
+    """MAVLink's CRC-16/MCRF4XX of ``data[start:end]``, continued from ``crc``."""
+    for i in range(start, end):
+        tmp = (int(data[i]) ^ (crc & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+@kernel
+def frame(payload, mask, seq, system, component, out):
+    """The payloads (:func:`payloads`) of the messages in ``mask`` (bit k: ``NAMES[k]``) as
+    unsigned MAVLink 2 packets into ``out``, in the order of NAMES, sequence numbers from
+    ``seq``, as :func:`fcu.mavlink.wire.frame_with` frames them (trailing zeros cut, one byte
+    kept); returns how many bytes."""
+    at = 0
+    for k in range(N_KINDS):
+        if not (mask >> k) & 1:
+            continue
+        start = FRAMING[k, 0]
+        n = FRAMING[k, 1] - start
+        while n > 1 and payload[start + n - 1] == 0:
+            n -= 1
+        msgid = FRAMING[k, 2]
+        out[at] = 253
+        out[at + 1] = n
+        out[at + 2] = 0
+        out[at + 3] = 0
+        out[at + 4] = seq & 0xFF
+        out[at + 5] = system
+        out[at + 6] = component
+        out[at + 7] = msgid & 0xFF
+        out[at + 8] = (msgid >> 8) & 0xFF
+        out[at + 9] = msgid >> 16
+        for i in range(n):
+            out[at + 10 + i] = payload[start + i]
+        out[at + 10 + n] = FRAMING[k, 3]  # the CRC extra, where the CRC goes: the CRC takes it last
+        crc = crc_mcrf4xx(out, at + 1, at + 11 + n, 0xFFFF)
+        out[at + 10 + n] = crc & 0xFF
+        out[at + 11 + n] = crc >> 8
+        at += 12 + n
+        seq += 1
+    return at
+
+
+def layout(classes) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """The packing rows of ``classes`` (pymavlink message classes, their values one after the
+    other in their constructors' order) and each payload's span (start, end) in the buffer."""
+    rows: list[tuple[int, int, int]] = []
+    spans: list[tuple[int, int]] = []
+    base = offset = 0
+    for cls in classes:
+        # each constructor field's first value (an array's elements one value each)
+        first: dict[str, int] = {}
+        i = base
+        for name in cls.fieldnames:
+            first[name] = i
+            i += max(1, cls.array_lengths[cls.ordered_fieldnames.index(name)])
+        start = offset
+        for j, name in enumerate(cls.ordered_fieldnames):
+            letter = chr(cls.native_format[j + 1])  # (native_format[0]: "<")
+            size = struct.calcsize("<" + letter)
+            for k in range(max(1, cls.array_lengths[j])):
+                rows.append((first[name] + k, offset, _CODES[letter]))
+                offset += size
+        if offset - start != cls.unpacker.size:
+            raise ValueError(f"{cls.msgname}: the layout gives {offset - start} bytes, pymavlink {cls.unpacker.size}")
+        spans.append((start, offset))
+        base = i
+    return np.array(rows, dtype=np.int64), spans
+
+
+CLASSES = tuple(getattr(ardupilotmega, f"MAVLink_{name.lower()}_message") for name in NAMES)
+N_KINDS = len(NAMES)
+#: the rows :func:`pack` packs the values by, and each payload's (start, end) in the buffer
+ROWS, SPANS = layout(CLASSES)
+PAYLOAD_BYTES = SPANS[-1][1]
+#: what :func:`frame` needs of each message: its payload's span, its id and its CRC extra
+FRAMING = np.array([(a, b, c.id, c.crc_extra) for (a, b), c in zip(SPANS, CLASSES)], dtype=np.int64)
+#: the most bytes :func:`frame` writes (every message, nothing cut)
+FRAMES_BYTES = PAYLOAD_BYTES + 12 * N_KINDS
+N_WORK = N_G + N_S + N_VALUES
+# the values :func:`fields` writes where pymavlink's constructors take them
+_counts = [sum(max(1, n) for n in c.array_lengths) for c in CLASSES]
+if [_ATT, _AQ, _LPN, _GPI, _IMU, N_VALUES] != [sum(_counts[:k]) for k in range(len(_counts) + 1)]:
+    raise ImportError(f"statestreams: the values' layout does not match pymavlink's messages ({_counts})")
+
+
+def warm_up() -> None:
+    """Compile (or load from the kernel cache) the state streams' kernels on scratch arrays,
+    so that a vehicle's first streams on the wall clock do not wait for them (a cold cache
+    takes seconds)."""
+    out = np.zeros(PAYLOAD_BYTES, dtype=np.uint8)
+    vp = np.zeros(max(VP) + 1)
+    payloads(np.zeros(len(X)), np.zeros(3), vp, np.zeros(N_WORK), 0.0, out)
+    frame(out, (1 << N_KINDS) - 1, 0, 1, 1, np.zeros(FRAMES_BYTES, dtype=np.uint8))
