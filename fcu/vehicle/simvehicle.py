@@ -45,7 +45,9 @@ KERNEL_ARRAYS = ("x", "vp", "dp", "cp", "cs", "sh", "target", "lim", "ref", "las
     int(X[n]) for n in ("PX", "PY", "PZ", "VX", "VY", "VZ", "PHI", "THETA", "PSI", "DPHI", "DTHETA", "DPSI"))
 (_R_X, _R_Y, _R_Z, _R_VX, _R_VY, _R_VZ, _R_AX, _R_AY, _R_AZ) = (int(R[n]) for n in (
     "X", "Y", "Z", "VX", "VY", "VZ", "AX", "AY", "AZ"))
+_X_W1, _X_W4 = int(X.W1), int(X.W4)
 _CS_ARMED, _CS_ON_GROUND, _CS_ATT_MODE = int(CS.ARMED), int(CS.ON_GROUND), int(CS.ATT_MODE)
+_CS_FAILSAFE = int(CS.FAILSAFE)
 _VP_GPS_FAULT = int(VP.GPS_FAULT)
 
 
@@ -225,19 +227,19 @@ class SimVehicle:
 
     @property
     def rotor_speeds_rad_s(self) -> tuple[float, float, float, float]:
-        return tuple(float(w) for w in self.x[X.W1 : X.W4 + 1])  # type: ignore[return-value]
+        return tuple(self.x[_X_W1 : _X_W4 + 1].tolist())  # type: ignore[return-value]
 
     @property
     def on_ground(self) -> bool:
-        return bool(self.cs[CS.ON_GROUND] != 0.0) or not self.armed
+        return self.cs.item(_CS_ON_GROUND) != 0.0 or not self.armed
 
     @property
     def armed(self) -> bool:
-        return bool(self.cs[CS.ARMED] != 0.0)
+        return self.cs.item(_CS_ARMED) != 0.0
 
     @property
     def failsafe(self) -> bool:
-        return bool(self.cs[CS.FAILSAFE] != 0.0)
+        return self.cs.item(_CS_FAILSAFE) != 0.0
 
     def vehicle_state(self) -> VehicleState:
         x = self.x.tolist()  # Python floats: one conversion, not one per field
@@ -364,7 +366,7 @@ class SimVehicle:
         if (ticks - self.phase_ticks) % self.slot_ticks == 0:
             self.commander.controller_failsafe(self.failsafe)
             b = self.vehicle.thrust_coeff_n_s2
-            thrusts = [b * w * w for w in self.x[X.W1 : X.W4 + 1].tolist()]
+            thrusts = [b * w * w for w in self.x[_X_W1 : _X_W4 + 1].tolist()]
             self.battery.update(thrusts, self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params,
                                 (ticks - self._booked_ticks) * DT_S)
             self._booked_ticks = ticks
