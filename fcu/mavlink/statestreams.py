@@ -80,8 +80,15 @@ def imu(phi, theta, psi, dphi, dtheta, dpsi, ax, ay, az, g, alt_amsl_m):
 
 
 @jitable
-def _clip16(value: float) -> float:
-    return float(max(-32768, min(32767, round(value))))
+def clip16(value: float) -> int:
+    """``value`` rounded to the nearest integer (half to even, as Python's ``round``), within int16."""
+    return max(-32768, min(32767, round(value)))
+
+
+@jitable
+def cdeg(value: float) -> int:
+    """Degrees in MAVLink's 1e-7 degrees (``lat``, ``lon`` fields), rounded."""
+    return round(value * 1e7)
 
 
 @kernel
@@ -124,11 +131,11 @@ def fields(x, last_v, vp, work, t_s):
     # GLOBAL_POSITION_INT: the estimate on the globe; the height above home and the heading true
     lat, lon, alt = frames.global_from_local_ned(n, e, d, geo[G.LAT], geo[G.LON], geo[G.ALT])
     v[_GPI] = time_boot_ms
-    v[_GPI + 1] = float(round(lat * 1e7))
-    v[_GPI + 2] = float(round(lon * 1e7))
+    v[_GPI + 1] = float(cdeg(lat))
+    v[_GPI + 2] = float(cdeg(lon))
     v[_GPI + 3] = float(round(alt * 1000))
     v[_GPI + 4] = float(round((x[X.PZ] - geo[G.HOME_Z]) * 1000))
-    v[_GPI + 5], v[_GPI + 6], v[_GPI + 7] = _clip16(vn * 100), _clip16(ve * 100), _clip16(vd * 100)
+    v[_GPI + 5], v[_GPI + 6], v[_GPI + 7] = float(clip16(vn * 100)), float(clip16(ve * 100)), float(clip16(vd * 100))
     v[_GPI + 8] = float(round(frames.heading_ned_deg(psi) * 100.0) % 36000)
     # HIGHRES_IMU: the true state's accelerometer and gyro, the barometer at its altitude
     alt_amsl = geo[G.ALT] + (x[X.PZ] - geo[G.OZ])

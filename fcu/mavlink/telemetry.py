@@ -29,6 +29,8 @@ from ..vehicle.simvehicle import SimVehicle
 from . import statestreams
 from .extensions import MissionCurrent
 from .statestreams import MAG_GAUSS, TEMPERATURE_C
+from .statestreams import cdeg as _cdeg
+from .statestreams import clip16 as _clip16
 from .wire import KINDS as K
 from .wire import Packed
 
@@ -204,14 +206,6 @@ def heartbeat(ctx: Context) -> Message:
     return K.HEARTBEAT(
         M.MAV_TYPE_QUADROTOR, autopilot, base_mode(ctx), custom_mode(ctx.flavor, v.commander.mode), status, 3
     )
-
-
-def _cdeg(value: float) -> int:
-    return int(round(value * 1e7))
-
-
-def _clip16(value: float) -> int:
-    return max(-32768, min(32767, int(round(value))))
 
 
 def gps_raw_int(ctx: Context) -> Message:
