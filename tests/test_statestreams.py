@@ -164,9 +164,10 @@ def _parsed(sock: socket.socket) -> list:
 
 @pytest.mark.parametrize("how", ["plain", "signed", "logged"])
 def test_a_link_gets_the_state_streams_framed_together_only_where_it_takes_frames(tmp_path, how):
-    """On a plain link the state streams go framed together; a signing link and one whose
-    packets a flight log records get them one by one. Either way every packet parses, the
-    sequence numbers run on without a gap, and the state streams are all there."""
+    """On a plain link, and on one whose packets a flight log records, the state streams go
+    framed together (the log records each packet of them as sent); a signing link gets them
+    one by one. Either way every packet parses, the sequence numbers run on without a gap,
+    and the state streams are all there."""
     from fcu.mavlink import flightlog
     from fcu.mavlink.links import UdpOutLink
     from fcu.mavlink.server import MavlinkServer
@@ -184,7 +185,7 @@ def test_a_link_gets_the_state_streams_framed_together_only_where_it_takes_frame
     elif how == "logged":
         log = flightlog.FlightLog(tmp_path)
         flightlog.attach(link, log, received=False)
-    assert link.takes_frames is (how == "plain")
+    assert link.takes_frames is (how != "signed")
     framed: list[int] = []
     send_frames = link.send_frames
     link.send_frames = lambda data, count: (framed.append(count), send_frames(data, count))  # type: ignore[method-assign]
@@ -198,8 +199,11 @@ def test_a_link_gets_the_state_streams_framed_together_only_where_it_takes_frame
         kinds = [m.get_type() for m in msgs]
         assert kinds.count("ATTITUDE") == 50 and all(name in kinds for name in ss.NAMES)
         assert {m.get_msgbuf()[2] & 1 for m in msgs} == {1 if how == "signed" else 0}  # (incompat flags: signed)
-        assert (sum(framed) > 0) is (how == "plain")
-        if log is not None:
+        assert (sum(framed) > 0) is (how != "signed")
+        if log is not None:  # every packet sent, each its own record, the bytes as the ground got them
+            log.close()
+            records = flightlog.read_tlog(log.tlog_path).records
+            assert [bytes(m.get_msgbuf()) for m in msgs] == [packet for _, packet in records]
             assert log.packets_out == link.stats.sent
         att = [m for m in msgs if m.get_type() == "ATTITUDE"]
         assert [m.time_boot_ms for m in att] == sorted(m.time_boot_ms for m in att)

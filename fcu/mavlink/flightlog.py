@@ -216,19 +216,31 @@ def attach(
     """Record in ``log`` every packet ``link`` sends (``sent``) and every valid message its
     ``receive()`` returns (``received``; malformed, unknown and signature-refused ones are not).
 
-    Wraps ``link.send`` and ``link.receive`` on the instance (the class is untouched); a send
-    that did not happen (no peer yet on a udpin link, or a socket error) is not recorded.
-    Returns the link. :func:`detach` undoes it.
+    Wraps ``link.send``, ``link.send_frames`` (packets framed together: each recorded as its
+    own) and ``link.receive`` on the instance (the class is untouched); a send that did not
+    happen (no peer yet on a udpin link, or a socket error) is not recorded. Returns the
+    link. :func:`detach` undoes it.
     """
     if "_flightlog" in vars(link):
         raise ValueError(f"{link.name}: already attached to a flight log")
-    send, receive = link.send, link.receive
+    send, send_frames, receive = link.send, link.send_frames, link.receive
 
     def logged_send(msg: mavlink.MAVLink_message) -> None:
         before = link.stats.sent
         send(msg)
         if link.stats.sent != before:
             log.record("out", msg, clock())
+
+    def logged_send_frames(data: bytes, count: int) -> None:
+        before = link.stats.sent
+        send_frames(data, count)
+        if link.stats.sent != before:
+            t = clock()
+            at = 0
+            for _ in range(count):  # unsigned MAVLink 2 packets: 10 header bytes, the payload, the CRC
+                end = at + 12 + data[at + 1]
+                log.record("out", data[at:end], t)
+                at = end
 
     def logged_receive() -> list[mavlink.MAVLink_message]:
         msgs = receive()
@@ -240,6 +252,7 @@ def attach(
 
     if sent:
         link.send = logged_send  # type: ignore[method-assign]
+        link.send_frames = logged_send_frames  # type: ignore[method-assign]
     if received:
         link.receive = logged_receive  # type: ignore[method-assign]
     link._flightlog = log  # type: ignore[attr-defined]
@@ -248,7 +261,7 @@ def attach(
 
 def detach(link: Link) -> None:
     """Stop recording ``link`` (the log itself stays open)."""
-    for name in ("send", "receive", "_flightlog"):
+    for name in ("send", "send_frames", "receive", "_flightlog"):
         vars(link).pop(name, None)
 
 

@@ -167,9 +167,9 @@ class Link:
 
     @property
     def takes_frames(self) -> bool:
-        """Whether :meth:`send_frames` may send for it: it does not sign, and no flight log
-        records its packets one by one (:func:`fcu.mavlink.flightlog.attach`)."""
-        return not self.codec.signing.sign_outgoing and "_flightlog" not in vars(self)
+        """Whether :meth:`send_frames` may send for it: it does not sign (a flight log
+        attached records framed packets as it records the others)."""
+        return not self.codec.signing.sign_outgoing
 
     def send_frames(self, data: bytes, count: int) -> None:
         """Send ``count`` whole unsigned packets framed by the caller, one after the other in
