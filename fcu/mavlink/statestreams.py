@@ -1,4 +1,4 @@
-"""The state streams' payloads, compiled: one kernel call per slot packs all of them.
+"""The state streams compiled: one kernel call per slot packs all of them, one per link frames them.
 
 ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT and HIGHRES_IMU
 are most of what a vehicle sends at PX4's API-link rates (ATTITUDE at 100 Hz, the others at
@@ -9,7 +9,10 @@ works out every field of all five (:func:`fields`, the frames converted through 
 ``@jitable`` functions of :mod:`fcu.frames`, compiled in) and packs them as pymavlink
 packs them (:func:`pack`, the layout read from pymavlink's classes by :func:`layout`) into
 one buffer, which the builders of :mod:`fcu.mavlink.telemetry` cut into the five payloads.
-Framing, signing and logging stay with the links (:mod:`fcu.mavlink.wire`).
+For a link that does not sign, :func:`frame` makes the due ones into MAVLink 2 packets with
+the link's next sequence numbers, as :func:`fcu.mavlink.wire.frame_with` frames any message
+(the server sends them together: :meth:`fcu.mavlink.links.Link.send_frames`); a signing
+link frames their payloads one by one through :mod:`fcu.mavlink.wire`.
 
 Loaded through :func:`sim.jit.plain`, the same source runs as Python: the twin the
 equality tests compare the compiled form with.
