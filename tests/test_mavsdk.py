@@ -205,6 +205,18 @@ def test_follow_me_behind_a_target_moving_at_3_m_s(api):
 
                 await drone.follow_me.start()  # (MAVSDK takes target locations only once started)
                 await drone.next("flight_mode", lambda m: m.name == "FOLLOW_ME", 5, "FOLLOW_ME")
+                # MAVSDK's follow_me plugin takes target locations once its own heartbeat handler has
+                # seen the follow mode (FollowMeImpl::process_heartbeat), which on a loaded machine can
+                # be a moment after the telemetry plugin has reported it: NOT_ACTIVE until then
+                deadline = time.monotonic() + 2.0
+                while True:
+                    try:
+                        await drone.follow_me.set_target_location(target(time.monotonic() - t0))
+                        break
+                    except Exception as exc:
+                        if "NOT_ACTIVE" not in str(exc) or time.monotonic() > deadline:
+                            raise
+                        await asyncio.sleep(0.05)
                 while (elapsed := time.monotonic() - t0) < 30.0 / SPEED:
                     await drone.follow_me.set_target_location(target(elapsed))
                     await asyncio.sleep(0.1)
