@@ -57,6 +57,7 @@ wrap_pi = jitable(getattr(dynamics.wrap_pi, "py_func", dynamics.wrap_pi))  # (nu
 __all__ = [
     "EARTH_RADIUS_M",
     "GeoFrame",
+    "amsl_about",
     "attitude_frd",
     "body_rates_frd",
     "euler_from_quaternion_frd",
@@ -66,6 +67,7 @@ __all__ = [
     "frd_euler_from_flu",
     "global_from_local_ned",
     "heading_ned_deg",
+    "local_ned_about",
     "local_ned_from_global",
     "ned_from_nwu",
     "nwu_from_body_ned",
@@ -301,6 +303,20 @@ def local_ned_from_global(
     return k * north * EARTH_RADIUS_M, k * east * EARTH_RADIUS_M, home_alt_m - alt_m
 
 
+@jitable
+def local_ned_about(x: float, y: float, z: float, ox: float, oy: float, oz: float) -> tuple[float, float, float]:
+    """LOCAL_NED (m) of the inside position (x, y, z) about the local frame's origin (ox, oy, oz),
+    both world NWU."""
+    return ned_from_nwu(x - ox, y - oy, z - oz)
+
+
+@jitable
+def amsl_about(z_m: float, origin_z_m: float, origin_alt_m: float) -> float:
+    """The altitude AMSL (m) of the inside height ``z_m``, the local frame's origin at height
+    ``origin_z_m`` and altitude ``origin_alt_m`` (flat earth, as the projection)."""
+    return origin_alt_m + (z_m - origin_z_m)
+
+
 class GeoFrame:
     """The local frame of one vehicle on the globe: the inside frame (world NWU, SI units)
     with its MAVLink LOCAL_NED origin at ``origin_nwu`` and that origin at ``origin_lla``
@@ -317,7 +333,7 @@ class GeoFrame:
     def ned(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
         """LOCAL_NED of an inside position."""
         o = self.origin_nwu
-        return ned_from_nwu(nwu[0] - o[0], nwu[1] - o[1], nwu[2] - o[2])
+        return local_ned_about(nwu[0], nwu[1], nwu[2], o[0], o[1], o[2])
 
     def nwu(self, ned: tuple[float, float, float]) -> tuple[float, float, float]:
         """The inside position of a LOCAL_NED one."""
@@ -338,4 +354,4 @@ class GeoFrame:
         return self.origin_nwu[2] + (alt_amsl_m - self.origin_lla[2])
 
     def amsl_from_z(self, z_m: float) -> float:
-        return self.origin_lla[2] + (z_m - self.origin_nwu[2])
+        return amsl_about(z_m, self.origin_nwu[2], self.origin_lla[2])

@@ -605,8 +605,12 @@ class Client:
         its boot from ``own``, the last of them from the vehicle's component (if any)."""
         boot_ms = last.time_boot_ms
         assert boot_ms is not None
+        self._follow_clock(boot_ms, own.time_boot_ms if own is not None else None, now)
+
+    def _follow_clock(self, boot_ms: int, own_ms: int | None, now: float) -> None:
+        """The vehicle's clock at ``boot_ms`` now (a message's time since boot), and its boot
+        checked against ``own_ms`` (one from the vehicle's own component; None: none came)."""
         self._vehicle_time = (boot_ms / 1000.0, now)
-        own_ms = own.time_boot_ms if own is not None else None
         if own_ms is not None:
             self._check_boot(own_ms / 1000.0)
 
@@ -617,9 +621,8 @@ class Client:
         self.counts[kind] = self.counts.get(kind, 0) + 1
         self._rate_window.append((now, kind))
         if boot_ms is not None:
-            self._vehicle_time = (boot_ms / 1000.0, now)
-            if self.target_system and component == self.target_component:
-                self._check_boot(boot_ms / 1000.0)
+            own = bool(self.target_system) and component == self.target_component
+            self._follow_clock(boot_ms, boot_ms if own else None, now)
 
     @property
     def telemetry(self) -> Telemetry:

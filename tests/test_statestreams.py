@@ -17,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
 from fcu import frames
+from fcu.control import closed_loop
 from fcu.mavlink import statestreams as ss
 from fcu.mavlink import wire
 from sim.jit import plain
@@ -24,7 +25,7 @@ from sim.state import N_X, X
 from sim.vehicle import PAPER_VEHICLE, VP
 
 K = wire.KINDS
-DT_S = 1e-3
+DT_S = closed_loop.DT_S
 
 
 def _case(rng: random.Random) -> dict:

@@ -62,6 +62,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.errors import ConfigError
 
 from .links import Link
+from .statestreams import PACKET_OVERHEAD
 
 #: CSV columns, in order.
 COLUMNS = (
@@ -237,8 +238,8 @@ def attach(
         if link.stats.sent != before:
             t = clock()
             at = 0
-            for _ in range(count):  # unsigned MAVLink 2 packets: 10 header bytes, the payload, the CRC
-                end = at + 12 + data[at + 1]
+            for _ in range(count):  # unsigned MAVLink 2 packets: the header, the payload (its length at 1), the CRC
+                end = at + PACKET_OVERHEAD + data[at + 1]
                 log.record("out", data[at:end], t)
                 at = end
 

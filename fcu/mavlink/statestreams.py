@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega
 
 from sim import dynamics
 from sim.jit import dependency, jit_for, jitable
-from sim.state import N_S, X
+from sim.state import N_S, N_X, X
 from sim.vehicle import VP
 
 from .. import frames
@@ -61,9 +61,26 @@ class G(enum.IntEnum):
 
 N_G = len(G)
 
+_STX_V2 = ardupilotmega.PROTOCOL_MARKER_V2
+_HEADER_BYTES = ardupilotmega.HEADER_LEN_V2
+#: the bytes of an unsigned MAVLink 2 packet besides its payload: the header and the CRC
+PACKET_OVERHEAD = _HEADER_BYTES + 2
+
 # where each message's values start in the values array (its constructor's fields in order,
 # an array field one value per element); checked against pymavlink's classes below
 _ATT, _AQ, _LPN, _GPI, _IMU, N_VALUES = 0, 7, 19, 26, 35, 51
+
+
+@jitable
+def time_boot_ms(t_s: float) -> int:
+    """MAVLink's time_boot_ms of simulated time ``t_s`` (s): whole ms, wrapping at 2^32."""
+    return int(t_s * 1000.0) & 0xFFFFFFFF
+
+
+@jitable
+def time_usec(t_s: float) -> int:
+    """MAVLink's time_usec of simulated time ``t_s`` (s): whole microseconds."""
+    return int(t_s * 1e6)
 
 
 @jitable
@@ -105,8 +122,8 @@ def fields(x, last_v, vp, work, t_s):
     geo = work[:N_G]
     s = work[N_G : N_G + N_S]
     v = work[N_G + N_S :]
-    time_boot_ms = float(np.int64(t_s * 1000.0) & 0xFFFFFFFF)
-    time_usec = float(np.int64(t_s * 1e6))
+    boot_ms = float(time_boot_ms(t_s))
+    usec = float(time_usec(t_s))
     phi, theta, psi = x[X.PHI], x[X.THETA], x[X.PSI]
     dphi, dtheta, dpsi = x[X.DPHI], x[X.DTHETA], x[X.DPSI]
     for i in range(N_S):
@@ -115,25 +132,25 @@ def fields(x, last_v, vp, work, t_s):
         dyn.gps_fault(vp, s)
     roll, pitch, yaw, p, q, r = frames.attitude_frd(phi, theta, psi, dphi, dtheta, dpsi)
     # ATTITUDE
-    v[_ATT] = time_boot_ms
+    v[_ATT] = boot_ms
     v[_ATT + 1], v[_ATT + 2], v[_ATT + 3] = roll, pitch, yaw
     v[_ATT + 4], v[_ATT + 5], v[_ATT + 6] = p, q, r
     # ATTITUDE_QUATERNION (no representation offset)
     w, qx, qy, qz = frames.quaternion_frd(roll, pitch, yaw)
-    v[_AQ] = time_boot_ms
+    v[_AQ] = boot_ms
     v[_AQ + 1], v[_AQ + 2], v[_AQ + 3], v[_AQ + 4] = w, qx, qy, qz
     v[_AQ + 5], v[_AQ + 6], v[_AQ + 7] = p, q, r
     for i in range(4):
         v[_AQ + 8 + i] = 0.0
     # LOCAL_POSITION_NED: the estimate about the local frame's origin
-    n, e, d = frames.ned_from_nwu(s[X.PX] - geo[G.OX], s[X.PY] - geo[G.OY], s[X.PZ] - geo[G.OZ])
+    n, e, d = frames.local_ned_about(s[X.PX], s[X.PY], s[X.PZ], geo[G.OX], geo[G.OY], geo[G.OZ])
     vn, ve, vd = frames.ned_from_nwu(s[X.VX], s[X.VY], s[X.VZ])
-    v[_LPN] = time_boot_ms
+    v[_LPN] = boot_ms
     v[_LPN + 1], v[_LPN + 2], v[_LPN + 3] = n, e, d
     v[_LPN + 4], v[_LPN + 5], v[_LPN + 6] = vn, ve, vd
     # GLOBAL_POSITION_INT: the estimate on the globe; the height above home and the heading true
     lat, lon, alt = frames.global_from_local_ned(n, e, d, geo[G.LAT], geo[G.LON], geo[G.ALT])
-    v[_GPI] = time_boot_ms
+    v[_GPI] = boot_ms
     v[_GPI + 1] = float(cdeg(lat))
     v[_GPI + 2] = float(cdeg(lon))
     v[_GPI + 3] = float(round(alt * 1000))
@@ -141,11 +158,11 @@ def fields(x, last_v, vp, work, t_s):
     v[_GPI + 5], v[_GPI + 6], v[_GPI + 7] = float(clip16(vn * 100)), float(clip16(ve * 100)), float(clip16(vd * 100))
     v[_GPI + 8] = float(round(frames.heading_ned_deg(psi) * 100.0) % 36000)
     # HIGHRES_IMU: the true state's accelerometer and gyro, the barometer at its altitude
-    alt_amsl = geo[G.ALT] + (x[X.PZ] - geo[G.OZ])
+    alt_amsl = frames.amsl_about(x[X.PZ], geo[G.OZ], geo[G.ALT])
     fx, fy, fz, p, q, r, pressure = imu(phi, theta, psi, dphi, dtheta, dpsi, (x[X.VX] - last_v[0]) / DT_S,
                                         (x[X.VY] - last_v[1]) / DT_S, (x[X.VZ] - last_v[2]) / DT_S, vp[VP.G],
                                         alt_amsl)
-    v[_IMU] = time_usec
+    v[_IMU] = usec
     v[_IMU + 1], v[_IMU + 2], v[_IMU + 3] = fx, fy, fz
     v[_IMU + 4], v[_IMU + 5], v[_IMU + 6] = p, q, r
     v[_IMU + 7], v[_IMU + 8], v[_IMU + 9] = MAG_GAUSS[0], MAG_GAUSS[1], MAG_GAUSS[2]
@@ -153,40 +170,24 @@ def fields(x, last_v, vp, work, t_s):
     v[_IMU + 14], v[_IMU + 15] = _IMU_FIELDS, 0.0
 
 
-# the wire types a value is packed as (struct's letters)
-_F32, _F64, _U8, _I8, _U16, _I16, _U32, _I32, _U64, _I64 = range(10)
-_CODES = {"f": _F32, "d": _F64, "B": _U8, "b": _I8, "H": _U16, "h": _I16, "I": _U32, "i": _I32, "Q": _U64,
-          "q": _I64}
-
-
 @kernel
 def pack(v, rows, out):
-    """Each row of ``rows`` (value index, byte offset, wire type) packs that value of ``v``
-    into ``out`` at that offset, little-endian, as ``struct`` packs it."""
+    """Each row of ``rows`` (value index, byte offset, size in bytes, 1 for a float) packs that
+    value of ``v`` into ``out`` at that offset, little-endian, as ``struct`` packs it: a float
+    as float32 or float64, an integer (an exact float) as its two's complement."""
     for j in range(rows.shape[0]):
         value = v[rows[j, 0]]
         at = rows[j, 1]
-        code = rows[j, 2]
-        if code == _F32:
-            out[at : at + 4].view(np.float32)[0] = value
-        elif code == _F64:
-            out[at : at + 8].view(np.float64)[0] = value
-        elif code == _U8:
-            out[at] = np.uint8(np.int64(value))
-        elif code == _I8:
-            out[at : at + 1].view(np.int8)[0] = np.int8(np.int64(value))
-        elif code == _U16:
-            out[at : at + 2].view(np.uint16)[0] = np.uint16(np.int64(value))
-        elif code == _I16:
-            out[at : at + 2].view(np.int16)[0] = np.int16(np.int64(value))
-        elif code == _U32:
-            out[at : at + 4].view(np.uint32)[0] = np.uint32(np.int64(value))
-        elif code == _I32:
-            out[at : at + 4].view(np.int32)[0] = np.int32(np.int64(value))
-        elif code == _U64:
-            out[at : at + 8].view(np.uint64)[0] = np.uint64(np.int64(value))
+        size = rows[j, 2]
+        if rows[j, 3]:
+            if size == 4:
+                out[at : at + 4].view(np.float32)[0] = value
+            else:
+                out[at : at + 8].view(np.float64)[0] = value
         else:
-            out[at : at + 8].view(np.int64)[0] = np.int64(value)
+            iv = np.int64(value)
+            for b in range(size):
+                out[at + b] = (iv >> (8 * b)) & 0xFF
 
 
 @kernel
@@ -222,7 +223,7 @@ def frame(payload, mask, seq, system, component, out):
         while n > 1 and payload[start + n - 1] == 0:
             n -= 1
         msgid = FRAMING[k, 2]
-        out[at] = 253
+        out[at] = _STX_V2
         out[at + 1] = n
         out[at + 2] = 0
         out[at + 3] = 0
@@ -233,12 +234,13 @@ def frame(payload, mask, seq, system, component, out):
         out[at + 8] = (msgid >> 8) & 0xFF
         out[at + 9] = msgid >> 16
         for i in range(n):
-            out[at + 10 + i] = payload[start + i]
-        out[at + 10 + n] = FRAMING[k, 3]  # the CRC extra, where the CRC goes: the CRC takes it last
-        crc = crc_mcrf4xx(out, at + 1, at + 11 + n, 0xFFFF)
-        out[at + 10 + n] = crc & 0xFF
-        out[at + 11 + n] = crc >> 8
-        at += 12 + n
+            out[at + _HEADER_BYTES + i] = payload[start + i]
+        end = at + _HEADER_BYTES + n
+        out[end] = FRAMING[k, 3]  # the CRC extra, where the CRC goes: the CRC takes it last
+        crc = crc_mcrf4xx(out, at + 1, end + 1, 0xFFFF)
+        out[end] = crc & 0xFF
+        out[end + 1] = crc >> 8
+        at = end + 2
         seq += 1
     return at
 
@@ -246,7 +248,7 @@ def frame(payload, mask, seq, system, component, out):
 def layout(classes) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """The packing rows of ``classes`` (pymavlink message classes, their values one after the
     other in their constructors' order) and each payload's span (start, end) in the buffer."""
-    rows: list[tuple[int, int, int]] = []
+    rows: list[tuple[int, int, int, int]] = []
     spans: list[tuple[int, int]] = []
     base = offset = 0
     for cls in classes:
@@ -259,9 +261,11 @@ def layout(classes) -> tuple[np.ndarray, list[tuple[int, int]]]:
         start = offset
         for j, name in enumerate(cls.ordered_fieldnames):
             letter = chr(cls.native_format[j + 1])  # (native_format[0]: "<")
+            if letter not in "fdBbHhIiQq":
+                raise ValueError(f"{cls.msgname}.{name}: the packer takes numbers, not {letter!r}")
             size = struct.calcsize("<" + letter)
             for k in range(max(1, cls.array_lengths[j])):
-                rows.append((first[name] + k, offset, _CODES[letter]))
+                rows.append((first[name] + k, offset, size, int(letter in "fd")))
                 offset += size
         if offset - start != cls.unpacker.size:
             raise ValueError(f"{cls.msgname}: the layout gives {offset - start} bytes, pymavlink {cls.unpacker.size}")
@@ -278,7 +282,7 @@ PAYLOAD_BYTES = SPANS[-1][1]
 #: what :func:`frame` needs of each message: its payload's span, its id and its CRC extra
 FRAMING = np.array([(a, b, c.id, c.crc_extra) for (a, b), c in zip(SPANS, CLASSES)], dtype=np.int64)
 #: the most bytes :func:`frame` writes (every message, nothing cut)
-FRAMES_BYTES = PAYLOAD_BYTES + 12 * N_KINDS
+FRAMES_BYTES = PAYLOAD_BYTES + PACKET_OVERHEAD * N_KINDS
 N_WORK = N_G + N_S + N_VALUES
 # the values :func:`fields` writes where pymavlink's constructors take them
 _counts = [sum(max(1, n) for n in c.array_lengths) for c in CLASSES]
@@ -291,6 +295,5 @@ def warm_up() -> None:
     so that a vehicle's first streams on the wall clock do not wait for them (a cold cache
     takes seconds)."""
     out = np.zeros(PAYLOAD_BYTES, dtype=np.uint8)
-    vp = np.zeros(max(VP) + 1)
-    payloads(np.zeros(len(X)), np.zeros(3), vp, np.zeros(N_WORK), 0.0, out)
+    payloads(np.zeros(N_X), np.zeros(3), np.zeros(len(VP)), np.zeros(N_WORK), 0.0, out)
     frame(out, (1 << N_KINDS) - 1, 0, 1, 1, np.zeros(FRAMES_BYTES, dtype=np.uint8))

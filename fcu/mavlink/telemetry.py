@@ -88,7 +88,8 @@ class Context:
         self.origin_nwu = vehicle.position_m  # the local frame's origin (MAVLink LOCAL_NED 0,0,0)
         self.geo = frames.GeoFrame(home_lla, self.origin_nwu, vehicle.vehicle.ground_z_m)
         #: while a slot's streams are built (the server sets it, then None): what several of
-        #: them share, worked out once (the attitude in FRD, the estimate, its place on the globe)
+        #: them share, worked out once (the state streams' payloads, the estimate, its place
+        #: on the globe, the attitude in FRD)
         self.shared: dict[str, Any] | None = None
         # what the compiled state streams read and write (fcu.mavlink.statestreams)
         G = statestreams.G
@@ -100,11 +101,11 @@ class Context:
 
     @property
     def time_boot_ms(self) -> int:
-        return int(self.vehicle.t_s * 1000.0) & 0xFFFFFFFF
+        return statestreams.time_boot_ms(self.vehicle.t_s)
 
     @property
     def time_usec(self) -> int:
-        return int(self.vehicle.t_s * 1e6)
+        return statestreams.time_usec(self.vehicle.t_s)
 
     def ned(self, nwu: tuple[float, float, float]) -> tuple[float, float, float]:
         return self.geo.ned(nwu)
