@@ -90,11 +90,12 @@ def static_pressure_hpa(alt_amsl_m: float) -> float:
 
 
 @jitable
-def imu(phi, theta, psi, dphi, dtheta, dpsi, ax, ay, az, g, alt_amsl_m):
+def imu(phi, theta, psi, dphi, dtheta, dpsi, vx, vy, vz, lx, ly, lz, g, alt_amsl_m):
     """What the IMU reads: the specific force (m/s^2, FRD: -g on z at rest) of the world NWU
-    acceleration (ax, ay, az), the body rates (rad/s, FRD), and the static pressure (hPa) at
-    the altitude, as ``(fx, fy, fz, p, q, r, pressure)``."""
-    fx, fy, fz = frames.specific_force_frd(phi, theta, psi, ax, ay, az, g)
+    acceleration over the last tick (the velocity (vx, vy, vz) now, (lx, ly, lz) a tick
+    before), the body rates (rad/s, FRD), and the static pressure (hPa) at the altitude, as
+    ``(fx, fy, fz, p, q, r, pressure)``."""
+    fx, fy, fz = frames.specific_force_frd(phi, theta, psi, (vx - lx) / DT_S, (vy - ly) / DT_S, (vz - lz) / DT_S, g)
     p, q, r = frames.body_rates_frd(phi, theta, psi, dphi, dtheta, dpsi)
     return fx, fy, fz, p, q, r, static_pressure_hpa(alt_amsl_m)
 
@@ -159,9 +160,8 @@ def fields(x, last_v, vp, work, t_s):
     v[_GPI + 8] = float(round(frames.heading_ned_deg(psi) * 100.0) % 36000)
     # HIGHRES_IMU: the true state's accelerometer and gyro, the barometer at its altitude
     alt_amsl = frames.amsl_about(x[X.PZ], geo[G.OZ], geo[G.ALT])
-    fx, fy, fz, p, q, r, pressure = imu(phi, theta, psi, dphi, dtheta, dpsi, (x[X.VX] - last_v[0]) / DT_S,
-                                        (x[X.VY] - last_v[1]) / DT_S, (x[X.VZ] - last_v[2]) / DT_S, vp[VP.G],
-                                        alt_amsl)
+    fx, fy, fz, p, q, r, pressure = imu(phi, theta, psi, dphi, dtheta, dpsi, x[X.VX], x[X.VY], x[X.VZ],
+                                        last_v[0], last_v[1], last_v[2], vp[VP.G], alt_amsl)
     v[_IMU] = usec
     v[_IMU + 1], v[_IMU + 2], v[_IMU + 3] = fx, fy, fz
     v[_IMU + 4], v[_IMU + 5], v[_IMU + 6] = p, q, r

@@ -174,8 +174,8 @@ class Context:
         return self._shared_value("estimated_velocity_ned", lambda: frames.ned_from_nwu(*self.estimate()[1]))
 
 
-_PHI, _THETA, _PSI, _DPHI, _DTHETA, _DPSI, _PZ = (int(i) for i in (X.PHI, X.THETA, X.PSI, X.DPHI, X.DTHETA, X.DPSI,
-                                                                   X.PZ))
+_PHI, _THETA, _PSI, _DPHI, _DTHETA, _DPSI, _VX, _VY, _VZ, _PZ = (
+    int(i) for i in (X.PHI, X.THETA, X.PSI, X.DPHI, X.DTHETA, X.DPSI, X.VX, X.VY, X.VZ, X.PZ))
 
 
 def base_mode(ctx: Context) -> int:
@@ -279,7 +279,8 @@ def _imu(ctx: Context) -> tuple[tuple[float, float, float], tuple[float, float, 
     x = ctx.state()
     alt = ctx.geo.amsl_from_z(x[_PZ])
     fx, fy, fz, p, q, r, pressure = statestreams.imu(x[_PHI], x[_THETA], x[_PSI], x[_DPHI], x[_DTHETA], x[_DPSI],
-                                                     *v.acceleration_m_s2, v.vehicle.gravity_m_s2, alt)
+                                                     x[_VX], x[_VY], x[_VZ], *v.last_v.tolist(),
+                                                     v.vehicle.gravity_m_s2, alt)
     return (fx, fy, fz), (p, q, r), alt, pressure
 
 

@@ -220,12 +220,6 @@ class SimVehicle:
         return (x.item(_X_DPHI), x.item(_X_DTHETA), x.item(_X_DPSI))
 
     @property
-    def acceleration_m_s2(self) -> tuple[float, float, float]:
-        """World acceleration over the last tick (0 at rest on the ground)."""
-        (vx, vy, vz), (lx, ly, lz) = self.velocity_m_s, self.last_v.tolist()
-        return ((vx - lx) / DT_S, (vy - ly) / DT_S, (vz - lz) / DT_S)
-
-    @property
     def rotor_speeds_rad_s(self) -> tuple[float, float, float, float]:
         return tuple(self.x[_X_W1 : _X_W4 + 1].tolist())  # type: ignore[return-value]
 
