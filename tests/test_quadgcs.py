@@ -388,8 +388,14 @@ def test_report_and_plot_of_the_recorded_log(flown, tmp_path):
 def _fly_long(tmp_path: Path, url: str) -> tuple[Proc, Path]:
     (tmp_path / "long.csv").write_text(LONG_CSV)
     proc = gcs_start("fly", tmp_path / "long.csv", "--out", tmp_path / "out", "--connect", url)
-    proc.wait_for("t =   1.0 / 30.0 s")
-    return proc, tmp_path / "out" / "long.tlog"
+    # At least a second into the flight: the progress lines come once a second of flight time, at
+    # whatever setpoint first passes the second (t = 1.4 when the ground process was held up).
+    end = time.monotonic() + 20.0
+    while True:
+        line = proc.wait_for(" / 30.0 s", timeout=max(end - time.monotonic(), 0.1))
+        progress = re.search(r"t = +([0-9.]+) / 30\.0 s", line)
+        if progress is not None and float(progress.group(1)) >= 1.0:
+            return proc, tmp_path / "out" / "long.tlog"
 
 
 def test_fly_link_lost_stops_streaming_and_exits_3(tmp_path):
