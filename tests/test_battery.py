@@ -6,10 +6,16 @@ level reported (SYS_STATUS, BATTERY_STATUS), COM_LOW_BAT_ACT's actions, and the 
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from fcu.control import closed_loop
 from fcu.vehicle.battery import hover_time_s
 from fcu.vehicle.failures import FailureType, FailureUnit
 from fcu.vehicle.modes import Mode
+from fcu.vehicle.simvehicle import SimVehicle
+from sim.battery import BAT, drain
+from sim.state import X
 
 from .lockstep import M, Rig
 
@@ -76,3 +82,25 @@ def test_an_injected_wrong_battery_triggers_the_failsafe():
         assert rig.gcs.last("BATTERY_STATUS").battery_remaining == int(round((0.07 - 0.01) * 100))
     finally:
         rig.close()
+
+
+@settings(max_examples=200, deadline=None)
+@given(speeds=st.tuples(*[st.floats(0.0, 1500.0)] * 4), consumed=st.floats(0.0, 6000.0),
+       r_cell=st.sampled_from([0.0, 0.005, 0.2]), dt=st.floats(0.0, 0.05))
+def test_the_compiled_loop_books_the_battery_as_the_model_does_in_python(speeds, consumed, r_cell, dt):
+    """The compiled loop's booking at a slot's end (no ticks flown: the rotors as they are)
+    gives the very numbers of the model run as Python: every branch (no resistance, a pack
+    that cannot give the power asked, rotors at rest)."""
+    v = SimVehicle()
+    v.set_param("BAT1_R_INTERNAL", r_cell)
+    v.x[X.W1 : X.W4 + 1] = speeds
+    v.bat[BAT.CONSUMED_MAH] = consumed
+    expected = v.bat.copy()
+    drain(expected, *speeds, dt)  # the model in plain Python
+    closed_loop.fly_target(v.x, v.vp, v.dp, v.cp, v.cs, v.sh, v.target, v.lim, v.t_s, 1e-3, 0, v.ref, v.last_v,
+                           v.status, v.bat, dt)
+    assert v.bat.tolist() == expected.tolist()
+    before = v.bat.copy()
+    closed_loop.fly_target(v.x, v.vp, v.dp, v.cp, v.cs, v.sh, v.target, v.lim, v.t_s, 1e-3, 0, v.ref, v.last_v,
+                           v.status, v.bat, -1.0)  # (not a slot's end: no booking)
+    assert v.bat.tolist() == before.tolist()

@@ -14,6 +14,7 @@ import numpy as np
 from numba import prange
 
 from sim import dynamics, metrics
+from sim.battery import drain as drain_battery
 from sim.jit import dependency, jit_for, parallel_jit_for
 from sim.state import N_R, N_RIGID, N_S, X
 
@@ -174,19 +175,22 @@ def fly_batch(xs, vps, dps, cps, css, refs, dt, metrics, status_seen):
 
 
 @kernel
-def fly_target(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen):
+def fly_target(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen, bat, book_s):
     """Fly ``n`` ticks from time t0 towards a target through the reference shaper
     (:mod:`fcu.control.shaping`): per tick, shape, sense, control, step the plant.
 
     ``ref`` receives the last reference row, ``last_v`` the velocity before the last
     plant step; ``status_seen`` the OR of the controller's and the shaper's status bits.
+    ``book_s`` >= 0: the chunk ends a commander slot, and the battery ``bat``
+    (:mod:`sim.battery`) is drained that long at the rotor speeds the chunk ends with.
     """
-    _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen, np.empty(N_S),
-                   np.zeros(4), np.empty(N_RIGID))
+    _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen, bat, book_s,
+                   np.empty(N_S), np.zeros(4), np.empty(N_RIGID))
 
 
 @kernel
-def _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen, sample, w, work):
+def _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, status_seen, bat, book_s, sample, w,
+                   work):
     """:func:`fly_target` with its scratch arrays given (the sample, the rotor command, the
     integrator's work space): a fleet allocates them once for all its vehicles."""
     w[:] = 0.0
@@ -203,19 +207,21 @@ def _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, s
         plant_step(x, t, dt, w, vp, dp, work)
     status_seen[0] = seen
     status_seen[1] = shaped
+    if book_s >= 0.0:
+        drain_battery(bat, x[X.W1], x[X.W2], x[X.W3], x[X.W4], book_s)
 
 
 @kernel
-def fly_targets(xs, vps, dps, cps, css, shs, targets, lims, t0, dt, n, refs, last_vs, statuses):
+def fly_targets(xs, vps, dps, cps, css, shs, targets, lims, t0, dt, n, refs, last_vs, statuses, bats, books_s):
     """:func:`fly_target` for every row of the per-vehicle arrays, one after the other on
     one core (a fleet served in one process: one compiled call per step for all of it,
-    each vehicle flying exactly as it would alone)."""
+    each vehicle flying exactly as it would alone); ``books_s`` each vehicle's ``book_s``."""
     sample = np.empty(N_S)
     w = np.zeros(4)
     work = np.empty(N_RIGID)
     for i in range(xs.shape[0]):
         _fly_target_in(xs[i], vps[i], dps[i], cps[i], css[i], shs[i], targets[i], lims[i], t0, dt, n, refs[i],
-                       last_vs[i], statuses[i], sample, w, work)
+                       last_vs[i], statuses[i], bats[i], books_s[i], sample, w, work)
 
 
 __all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch", "fly_target", "fly_targets"]

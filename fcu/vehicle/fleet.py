@@ -64,6 +64,10 @@ class VehicleFleet:
         for i, vehicle in enumerate(self.vehicles):
             vehicle.bind({name: arrays[i] for name, arrays in self._arrays.items()}, self.clock)
         self._args = [self._arrays[name] for name in KERNEL_ARRAYS]
+        #: per vehicle, how long the compiled loop drains its battery at the end of a chunk (-1: none)
+        self._books = np.full(len(self.vehicles), -1.0)
+        row = {id(vehicle): i for i, vehicle in enumerate(self.vehicles)}
+        self._starting_rows = [[row[id(v)] for v in starting] for starting in self.starting]
 
     def __len__(self) -> int:
         return len(self.vehicles)
@@ -84,7 +88,8 @@ class VehicleFleet:
         """Fly every vehicle ``seconds`` of simulated time (whole 1 ms ticks), each
         commander updating on its vehicle's 10 ms grid and at the next tick after a poke."""
         n_total = int(round(seconds / DT_S))
-        xs, vps, dps, cps, css, shs, targets, lims, refs, last_vs, statuses = self._args
+        xs, vps, dps, cps, css, shs, targets, lims, refs, last_vs, statuses, bats = self._args
+        books = self._books
         clock = self.clock
         while n_total > 0:
             k = clock.ticks % self.slot_ticks
@@ -98,10 +103,16 @@ class VehicleFleet:
                     if vehicle.poked:  # (not if its slot began here)
                         vehicle.before_ticks()
                 poked.clear()
+            ending = (clock.ticks + n) % self.slot_ticks  # the vehicles whose slots end where the next begin
+            rows = self._starting_rows[ending]
+            for vehicle, i in zip(self.starting[ending], rows):
+                books[i] = vehicle.booking_s(n)
             closed_loop.fly_targets(xs, vps, dps, cps, css, shs, targets, lims, clock.ticks * DT_S, DT_S, n, refs,
-                                    last_vs, statuses)
+                                    last_vs, statuses, bats, books)
+            for i in rows:
+                books[i] = -1.0
             clock.ticks += n
-            for vehicle in self.starting[clock.ticks % self.slot_ticks]:  # their slots end where the next begin
+            for vehicle in self.starting[ending]:
                 vehicle.after_ticks()
             n_total -= n
 

@@ -31,7 +31,7 @@ DT_S = closed_loop.DT_S
 #: an injected "GPS wrong" fault puts the fix this far north (m) of the truth
 GPS_WRONG_OFFSET_M = 20.0
 #: the arrays the compiled loop (:func:`fcu.control.closed_loop.fly_target`) flies, in its order
-KERNEL_ARRAYS = ("x", "vp", "dp", "cp", "cs", "sh", "target", "lim", "ref", "last_v", "status")
+KERNEL_ARRAYS = ("x", "vp", "dp", "cp", "cs", "sh", "target", "lim", "ref", "last_v", "status", "bat")
 
 
 #: the target array's slots as plain ints (an IntEnum member costs a lookup per use)
@@ -115,7 +115,8 @@ class SimVehicle:
         #: the commander's period in ticks: 10 (100 Hz); a fleet may run its commanders at 50 Hz (20)
         self.slot_ticks = 10
         self.battery = Battery()
-        self.battery.update((0.0, 0.0, 0.0, 0.0), self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params, 0.0)
+        self._configure_battery()
+        self.battery.update((0.0, 0.0, 0.0, 0.0), 0.0)  # its voltage at rest
         self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
         self.sim_failures = SimFailures(self.commander.failures)  # ArduPilot's SIM_ view of them
         self._sample = np.empty(N_S)
@@ -137,7 +138,21 @@ class SimVehicle:
         self.cp[:] = params.to_array()
         self.commander.params = params
         self._set_limits()
+        self._configure_battery()
         return params
+
+    def _configure_battery(self) -> None:
+        self.battery.configure(self.params, self.vehicle.mass_kg * self.vehicle.gravity_m_s2,
+                               self.vehicle.thrust_coeff_n_s2)
+
+    @property
+    def bat(self) -> np.ndarray:
+        """The battery's array (:mod:`sim.battery`), which the compiled loop drains."""
+        return self.battery.state
+
+    @bat.setter
+    def bat(self, state: np.ndarray) -> None:
+        self.battery.state = state
 
     def _set_limits(self, target: Setpoint | None = None) -> None:
         p = self.params
@@ -307,7 +322,7 @@ class SimVehicle:
             self.before_ticks()
             closed_loop.fly_target(
                 self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim,
-                self.t_s, DT_S, n, self.ref, self.last_v, self.status,
+                self.t_s, DT_S, n, self.ref, self.last_v, self.status, self.battery.state, self.booking_s(n),
             )
             self.clock.ticks += n
             self.after_ticks()
@@ -353,16 +368,21 @@ class SimVehicle:
             self.poked = False
             self._update_commander()
 
+    def booking_s(self, n: int) -> float:
+        """How long the compiled loop drains the battery at the end of the next ``n`` ticks:
+        the time since the last booking when they end a 10 ms slot, else -1 (no booking)."""
+        end = self.clock.ticks + n
+        if (end - self.phase_ticks) % self.slot_ticks:
+            return -1.0
+        return (end - self._booked_ticks) * DT_S
+
     def after_ticks(self) -> None:
         """The work after the compiled loop flew (and the clock moved on): at the end of a
-        10 ms slot, the controller's failsafe told to the commander and the battery."""
+        10 ms slot, the controller's failsafe told to the commander (the loop has drained the
+        battery: :meth:`booking_s`)."""
         ticks = self.clock.ticks
         if (ticks - self.phase_ticks) % self.slot_ticks == 0:
             self.commander.controller_failsafe(self.failsafe)
-            b = self.vehicle.thrust_coeff_n_s2
-            thrusts = [b * w * w for w in self.x[_X_W1 : _X_W4 + 1].tolist()]
-            self.battery.update(thrusts, self.vehicle.mass_kg * self.vehicle.gravity_m_s2, self.params,
-                                (ticks - self._booked_ticks) * DT_S)
             self._booked_ticks = ticks
 
     @property
