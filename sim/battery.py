@@ -69,12 +69,6 @@ def _rotor_power_w(per_rotor_w: float, share_n: float, b: float, w: float) -> fl
 
 
 @jitable
-def state_of_charge(bat) -> float:
-    """The charge left over the capacity (0..1)."""
-    return max(0.0, 1.0 - bat[_CONSUMED] / bat[_CAPACITY])
-
-
-@jitable
 def drain(bat, w1: float, w2: float, w3: float, w4: float, dt_s: float) -> None:
     """Draw ``dt_s`` of the power of the rotors at speeds ``w1``..``w4`` (rad/s) from the
     pack: its current, terminal voltage and charge drawn in ``bat`` (layout :class:`BAT`)."""
@@ -101,4 +95,4 @@ def drain(bat, w1: float, w2: float, w3: float, w4: float, dt_s: float) -> None:
     bat[_CONSUMED] += current * dt_s / 3.6
 
 
-__all__ = ["BAT", "N_BAT", "drain", "state_of_charge"]
+__all__ = ["BAT", "N_BAT", "drain"]

@@ -15,13 +15,11 @@ from numba import prange
 
 from sim import dynamics, metrics
 from sim.battery import drain as drain_battery
-from sim.battery import state_of_charge
 from sim.jit import dependency, jit_for, parallel_jit_for
-from sim.state import N_R, N_RIGID, N_S, N_X, X
+from sim.state import N_R, N_RIGID, N_S, X
 
 from . import controller, shaping
 from .controller import CS
-from .steady import MID_ARMED, MID_CHARGE, MID_ON_GROUND, MID_REF, MID_X, quiet
 
 kernel = jit_for(globals())
 parallel_kernel = parallel_jit_for(globals())
@@ -214,33 +212,6 @@ def _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, n, ref, last_v, s
 
 
 @kernel
-def fly_two_slots(x, vp, dp, cp, cs, sh, target, lim, t0, dt, ticks, ref, last_v, status_seen, bat, book_s,
-                  steady, t_mid, mid):
-    """:func:`fly_target` of a slot of ``ticks`` from ``t0`` (the battery booked ``book_s``
-    at its end), then, when the commander's update at its end ``t_mid`` would be quiet
-    (:func:`fcu.control.steady.quiet` within the limits ``steady``), of the next slot too
-    (booked a slot's length). Returns the ticks flown; ``mid`` holds the state at ``t_mid``
-    (layout ``fcu.control.steady.MID_*``)."""
-    sample = np.empty(N_S)
-    w = np.zeros(4)
-    work = np.empty(N_RIGID)
-    _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t0, dt, ticks, ref, last_v, status_seen, bat, book_s, sample,
-                   w, work)
-    for i in range(N_X):
-        mid[MID_X + i] = x[i]
-    for i in range(N_R):
-        mid[MID_REF + i] = ref[i]
-    mid[MID_ON_GROUND] = cs[CS.ON_GROUND]
-    mid[MID_ARMED] = cs[CS.ARMED]
-    mid[MID_CHARGE] = state_of_charge(bat)
-    if not quiet(x, cs, bat, steady, t_mid):
-        return ticks
-    _fly_target_in(x, vp, dp, cp, cs, sh, target, lim, t_mid, dt, ticks, ref, last_v, status_seen, bat, ticks * dt,
-                   sample, w, work)
-    return 2 * ticks
-
-
-@kernel
 def fly_targets(xs, vps, dps, cps, css, shs, targets, lims, t0, dt, n, refs, last_vs, statuses, bats, books_s):
     """:func:`fly_target` for every row of the per-vehicle arrays, one after the other on
     one core (a fleet served in one process: one compiled call per step for all of it,
@@ -253,4 +224,4 @@ def fly_targets(xs, vps, dps, cps, css, shs, targets, lims, t0, dt, n, refs, las
                        last_vs[i], statuses[i], bats[i], books_s[i], sample, w, work)
 
 
-__all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch", "fly_target", "fly_targets", "fly_two_slots"]
+__all__ = ["DT_S", "LOG_UNITS", "N_L", "L", "X", "fly", "fly_batch", "fly_target", "fly_targets"]

@@ -33,7 +33,7 @@ from ..vehicle.failures import SIM_PARAMS, SimParam
 from ..vehicle.follow import Report
 from ..vehicle.modes import Flavor, Mode, mode_from_custom, mode_name, px4_mode
 from ..vehicle.plans import PlanItem, height_m
-from ..vehicle.simvehicle import DT_S, SLOT_TICKS, SimVehicle
+from ..vehicle.simvehicle import DT_S, SimVehicle
 from ..vehicle.sticks import Sticks
 from . import ftp, statestreams, telemetry
 from .attitude import Refused, attitude_setpoint
@@ -324,41 +324,12 @@ class MavlinkServer(ClockedLoop):
                 remaining = int(round(seconds / DT_S))
                 while remaining > 0:
                     n = min(remaining, self.vehicle.ticks_to_slot_end())  # chunks end on the 10 ms grid
-                    if n == SLOT_TICKS and remaining >= 2 * SLOT_TICKS and self._may_fly_two_slots():
-                        n = self.vehicle.advance_two_slots(self._slot_end_quiet)
-                    else:
-                        self.vehicle.advance(n * DT_S)
+                    self.vehicle.advance(n * DT_S)
                     remaining -= n
                     self.after_advance()
                     self.poll(udp=False)  # (and the protocols' timers and paced lists, on the simulated clock)
             finally:
                 self.release_links()
-
-    #: whether a lock-step step flies two slots in one compiled call where nothing falls due
-    #: between them (:meth:`SimVehicle.advance_two_slots`; a test turns it off to compare)
-    fly_two_slots = True
-
-    def _may_fly_two_slots(self) -> bool:
-        """Nothing of the edge's own can fall due at the end of a slot now but the streams and
-        events (:meth:`_slot_end_quiet` looks at those): no flight log (a state row every 10 ms),
-        no serial link (read after every slot), no mission upload or parameter list under way."""
-        return (self.fly_two_slots and self.log is None and self.missions.upload is None and not self._param_lists
-                and all(link.datagrams for link in self.links))
-
-    def _slot_end_quiet(self) -> bool:
-        """At the end of the slot that starts now, no heartbeat or stream falls due and nothing
-        waits to be announced (:meth:`after_advance` would send nothing)."""
-        v = self.vehicle
-        soon = (v.ticks + v.ticks_to_slot_end()) * DT_S + 1e-9
-        if soon >= self._next_heartbeat_s:
-            return False
-        for streams in self.streams:
-            if streams.due and streams.due[0][0] <= soon:
-                return False
-        cmd = v.commander
-        nav = cmd.navigator
-        return not (cmd.events_pending or nav.news or cmd.home_revision != self._home_revision
-                    or nav.revision != self._mission_revision or (cmd.mode, cmd.armed) != self._last_mode)
 
     def hold_links(self) -> None:
         """Keep what every link sends until the matching :meth:`release_links` (holds nest: the

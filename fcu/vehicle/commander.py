@@ -33,7 +33,6 @@ import math
 from .. import frames
 from ..control.params import ParamSet
 from ..control.shaping import stop_distance
-from ..control.steady import battery_level, late, tilted
 from .attitude_input import AttitudeSetpoint
 from .calibration import Calibration, kind_of
 from .failures import Failures, FailureUnit
@@ -241,11 +240,6 @@ class Commander:
     def set_geo(self, geo: frames.GeoFrame) -> None:
         """Where the vehicle's local frame lies on the globe (missions give latitudes and longitudes)."""
         self.navigator.geo = geo
-
-    @property
-    def events_pending(self) -> bool:
-        """Whether events wait to be taken."""
-        return bool(self._events)
 
     def take_events(self) -> list[Event]:
         """The events since the last call, oldest first (each is handed out once)."""
@@ -721,13 +715,15 @@ class Commander:
                 self.position_valid = True
                 self._say(6, "position estimate valid again")
         # the attitude failure detector (PX4's FD_FAIL_R / FD_FAIL_P over FD_FAIL_R_TTRI): reported
-        if not (self.armed and tilted(st.roll_rad, st.pitch_rad, p["FD_FAIL_R"], p["FD_FAIL_P"])):
+        roll, pitch = abs(math.degrees(st.roll_rad)), abs(math.degrees(st.pitch_rad))
+        tilted = self.armed and ((p["FD_FAIL_R"] > 0 and roll > p["FD_FAIL_R"])
+                                 or (p["FD_FAIL_P"] > 0 and pitch > p["FD_FAIL_P"]))
+        if not tilted:
             self._tilted_since = None
         elif self._tilted_since is None:
             self._tilted_since = now
         elif now - self._tilted_since >= p["FD_FAIL_R_TTRI"] and not self._attitude_failure:
             self._attitude_failure = True
-            roll, pitch = abs(math.degrees(st.roll_rad)), abs(math.degrees(st.pitch_rad))
             self._say(2, f"failure detector: attitude failure (roll {roll:.0f} deg, pitch {pitch:.0f} deg)")
         # the IMU lost (gyro or accelerometer off): no attitude estimate, so no mode can fly, not
         # even a descent; PX4's failsafe then terminates the flight (and disarms on the ground)
@@ -769,7 +765,7 @@ class Commander:
         COM_LOW_BAT_ACT, emergency (BAT_EMERGEN_THR) lands (with COM_LOW_BAT_ACT 3, and 1)."""
         p = self.params
         r = st.battery_remaining
-        level = battery_level(r, p["BAT_EMERGEN_THR"], p["BAT_CRIT_THR"], p["BAT_LOW_THR"])
+        level = 3 if r < p["BAT_EMERGEN_THR"] else 2 if r < p["BAT_CRIT_THR"] else 1 if r < p["BAT_LOW_THR"] else 0
         if level <= self._battery_level:
             return
         self._battery_level = level
@@ -825,8 +821,7 @@ class Commander:
     def _ground_link_loss(self) -> None:
         """No ground station heartbeat for COM_DL_LOSS_T while armed (once one has come): NAV_DLL_ACT."""
         last = self._ground_heartbeat_s
-        if self._ground_lost or last is None or not self.armed or not late(self._now(), last,
-                                                                           self.params["COM_DL_LOSS_T"]):
+        if self._ground_lost or last is None or not self.armed or self._now() - last <= self.params["COM_DL_LOSS_T"]:
             return
         if int(self.params["NAV_DLL_ACT"]) == 0:
             return  # (off, PX4's default: not even said)
@@ -922,13 +917,13 @@ class Commander:
         # offboard loss
         if self.mode is Mode.OFFBOARD and self.armed and not self.ardupilot:
             last = self._offboard_times[-1] if self._offboard_times else -math.inf
-            if late(now, last, p["COM_OF_LOSS_T"]):
+            if now - last > p["COM_OF_LOSS_T"]:
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
         if (self.mode in (Mode.OFFBOARD, Mode.GUIDED_NOGPS) and self.armed and self.ardupilot
                 and self._offboard is not None):
             last = self._offboard_times[-1] if self._offboard_times else -math.inf
-            if late(now, last, p["GUID_TIMEOUT"]):
+            if now - last > p["GUID_TIMEOUT"]:
                 stopped = _guided_stop(self._offboard, st.yaw_rad)
                 if stopped is not None:  # (a position target does not time out)
                     self._offboard = stopped
@@ -946,35 +941,6 @@ class Commander:
             self.setpoint_taken_s = now  # the controller flies it from this tick on
         self._setpoint_new = False
         return self.target
-
-    def steady_limits(self) -> tuple[float, ...] | None:
-        """After an update (before anything else changes the commander), in steady offboard
-        flight (armed in the air, an offboard setpoint of positions flown as it came: no
-        acceleration to integrate, no velocity on the leash, no attitude, no speed limit;
-        nothing injected, no fence, no calibration, no failsafe under way), the limits of
-        :mod:`fcu.vehicle.steady` within which the next update would find nothing to do but
-        take the new state (:meth:`take_quiet`); None otherwise."""
-        sp = self._offboard
-        if (self.mode is not Mode.OFFBOARD or not self.armed or sp is None or self.target is not sp
-                or sp.attitude is not None or sp.manual or None in sp.position_m
-                or self.landed is not Landed.IN_AIR or not self._has_flown or self._landed_since is not None
-                or self.terminated or self.failures.active or self._gps_off_since is not None
-                or self._tilted_since is not None or self.calibration.pending or self._acc_velocity is not None
-                or self._breached or self._controller_failsafe or self.fence.active(self.params)
-                or self.speed_limits != [None, None, None] or not self._offboard_times):
-            return None
-        p = self.params
-        heard = self._ground_heartbeat_s
-        watched = not self._ground_lost and heard is not None and int(p["NAV_DLL_ACT"]) != 0
-        return (self._offboard_times[-1], p["GUID_TIMEOUT" if self.ardupilot else "COM_OF_LOSS_T"], p["FD_FAIL_R"],
-                p["FD_FAIL_P"], p["BAT_EMERGEN_THR"], p["BAT_CRIT_THR"], p["BAT_LOW_THR"], float(self._battery_level),
-                1.0 if watched else 0.0, heard if heard is not None else 0.0, p["COM_DL_LOSS_T"])
-
-    def take_quiet(self, st: VehicleState) -> None:
-        """The update to ``st`` that the compiled loop found quiet (within :meth:`steady_limits`):
-        what the full update would have done, taking the state."""
-        self._state = st
-        self._last_vz = st.velocity_m_s[2]
 
     def change_speed(self, kind: float, speed_m_s: float) -> Outcome:
         """MAV_CMD_DO_CHANGE_SPEED: ``kind`` 0 or 1 (air or ground speed: the horizontal

@@ -161,12 +161,6 @@ class Navigator:
             return False
         return self._phase == "climb" or self.items[self.current].command == Cmd.NAV_TAKEOFF
 
-    @property
-    def news(self) -> bool:
-        """Items reached not yet taken, or a plan uploaded not yet looked at (what the edge
-        would announce)."""
-        return bool(self._reached) or self.plans.revision[PlanType.MISSION] != self._revision
-
     def take_reached(self) -> list[int]:
         out, self._reached = self._reached, []
         return out

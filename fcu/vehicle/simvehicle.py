@@ -8,7 +8,6 @@ the MAVLink edge converts.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
@@ -16,13 +15,12 @@ from sim import dynamics
 from sim.disturbance import NONE
 from sim.errors import ConfigError
 from sim.scenarios import Scenario
-from sim.state import N_R, N_S, N_X, R, X
+from sim.state import N_R, N_S, R, X
 from sim.vehicle import PAPER_VEHICLE, VP, Vehicle
 
 from ..control import closed_loop, controller, shaping
 from ..control.controller import CS, Status
 from ..control.params import DEFAULTS, SPEC_BY_NAME, ParamSet
-from ..control.steady import MID_ARMED, MID_CHARGE, MID_ON_GROUND, MID_REF, MID_X, N_MID, N_STEADY
 from . import attitude_input
 from .attitude_input import AttitudeSetpoint
 from .battery import Battery
@@ -32,8 +30,6 @@ from .failures import FailureType, FailureUnit, SimFailures
 DT_S = closed_loop.DT_S
 #: an injected "GPS wrong" fault puts the fix this far north (m) of the truth
 GPS_WRONG_OFFSET_M = 20.0
-#: the commander's slot, 10 ms, in ticks
-SLOT_TICKS = 10
 #: the arrays the compiled loop (:func:`fcu.control.closed_loop.fly_target`) flies, in its order
 KERNEL_ARRAYS = ("x", "vp", "dp", "cp", "cs", "sh", "target", "lim", "ref", "last_v", "status", "bat")
 
@@ -117,15 +113,13 @@ class SimVehicle:
         #: real-time fleet spreads its vehicles' work over the 10 ms (:class:`fcu.vehicle.fleet.VehicleFleet`)
         self.phase_ticks = 0
         #: the commander's period in ticks: 10 (100 Hz); a fleet may run its commanders at 50 Hz (20)
-        self.slot_ticks = SLOT_TICKS
+        self.slot_ticks = 10
         self.battery = Battery()
         self._configure_battery()
         self.battery.update((0.0, 0.0, 0.0, 0.0), 0.0)  # its voltage at rest
         self.commander = Commander(self.params, home_m=position, home_yaw_rad=attitude[2])
         self.sim_failures = SimFailures(self.commander.failures)  # ArduPilot's SIM_ view of them
         self._sample = np.empty(N_S)
-        self._steady = np.zeros(N_STEADY)  # the commander's steady limits, for fly_two_slots
-        self._mid = np.zeros(N_MID)  # the state between its two slots
         self._estimated = np.empty(N_S)
         shaping.reset(self.sh, *position, 0.0, 0.0, 0.0, attitude[2])
         self.ref[:] = self.sh[:N_R]
@@ -260,31 +254,25 @@ class SimVehicle:
         x = self.x.tolist()  # Python floats: one conversion, not one per field
         # the commander knows what the estimate says (without a GPS fault: the truth)
         s = x if self.vp.item(_VP_GPS_FAULT) == 0.0 else self._estimate()
+        ref = self.ref.tolist()
         cs = self.cs
-        return self._state_of(x, s, self.ref.tolist(), cs.item(_CS_ARMED), cs.item(_CS_ON_GROUND),
-                              self.battery.remaining, self.clock.ticks)
-
-    def _state_of(self, x: list[float], s: list[float], ref: list[float], armed_flag: float, on_ground_flag: float,
-                  remaining: float, ticks: int) -> VehicleState:
-        """The commander's view of plant state ``x`` (``s`` its estimate), reference ``ref``,
-        the controller's armed and on-ground flags and the battery's level, at ``ticks``."""
         ground = self.vehicle.ground_z_m
-        armed = armed_flag != 0.0
+        armed = cs.item(_CS_ARMED) != 0.0
         pz = x[_X_PZ]
         return VehicleState(
-            t_s=ticks * DT_S,
+            t_s=self.clock.ticks * DT_S,
             position_m=(s[_X_PX], s[_X_PY], s[_X_PZ]),
             velocity_m_s=(s[_X_VX], s[_X_VY], s[_X_VZ]),
             yaw_rad=x[_X_PSI],
             armed=armed,
-            on_ground=on_ground_flag != 0.0 if armed else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6,
+            on_ground=cs.item(_CS_ON_GROUND) != 0.0 if armed else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6,
             reference_m=(ref[_R_X], ref[_R_Y], ref[_R_Z]),
             reference_velocity_m_s=(ref[_R_VX], ref[_R_VY], ref[_R_VZ]),
             reference_acceleration_m_s2=(ref[_R_AX], ref[_R_AY], ref[_R_AZ]),
             roll_rad=x[_X_PHI],
             pitch_rad=x[_X_THETA],
             near_ground=pz <= ground + 0.2,
-            battery_remaining=remaining,
+            battery_remaining=self.battery.remaining,
         )
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> Outcome:
@@ -332,53 +320,13 @@ class SimVehicle:
         while n_total > 0:
             n = min(n_total, self.ticks_to_slot_end())  # chunks end on the 10 ms grid
             self.before_ticks()
-            self._fly_chunk(n)
+            closed_loop.fly_target(
+                self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim,
+                self.t_s, DT_S, n, self.ref, self.last_v, self.status, self.battery.state, self.booking_s(n),
+            )
+            self.clock.ticks += n
+            self.after_ticks()
             n_total -= n
-
-    def advance_two_slots(self, edge_quiet: Callable[[], bool]) -> int:
-        """Fly the 10 ms slot that starts now and, in the same compiled call, the next one when
-        the commander's update between them would be quiet (:mod:`fcu.vehicle.steady`: it is
-        in steady flight, and its checks of the state there find nothing) and ``edge_quiet()``
-        says nothing else falls due there (asked after this slot's update). Returns the ticks
-        flown, 10 or 20: with 20, the update between them was the quiet one, taken as the full
-        update takes the state."""
-        slot = self.slot_ticks
-        if slot != 10 or self.ticks_to_slot_end() != slot:
-            raise ValueError("advance_two_slots: the vehicle is not at the start of a 10 ms slot")
-        self.clock.poked.clear()
-        self.before_ticks()
-        limits = self.commander.steady_limits() if edge_quiet() and self.vp.item(_VP_GPS_FAULT) == 0.0 else None
-        if limits is None:
-            self._fly_chunk(slot)
-            return slot
-        steady = self._steady
-        steady[: len(limits)] = limits
-        steady[N_STEADY - 1] = self.vehicle.ground_z_m
-        ticks = self.clock.ticks
-        flown = closed_loop.fly_two_slots(
-            self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim, self.t_s, DT_S, slot,
-            self.ref, self.last_v, self.status, self.battery.state, self.booking_s(slot), steady,
-            (ticks + slot) * DT_S, self._mid)
-        self.clock.ticks += slot
-        self.after_ticks()
-        if flown == slot:
-            return slot
-        mid = self._mid.tolist()
-        x = mid[MID_X : MID_X + N_X]
-        self.commander.take_quiet(self._state_of(x, x, mid[MID_REF : MID_REF + N_R], mid[MID_ARMED],
-                                                 mid[MID_ON_GROUND], mid[MID_CHARGE], ticks + slot))
-        self.clock.ticks += slot
-        self.after_ticks()
-        return flown
-
-    def _fly_chunk(self, n: int) -> None:
-        """The compiled loop over the next ``n`` ticks (the commander's work done before)."""
-        closed_loop.fly_target(
-            self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim,
-            self.t_s, DT_S, n, self.ref, self.last_v, self.status, self.battery.state, self.booking_s(n),
-        )
-        self.clock.ticks += n
-        self.after_ticks()
 
     def ticks_to_slot_end(self) -> int:
         """Ticks from now to the end of the commander's slot (10 ms, or what
@@ -556,10 +504,6 @@ def warm_up(params: ParamSet = DEFAULTS) -> None:
     about 15 s on a 2-core machine; a ground tool that sees heartbeats would time out)."""
     scratch = SimVehicle(params=params)
     scratch.advance(10 * DT_S)
-    v = scratch  # the two slots' kernel, on the ground (it stops at the first slot's end there)
-    closed_loop.fly_two_slots(v.x, v.vp, v.dp, v.cp, v.cs, v.sh, v.target, v.lim, v.t_s, DT_S, SLOT_TICKS, v.ref,
-                              v.last_v, v.status, v.bat, -1.0, np.zeros(N_STEADY), v.t_s + SLOT_TICKS * DT_S,
-                              np.zeros(N_MID))
     shaping.stop_distance(1.0, 0.0, 1.0, 1.0, 1.0)  # the geofence's prediction
     dynamics.wrap_pi(0.0)  # the spawn heading's wrap
 
