@@ -3,8 +3,9 @@
 A vehicle and its client (``groundstation.sitl.Sitl``) fly flight test 2 in offboard for
 5 s at the default telemetry rates; then each part of what a 20 ms step of
 ``benchmarks/sitl.py`` does is called on its own many times over, in that state: the
-vehicle's 10 ms slot and its pieces (the commander's state and update, the compiled ticks),
-a slot's events and streams, the setpoint's decoding and handling on the vehicle, the
+vehicle's 20 ms with a setpoint handled (a position, so that it keeps flying in offboard)
+and its two slots, the pieces of a slot (the commander's state and update, the compiled ticks), a
+slot's events and streams, the setpoint's decoding and handling on the vehicle, the
 client's setpoint and its reading. In a flight each part costs more than here (the step's
 Python runs with cold caches): these are the floor of each, to tell where a change can gain.
 
@@ -53,12 +54,21 @@ def parts() -> dict[str, Callable[[], object]]:
     assert decoded is not None
     st = v.vehicle_state()
 
+    setpoint = decoded[0]
+
+    def step() -> None:  # what a 20 ms step asks of the vehicle: a setpoint, two slots
+        server.handle(link, setpoint)
+        v.poke()
+        v.advance(0.01)
+        v.advance(0.01)
+
+
     def ticks() -> None:
         closed_loop.fly_target(v.x, v.vp, v.dp, v.cp, v.cs, v.sh, v.target, v.lim, v.t_s, DT_S, 10, v.ref,
                                v.last_v, v.status, *([v.bat, -1.0] if hasattr(v, "bat") else []))  # (and trees before)
 
     return {
-        "vehicle: a 10 ms slot (advance)": lambda: v.advance(0.01),
+        "vehicle: 20 ms with a setpoint and its two slots": step,
         "vehicle: the commander's slot (_update_commander)": v._update_commander,
         "vehicle:   its state (vehicle_state)": v.vehicle_state,
         "vehicle:   its update (Commander.update)": lambda: v.commander.update(st),
