@@ -370,7 +370,8 @@ class SimVehicle:
 
     def booking_s(self, n: int) -> float:
         """How long the compiled loop drains the battery at the end of the next ``n`` ticks:
-        the time since the last booking when they end a 10 ms slot, else -1 (no booking)."""
+        the time since the last booking when they end a commander slot (10 ms, or what
+        :attr:`slot_ticks` says), else -1 (no booking)."""
         end = self.clock.ticks + n
         if (end - self.phase_ticks) % self.slot_ticks:
             return -1.0
@@ -378,8 +379,8 @@ class SimVehicle:
 
     def after_ticks(self) -> None:
         """The work after the compiled loop flew (and the clock moved on): at the end of a
-        10 ms slot, the controller's failsafe told to the commander (the loop has drained the
-        battery: :meth:`booking_s`)."""
+        commander slot, the controller's failsafe told to the commander (the loop has drained
+        the battery: :meth:`booking_s`)."""
         ticks = self.clock.ticks
         if (ticks - self.phase_ticks) % self.slot_ticks == 0:
             self.commander.controller_failsafe(self.failsafe)
