@@ -130,12 +130,29 @@ class _Ground:
                 if time.monotonic() >= end:
                     return
                 continue
+            self._take(data, peer)  # (what was read is kept, however late)
             if time.monotonic() >= end + 0.05:  # a steady stream: stop at the time asked
                 return
-            for msg in self.codec.parse_buffer(data) or []:
-                if msg.get_type() != "BAD_DATA":
-                    self.peers.setdefault(msg.get_srcSystem(), peer)
-                    self.inbox.append(msg)
+
+    def drain(self) -> None:
+        """Everything already queued on the socket (a lock-step sender's packets are there as
+        soon as it has sent them), however long the reading takes."""
+        self.sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data, peer = self.sock.recvfrom(65535)
+                except BlockingIOError:
+                    return
+                self._take(data, peer)
+        finally:
+            self.sock.settimeout(0.05)
+
+    def _take(self, data: bytes, peer) -> None:
+        for msg in self.codec.parse_buffer(data) or []:
+            if msg.get_type() != "BAD_DATA":
+                self.peers.setdefault(msg.get_srcSystem(), peer)
+                self.inbox.append(msg)
 
     def wait(self, kind: str, system: int, condition=lambda m: True, timeout: float = 10.0):
         end = time.monotonic() + timeout
@@ -402,7 +419,7 @@ def test_fleet_commanders_at_50_hz_update_every_20_ms_and_streams_keep_10_ms():
         cmd.update = counted  # type: ignore[method-assign]
     try:
         fleet.step(1.0)
-        ground.pump(0.2)
+        ground.drain()  # (a lock-step step: its packets are all there; a wall-clock read could stop early under load)
         for system, phase in ((1, 0), (2, 1)):
             times = [t for s, t in updates if s == system]
             assert len(times) == 50  # 50 Hz
