@@ -180,7 +180,7 @@ def test_fleet_server_lockstep_vehicles_answer_on_their_own():
     try:
         for _ in range(30):
             fleet.step(0.1)
-            ground.pump()
+            ground.drain()
         assert set(ground.peers) == {1, 2, 3}
         assert len({ground.peers[i] for i in (1, 2, 3)}) == 3  # each from its own socket
         ground.send(2, M.MAVLink_command_long_message(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
@@ -190,7 +190,7 @@ def test_fleet_server_lockstep_vehicles_answer_on_their_own():
             fleet.step(0.1)
         assert [s.vehicle.armed for s in servers] == [False, True, False]
         assert [s.vehicle.params["MPC_XY_CRUISE"] for s in servers] == [DEFAULTS["MPC_XY_CRUISE"]] * 2 + [7.5]
-        ground.pump()
+        ground.drain()
         acks = [m for m in ground.inbox if m.get_type() == "COMMAND_ACK"]
         assert [m.get_srcSystem() for m in acks] == [2]
     finally:
