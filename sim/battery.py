@@ -69,10 +69,15 @@ def _rotor_power_w(per_rotor_w: float, share_n: float, b: float, w: float) -> fl
 
 
 @jitable
+def state_of_charge(bat) -> float:
+    """The charge left over the capacity (0..1)."""
+    return max(0.0, 1.0 - bat[_CONSUMED] / bat[_CAPACITY])
+
+
+@jitable
 def drain(bat, w1: float, w2: float, w3: float, w4: float, dt_s: float) -> None:
     """Draw ``dt_s`` of the power of the rotors at speeds ``w1``..``w4`` (rad/s) from the
     pack: its current, terminal voltage and charge drawn in ``bat`` (layout :class:`BAT`)."""
-    capacity = bat[_CAPACITY]
     r = bat[_R_PACK]
     share = bat[_WEIGHT] / 4
     per_rotor = bat[_P_HOVER] / 4
@@ -82,7 +87,7 @@ def drain(bat, w1: float, w2: float, w3: float, w4: float, dt_s: float) -> None:
     power += _rotor_power_w(per_rotor, share, b, w2)
     power += _rotor_power_w(per_rotor, share, b, w3)
     power += _rotor_power_w(per_rotor, share, b, w4)
-    ocv = bat[_CELLS] * (bat[_V_EMPTY] + (bat[_V_CHARGED] - bat[_V_EMPTY]) * max(0.0, 1.0 - bat[_CONSUMED] / capacity))
+    ocv = bat[_CELLS] * (bat[_V_EMPTY] + (bat[_V_CHARGED] - bat[_V_EMPTY]) * state_of_charge(bat))
     disc = ocv * ocv - 4.0 * r * power
     if r <= 0.0:
         current = power / ocv if ocv > 0 else 0.0
@@ -95,4 +100,4 @@ def drain(bat, w1: float, w2: float, w3: float, w4: float, dt_s: float) -> None:
     bat[_CONSUMED] += current * dt_s / 3.6
 
 
-__all__ = ["BAT", "N_BAT", "drain"]
+__all__ = ["BAT", "N_BAT", "drain", "state_of_charge"]

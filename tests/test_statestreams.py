@@ -131,6 +131,7 @@ def test_the_compiled_form_and_the_plain_twin_agree_byte_for_byte():
 
 
 def test_framed_together_they_are_the_packets_wire_frames_one_by_one():
+    assert ss.PACKET_OVERHEAD == wire.PACKET_OVERHEAD  # (both read from pymavlink: the kernel does not import wire)
     rng = random.Random(5)
     for _ in range(300):
         case = _case(rng)

@@ -62,7 +62,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.errors import ConfigError
 
 from .links import Link
-from .statestreams import PACKET_OVERHEAD
+from .wire import PACKET_OVERHEAD
 
 #: CSV columns, in order.
 COLUMNS = (

@@ -61,6 +61,9 @@ class G(enum.IntEnum):
 
 N_G = len(G)
 
+# MAVLink 2's marker and header, read from pymavlink as fcu.mavlink.wire reads them (a kernel
+# module does not import the edge's modules: editing those recompiles nothing; a test holds
+# the two equal)
 _STX_V2 = ardupilotmega.PROTOCOL_MARKER_V2
 _HEADER_BYTES = ardupilotmega.HEADER_LEN_V2
 #: the bytes of an unsigned MAVLink 2 packet besides its payload: the header and the CRC

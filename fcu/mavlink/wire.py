@@ -29,7 +29,10 @@ from pymavlink.generator.mavcrc import mcrf4xx, x25crc
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _SIGN_HEAD = struct.Struct("<BQ")
-_STX_V2 = 253
+_STX_V2 = mavlink.PROTOCOL_MARKER_V2
+#: a MAVLink 2 header's bytes (the payload follows), and an unsigned packet's besides its payload
+HEADER_BYTES = mavlink.HEADER_LEN_V2
+PACKET_OVERHEAD = HEADER_BYTES + 2
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 
 
@@ -203,7 +206,7 @@ class Frame:
         at = self._decoder.boot_at
         if at < 0:
             return None
-        i = self._start + 10 + at
+        i = self._start + HEADER_BYTES + at
         field = self._data[i : min(i + 4, self._end - 2)]  # (a truncated payload: its zeros cut)
         return int.from_bytes(field, "little")
 
@@ -211,7 +214,7 @@ class Frame:
         """The pymavlink message, as ``parse`` gives it (``ValueError`` if its fields do not unpack)."""
         data, i, end, decoder = self._data, self._start, self._end, self._decoder
         try:
-            values = decoder.fields(data[i + 10 : end - 2])
+            values = decoder.fields(data[i + HEADER_BYTES : end - 2])
         except Exception as exc:
             raise ValueError(f"{decoder.name}: its payload does not unpack ({exc})") from None
         msg = decoder.cls(*values)
@@ -238,9 +241,9 @@ def scan(codec: mavlink.MAVLink, data: bytes) -> list[Frame] | None:
     out = []
     i, n = 0, len(data)
     while i < n:
-        if n - i < 12 or data[i] != _STX_V2 or data[i + 2]:  # (incompat flags: signed, or unknown)
+        if n - i < PACKET_OVERHEAD or data[i] != _STX_V2 or data[i + 2]:  # (incompat flags: signed, or unknown)
             return None
-        end = i + 12 + data[i + 1]
+        end = i + PACKET_OVERHEAD + data[i + 1]
         if end > n:
             return None
         msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
@@ -305,4 +308,5 @@ def send(codec: mavlink.MAVLink, packed: Packed, write: Callable[[bytes], object
     codec.total_bytes_sent += len(data)
 
 
-__all__ = ["KINDS", "Frame", "Kind", "Kinds", "Packed", "frame_with", "parse", "scan", "send"]
+__all__ = ["HEADER_BYTES", "KINDS", "PACKET_OVERHEAD", "Frame", "Kind", "Kinds", "Packed", "frame_with", "parse",
+           "scan", "send"]

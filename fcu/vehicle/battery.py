@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.battery import BAT, N_BAT, drain
+from sim.battery import BAT, N_BAT, drain, state_of_charge
 
 from ..control.params import ParamSet
 
@@ -59,7 +59,7 @@ class Battery:
 
     @property
     def state_of_charge(self) -> float:
-        return max(0.0, 1.0 - self.consumed_mah / self.capacity_mah)
+        return float(state_of_charge(self.state))
 
     @property
     def remaining(self) -> float:
