@@ -69,9 +69,15 @@ def _rotor_power_w(per_rotor_w: float, share_n: float, b: float, w: float) -> fl
 
 
 @jitable
+def charge_left(consumed_mah: float, capacity_mah: float) -> float:
+    """The charge left over the capacity (0..1), of the charge drawn and the capacity."""
+    return max(0.0, 1.0 - consumed_mah / capacity_mah)
+
+
+@jitable
 def state_of_charge(bat) -> float:
-    """The charge left over the capacity (0..1)."""
-    return max(0.0, 1.0 - bat[_CONSUMED] / bat[_CAPACITY])
+    """The pack's charge left over its capacity (0..1)."""
+    return charge_left(bat[_CONSUMED], bat[_CAPACITY])
 
 
 @jitable
@@ -100,4 +106,4 @@ def drain(bat, w1: float, w2: float, w3: float, w4: float, dt_s: float) -> None:
     bat[_CONSUMED] += current * dt_s / 3.6
 
 
-__all__ = ["BAT", "N_BAT", "drain", "state_of_charge"]
+__all__ = ["BAT", "N_BAT", "charge_left", "drain", "state_of_charge"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.battery import BAT, N_BAT, drain, state_of_charge
+from sim.battery import BAT, N_BAT, charge_left, drain
 
 from ..control.params import ParamSet
 
@@ -59,7 +59,8 @@ class Battery:
 
     @property
     def state_of_charge(self) -> float:
-        return float(state_of_charge(self.state))
+        s = self.state  # (Python floats: numpy's scalars cost more than the arithmetic)
+        return charge_left(s.item(_CONSUMED), s.item(_CAPACITY))
 
     @property
     def remaining(self) -> float:

@@ -139,6 +139,8 @@ class Geofence:
                   params: ParamSet) -> str | None:
         """Why ``point`` lies outside (None: inside, or no fence). A None coordinate is not checked."""
         hor, ver, use_shapes = _kinds(params)
+        if hor <= 0 and ver <= 0 and not (use_shapes and self.shapes):
+            return None  # (no fence: what the commander asks at every setpoint and update)
         hx, hy, hz = home_m
         x, y, z = point
         if ver > 0 and z is not None and z - hz > ver + FENCE_TOLERANCE_M:
