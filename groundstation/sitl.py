@@ -30,6 +30,7 @@ from typing import Any, overload
 
 from fcu.control.params import DEFAULTS, ParamSet
 from fcu.frames import global_from_local_ned, yaw_flu_from_ned
+from fcu.heap import freeze_startup
 from fcu.mavlink.fleet import FleetServer
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer, warm_up
@@ -87,6 +88,7 @@ class Sitl:
                                                      home_lla, lockstep)
             self._thread: threading.Thread | None = None
             if lockstep:
+                freeze_startup()  # (the full passes of the garbage collector: fcu.heap)
                 self.server.send_heartbeat()  # the vehicle has booted: no simulated time passes
             else:
                 warm_up()  # the kernels loaded (or compiled) before the clock starts
@@ -285,6 +287,7 @@ class SitlFleet(Sequence[FleetMember]):
                 self.members.append(FleetMember(client, vehicle, server, spawn, home, vehicle_flavor))
             self.server = FleetServer(servers, stagger=False, slot_ticks=_SLOT_TICKS[commander_hz])
             if lockstep:
+                freeze_startup()
                 for server in servers:
                     server.send_heartbeat()  # the vehicles have booted: no simulated time passes
             else:

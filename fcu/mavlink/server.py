@@ -25,6 +25,7 @@ from sim.errors import ConfigError
 
 from .. import frames
 from ..control.params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet, ParamSpec
+from ..heap import freeze_startup
 from ..vehicle import fleet as vehicle_fleet
 from ..vehicle import simvehicle
 from ..vehicle.ardupilot import ALIASES, Alias
@@ -180,9 +181,11 @@ _PARAM_TYPE = {"int8": M.MAV_PARAM_TYPE_INT8, "int16": M.MAV_PARAM_TYPE_INT16, "
 def warm_up(params: ParamSet = DEFAULTS, fleet: bool = False) -> None:
     """Compile (or load from the kernel cache) every kernel a served vehicle runs (a fleet's
     too with ``fleet``) before any link is open or any clock starts: the vehicle's
-    (:func:`fcu.vehicle.simvehicle.warm_up`) and its state streams'."""
+    (:func:`fcu.vehicle.simvehicle.warm_up`) and its state streams'; then the start-up's
+    objects left out of the garbage collector's full passes (:func:`fcu.heap.freeze_startup`)."""
     (vehicle_fleet.warm_up if fleet else simvehicle.warm_up)(params)
     statestreams.warm_up()
+    freeze_startup()
 
 
 #: the state streams a link that takes frames gets framed together (fcu.mavlink.statestreams)
