@@ -30,7 +30,6 @@ from typing import Any, overload
 
 from fcu.control.params import DEFAULTS, ParamSet
 from fcu.frames import global_from_local_ned, yaw_flu_from_ned
-from fcu.heap import freeze_startup
 from fcu.mavlink.fleet import FleetServer
 from fcu.mavlink.links import UdpOutLink
 from fcu.mavlink.server import MavlinkServer, warm_up
@@ -40,6 +39,7 @@ from fcu.vehicle.modes import Flavor
 from fcu.vehicle.simvehicle import DT_S, SimVehicle
 from fcu.vehicle.spawn import DEFAULT_SPACING_M, Spawn, grid
 from sim import scenarios
+from sim.heap import freeze_startup
 from sim.scenarios import Scenario
 
 from .client import LOCKSTEP_EPOCH_S, Client, GroundStationError, LinkTimeout
@@ -88,7 +88,7 @@ class Sitl:
                                                      home_lla, lockstep)
             self._thread: threading.Thread | None = None
             if lockstep:
-                freeze_startup()  # (the full passes of the garbage collector: fcu.heap)
+                freeze_startup()  # (the full passes of the garbage collector: sim.heap)
                 self.server.send_heartbeat()  # the vehicle has booted: no simulated time passes
             else:
                 warm_up()  # the kernels loaded (or compiled) before the clock starts

@@ -1,4 +1,4 @@
-"""The start-up's objects frozen out of the garbage collector's full passes (fcu.heap):
+"""The start-up's objects frozen out of the garbage collector's full passes (sim.heap):
 once per process, by the first lock-step harness or served vehicle, with what comes later
 still collected. Each case runs in a fresh interpreter, whose collector nothing else touched."""
 

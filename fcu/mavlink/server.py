@@ -22,10 +22,10 @@ from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.errors import ConfigError
+from sim.heap import freeze_startup
 
 from .. import frames
 from ..control.params import DEFAULTS, SPEC_BY_NAME, SPECS, ParamSet, ParamSpec
-from ..heap import freeze_startup
 from ..vehicle import fleet as vehicle_fleet
 from ..vehicle import simvehicle
 from ..vehicle.ardupilot import ALIASES, Alias
@@ -182,7 +182,7 @@ def warm_up(params: ParamSet = DEFAULTS, fleet: bool = False) -> None:
     """Compile (or load from the kernel cache) every kernel a served vehicle runs (a fleet's
     too with ``fleet``) before any link is open or any clock starts: the vehicle's
     (:func:`fcu.vehicle.simvehicle.warm_up`) and its state streams'; then the start-up's
-    objects left out of the garbage collector's full passes (:func:`fcu.heap.freeze_startup`)."""
+    objects left out of the garbage collector's full passes (:func:`sim.heap.freeze_startup`)."""
     (vehicle_fleet.warm_up if fleet else simvehicle.warm_up)(params)
     statestreams.warm_up()
     freeze_startup()
