@@ -1114,3 +1114,48 @@ def _int_param(value: int) -> float:
     import struct
 
     return struct.unpack("<f", struct.pack("<i", value))[0]
+
+
+def _setpoint_flight(tmp_path, flavor: str, light: bool) -> bytes:
+    """A lock-step flight steered by setpoint streams (offboard LOCAL_NED on PX4, GLOBAL_INT
+    targets in GUIDED on ArduPilot; one with a NaN field, refused), every message both ways
+    recorded with its time; ``light`` False: the vehicle's links decode every message into
+    pymavlink's objects."""
+    from groundstation.client import Setpoint
+    from groundstation.record import Recorder
+    from groundstation.sitl import Sitl
+
+    with Sitl(flavor=flavor) as sitl:
+        client = sitl.client
+        if not light:
+            for link in sitl.server.links:
+                link.light = frozenset()
+        recorder = Recorder(tmp_path)
+        client.attach(recorder)
+        client.arm()
+        if flavor == "px4":
+            stream = client.start_offboard(lambda t: Setpoint(0.5 * t, -0.2 * t, -1.5, (0.5, -0.2, 0.0), yaw_rad=0.3),
+                                           50.0, duration_s=3.0)
+            client.advance(1.0)
+            client.send(client.mav.set_position_target_local_ned_encode(
+                0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, math.nan, 0.0, -1.0, 0, 0, 0, 0, 0, 0, 0.0, 0.0))
+            while not stream.done:
+                client.advance(0.5)
+        else:
+            client.takeoff(2.0)
+            client.advance(4.0)
+            here = client.telemetry.global_position
+            for k in range(40):
+                client.goto_global(here.latitude_deg + 1e-6 * k, here.longitude_deg, here.altitude_amsl_m)
+                client.advance(0.05)
+        client.advance(1.0)
+        recorder.close()
+        return recorder.tlog_path.read_bytes()
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_setpoints_taken_as_light_records_fly_as_pymavlinks_messages(tmp_path, flavor):
+    light = _setpoint_flight(tmp_path / "light", flavor, True)
+    full = _setpoint_flight(tmp_path / "full", flavor, False)
+    assert len(light) > 20_000
+    assert light == full  # both directions, time stamps included

@@ -5,6 +5,7 @@ advanced as pymavlink's own send advances them."""
 
 from __future__ import annotations
 
+import math
 import random
 
 import pytest
@@ -128,6 +129,54 @@ def test_every_message_parses_to_what_pymavlinks_parser_gives():
             assert _decoded(frame.message()) == _decoded(msg)
         compared += len(got)
     assert compared == 3 * len(_CLASSES)
+
+
+def _read(msg, names) -> tuple:
+    """What a receiver reads of a message or light record: every field (NaN as its repr), the
+    packet's bytes and the accessors."""
+    return (tuple(repr(getattr(msg, name)) for name in names), msg.get_type(), bytes(msg.get_msgbuf()),
+            msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq(), msg.get_msgId())
+
+
+#: the message types with a text field
+_TEXTS = frozenset(cls.msgname for cls in _CLASSES if "char" in cls.fieldtypes)
+
+
+def test_a_light_record_reads_as_pymavlinks_message():
+    """wire.parse with light types: those come as light records whose fields and accessors read
+    as pymavlink's parsed message reads (every message type, truncated payloads, and the
+    setpoints with NaN and infinite fields); the others as pymavlink's messages."""
+    rng = random.Random(11)
+    sender, sink = _codec(False, 250)
+    setpoints = [apm.MAVLink_set_position_target_local_ned_message, apm.MAVLink_set_position_target_global_int_message]
+    for cls in _CLASSES:
+        for zero_share in (0.0, 0.5, 1.0):
+            sender.send(cls(*_fields(cls, rng, zero_share)))
+    for cls in setpoints:
+        for odd in (math.nan, math.inf, -math.inf):
+            fields = _fields(cls, rng, 0.0)
+            fields[cls.fieldnames.index("vx")] = odd
+            sender.send(cls(*fields))
+    light = frozenset(cls.msgname for cls in _CLASSES[::2]) | {cls.msgname for cls in setpoints}
+    packets = sink.packets
+    seen = set()
+    while packets:
+        k = rng.randint(1, 3)
+        datagram, packets = b"".join(packets[:k]), packets[k:]
+        ours, theirs = apm.MAVLink(None), apm.MAVLink(None)
+        got = wire.parse(ours, datagram, light)
+        expected = theirs.parse_buffer(datagram)
+        assert got is not None and len(got) == len(expected)
+        for record, msg in zip(got, expected, strict=True):
+            if msg.get_type() in light - _TEXTS:  # (a text comes decoded by pymavlink's constructor)
+                assert not isinstance(record, apm.MAVLink_message)
+                assert _read(record, msg.fieldnames) == _read(msg, msg.fieldnames)
+                seen.add(msg.get_type())
+            else:
+                assert isinstance(record, apm.MAVLink_message) and _decoded(record) == _decoded(msg)
+        assert (ours.total_bytes_received, ours.total_packets_received) == (
+            theirs.total_bytes_received, theirs.total_packets_received)
+    assert seen == light - _TEXTS
 
 
 def test_parse_leaves_to_pymavlink_what_it_does_not_take():

@@ -85,6 +85,10 @@ class Link:
     datagrams = True
     #: datagrams one receive() takes from a UDP link at most (READ_BUDGET); an instance may change it
     read_budget = READ_BUDGET
+    #: the message types a UDP link's receive() gives as light records, where it reads the
+    #: datagram's packets itself (:meth:`fcu.mavlink.wire.Frame.light`; a pymavlink message
+    #: otherwise: signed, MAVLink 1, a serial line); an instance's owner sets it
+    light: frozenset[str] = frozenset()
 
     def __init__(self, name: str, system_id: int, component_id: int) -> None:
         self.name = name
@@ -194,7 +198,7 @@ class Link:
         for chunk in self._read():
             if self.datagrams:
                 self._reset_parser()
-                msgs = wire.parse(self.codec, chunk)  # whole unsigned packets, decoded without the byte parser
+                msgs = wire.parse(self.codec, chunk, self.light)  # whole unsigned packets, without the byte parser
                 if msgs is not None:
                     self.stats.received += len(msgs)
                     out.extend(msgs)

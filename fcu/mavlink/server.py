@@ -188,6 +188,9 @@ def warm_up(params: ParamSet = DEFAULTS, fleet: bool = False) -> None:
     freeze_startup()
 
 
+#: the messages that arrive as light records (fcu.mavlink.wire.Frame.light: a tuple, not a pymavlink
+#: object) on the links that take them: the setpoint streams, which their handlers only read
+LIGHT_MESSAGES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"})
 #: the state streams a link that takes frames gets framed together (fcu.mavlink.statestreams)
 _STATE_BITS = {name: 1 << k for k, name in enumerate(statestreams.NAMES)}
 _NO_BITS: dict[str, int] = {}
@@ -220,6 +223,7 @@ class MavlinkServer(ClockedLoop):
         self.links = [s.link for s in self.streams]
         for link in self.links:  # a flooded link's warning reaches every ground station
             link.on_overflow = self._overflow_warning
+            link.light = LIGHT_MESSAGES
         self._next_heartbeat_s = 0.0
         self._heartbeat_phased = False
         #: the offset (s, whole 10 ms) of this vehicle's streams and heartbeat: each sends its first

@@ -16,6 +16,7 @@ and unsigned).
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import struct
 import sys
@@ -140,10 +141,11 @@ class _Decoder:
     a payload (zeros truncated away put back, the fields in the constructor's order, numeric
     arrays as lists, char arrays cut at the first trailing zeros), precomputed."""
 
-    __slots__ = ("boot_at", "cls", "crc_extra", "name", "plain", "size", "spans", "strings", "unpack")
+    __slots__ = ("_light", "boot_at", "cls", "crc_extra", "name", "plain", "size", "spans", "strings", "unpack")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
+        self._light: type | None = None
         self.name: str = cls.msgname
         self.crc_extra = bytes((cls.crc_extra,))
         self.unpack = cls.unpacker.unpack
@@ -164,6 +166,13 @@ class _Decoder:
             self.boot_at = sum(struct.calcsize("<" + chr(cls.native_format[1 + j])) * cls.lengths[j]
                                for j in range(before))
 
+    @property
+    def light(self) -> type:
+        """The type's light record (:func:`_light_class`), made when first asked for."""
+        if self._light is None:
+            self._light = _light_class(self.cls)
+        return self._light
+
     def fields(self, payload: bytes) -> list:
         if len(payload) < self.size:
             payload += bytes(self.size - len(payload))
@@ -175,6 +184,39 @@ class _Decoder:
         for i in self.strings:
             out[i] = out[i].rstrip(b"\x00")
         return out
+
+
+def _light_class(cls: type[mavlink.MAVLink_message]) -> type:
+    """A record of one message type: its fields as pymavlink's message has them (the same
+    names and values, in the constructor's order), then the packet's bytes; and the reading
+    methods of a pymavlink message that a receiver asks (``get_type``, ``get_msgbuf``, ...).
+    A tuple made in one call, where pymavlink's object sets its fields one by one."""
+    name, msgid = cls.msgname, cls.id
+    base = collections.namedtuple(f"Light_{name}", [*cls.fieldnames, "packet"])  # type: ignore[misc]
+
+    class Light(base):  # type: ignore[misc, valid-type]
+        __slots__ = ()
+
+        def get_type(self) -> str:
+            return name
+
+        def get_msgId(self) -> int:
+            return msgid
+
+        def get_msgbuf(self) -> bytes:
+            return self.packet
+
+        def get_seq(self) -> int:
+            return self.packet[4]
+
+        def get_srcSystem(self) -> int:
+            return self.packet[5]
+
+        def get_srcComponent(self) -> int:
+            return self.packet[6]
+
+    Light.__name__ = Light.__qualname__ = base.__name__
+    return Light
 
 
 #: per pymavlink codec class: its dialect's header class and message id -> decoder
@@ -210,13 +252,27 @@ class Frame:
         field = self._data[i : min(i + 4, self._end - 2)]  # (a truncated payload: its zeros cut)
         return int.from_bytes(field, "little")
 
+    def _fields(self) -> list:
+        decoder = self._decoder
+        try:
+            return decoder.fields(self._data[self._start + HEADER_BYTES : self._end - 2])
+        except Exception as exc:
+            raise ValueError(f"{decoder.name}: its payload does not unpack ({exc})") from None
+
+    def light(self):
+        """The message as its light record (its fields and packet, the reading methods; see
+        :func:`_light_class`), for a receiver that only reads it (``ValueError`` as :meth:`message`);
+        a type with a text field as pymavlink's message."""
+        if self._decoder.strings:  # (pymavlink's constructor decodes a text: its message, then)
+            return self.message()
+        values = self._fields()
+        values.append(self._data[self._start : self._end])
+        return self._decoder.light(*values)
+
     def message(self) -> mavlink.MAVLink_message:
         """The pymavlink message, as ``parse`` gives it (``ValueError`` if its fields do not unpack)."""
         data, i, end, decoder = self._data, self._start, self._end, self._decoder
-        try:
-            values = decoder.fields(data[i + HEADER_BYTES : end - 2])
-        except Exception as exc:
-            raise ValueError(f"{decoder.name}: its payload does not unpack ({exc})") from None
+        values = self._fields()
         msg = decoder.cls(*values)
         msg._header = self._header(decoder.cls.id, 0, data[i + 3], data[i + 1], data[i + 4], data[i + 5], data[i + 6])
         msg._msgbuf = bytearray(data[i:end])
@@ -262,15 +318,18 @@ def scan(codec: mavlink.MAVLink, data: bytes) -> list[Frame] | None:
     return out
 
 
-def parse(codec: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message] | None:
+def parse(codec: mavlink.MAVLink, data: bytes, light: frozenset[str] = frozenset()) -> list | None:
     """The messages of one datagram, decoded as ``codec.parse_buffer`` decodes them (the same
     message objects, the codec's counters advanced alike), for the datagrams :func:`scan`
-    takes; otherwise None, and nothing is changed."""
+    takes; otherwise None, and nothing is changed. The types named in ``light`` come as
+    their light records (:meth:`Frame.light`)."""
     total = codec.total_bytes_received, codec.total_packets_received
     frames = scan(codec, data)
     if frames is None:
         return None
     try:
+        if light:
+            return [frame.light() if frame.name in light else frame.message() for frame in frames]
         return [frame.message() for frame in frames]
     except ValueError:  # what pymavlink would call bad data: its parser says so
         codec.total_bytes_received, codec.total_packets_received = total
