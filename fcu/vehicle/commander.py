@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+from collections.abc import Callable
 
 from .. import frames
 from ..control.params import ParamSet
@@ -170,7 +171,10 @@ class Commander:
         self.home_revision = 0
         self._events: list[Event] = []
         self.target = Setpoint(position_m=home_m, yaw_rad=home_yaw_rad)
-        self._state: VehicleState | None = None
+        self._state_now: VehicleState | None = None  # the state of the last update (_state)
+        #: a quiet update's state, made when first read (steady_update)
+        self._state_pending: Callable[[], VehicleState] | None = None
+        self._t_s = 0.0  # its time
         self._hold_point: tuple[float, float, float] = home_m
         self._braking = False  # entering hold at speed: stopping before the hold point is taken
         self._hold_yaw = home_yaw_rad
@@ -191,6 +195,8 @@ class Commander:
         self._acc_velocity: list[float] | None = None  # an acceleration-only stream's integrated velocity
         self._acc_t: float | None = None
         self._controller_failsafe = False
+        #: steady_update's reading of the parameters and the fence, for the set and shapes it was made of
+        self._steady_limits: tuple = (None, None)
         self.flavor = flavor
         #: the mission, fence and rally plans in force (replaced whole by the mission protocol)
         self.plans = Plans(flavor)
@@ -250,8 +256,23 @@ class Commander:
     def _say(self, severity: int, text: str) -> None:
         self._events.append(Event(severity, text))
 
+    @property
+    def _state(self) -> VehicleState | None:
+        """The vehicle's state at the last update (None before the first)."""
+        pending = self._state_pending
+        if pending is not None:
+            self._state_now = pending()
+            self._state_pending = None
+        return self._state_now
+
+    @_state.setter
+    def _state(self, st: VehicleState) -> None:
+        self._state_now = st
+        self._state_pending = None
+        self._t_s = st.t_s
+
     def _now(self) -> float:
-        return self._state.t_s if self._state else 0.0
+        return self._t_s
 
     def _here(self) -> tuple[float, float, float]:
         return self._state.position_m if self._state else self.home_m
@@ -715,15 +736,13 @@ class Commander:
                 self.position_valid = True
                 self._say(6, "position estimate valid again")
         # the attitude failure detector (PX4's FD_FAIL_R / FD_FAIL_P over FD_FAIL_R_TTRI): reported
-        roll, pitch = abs(math.degrees(st.roll_rad)), abs(math.degrees(st.pitch_rad))
-        tilted = self.armed and ((p["FD_FAIL_R"] > 0 and roll > p["FD_FAIL_R"])
-                                 or (p["FD_FAIL_P"] > 0 and pitch > p["FD_FAIL_P"]))
-        if not tilted:
+        if not (self.armed and _tilted(st.roll_rad, st.pitch_rad, p["FD_FAIL_R"], p["FD_FAIL_P"])):
             self._tilted_since = None
         elif self._tilted_since is None:
             self._tilted_since = now
         elif now - self._tilted_since >= p["FD_FAIL_R_TTRI"] and not self._attitude_failure:
             self._attitude_failure = True
+            roll, pitch = abs(math.degrees(st.roll_rad)), abs(math.degrees(st.pitch_rad))
             self._say(2, f"failure detector: attitude failure (roll {roll:.0f} deg, pitch {pitch:.0f} deg)")
         # the IMU lost (gyro or accelerometer off): no attitude estimate, so no mode can fly, not
         # even a descent; PX4's failsafe then terminates the flight (and disarms on the ground)
@@ -765,7 +784,7 @@ class Commander:
         COM_LOW_BAT_ACT, emergency (BAT_EMERGEN_THR) lands (with COM_LOW_BAT_ACT 3, and 1)."""
         p = self.params
         r = st.battery_remaining
-        level = 3 if r < p["BAT_EMERGEN_THR"] else 2 if r < p["BAT_CRIT_THR"] else 1 if r < p["BAT_LOW_THR"] else 0
+        level = _battery_level(r, p["BAT_EMERGEN_THR"], p["BAT_CRIT_THR"], p["BAT_LOW_THR"])
         if level <= self._battery_level:
             return
         self._battery_level = level
@@ -821,7 +840,8 @@ class Commander:
     def _ground_link_loss(self) -> None:
         """No ground station heartbeat for COM_DL_LOSS_T while armed (once one has come): NAV_DLL_ACT."""
         last = self._ground_heartbeat_s
-        if self._ground_lost or last is None or not self.armed or self._now() - last <= self.params["COM_DL_LOSS_T"]:
+        if self._ground_lost or last is None or not self.armed or not _late(self._now(), last,
+                                                                           self.params["COM_DL_LOSS_T"]):
             return
         if int(self.params["NAV_DLL_ACT"]) == 0:
             return  # (off, PX4's default: not even said)
@@ -917,13 +937,13 @@ class Commander:
         # offboard loss
         if self.mode is Mode.OFFBOARD and self.armed and not self.ardupilot:
             last = self._offboard_times[-1] if self._offboard_times else -math.inf
-            if now - last > p["COM_OF_LOSS_T"]:
+            if _late(now, last, p["COM_OF_LOSS_T"]):
                 self._set_mode(Mode.HOLD)
                 self._say(4, "failsafe: offboard setpoints lost, holding position")
         if (self.mode in (Mode.OFFBOARD, Mode.GUIDED_NOGPS) and self.armed and self.ardupilot
                 and self._offboard is not None):
             last = self._offboard_times[-1] if self._offboard_times else -math.inf
-            if now - last > p["GUID_TIMEOUT"]:
+            if _late(now, last, p["GUID_TIMEOUT"]):
                 stopped = _guided_stop(self._offboard, st.yaw_rad)
                 if stopped is not None:  # (a position target does not time out)
                     self._offboard = stopped
@@ -941,6 +961,54 @@ class Commander:
             self.setpoint_taken_s = now  # the controller flies it from this tick on
         self._setpoint_new = False
         return self.target
+
+    def steady_update(self, t_s: float, on_ground: bool, near_ground: bool, roll_rad: float, pitch_rad: float,
+                      vz_m_s: float, battery_remaining: float,
+                      state: Callable[[], VehicleState]) -> Setpoint | None:
+        """The update to the vehicle's state at ``t_s`` (``state()`` makes it), when in steady
+        offboard flight it would find nothing to do but take the state and the setpoint that
+        came: returns the target, having done what :meth:`update` does then (the state kept,
+        made when first read). None, and nothing changed, when anything is not steady or one
+        of the update's checks of this state fires (the setpoints late, the failure
+        detector's tilt, a new battery level, the ground link lost, the ground near); the
+        caller then makes the full update.
+
+        Steady: armed in the air in OFFBOARD, flying the offboard setpoint as it came (positions
+        on every axis, so no acceleration to integrate and no leash; no attitude; no speed
+        limit), nothing injected, no fence, no calibration, no failsafe under way. Where
+        :meth:`update` acts, it acts in those cases only; they are all looked at here."""
+        sp = self._offboard
+        if (self.mode is not Mode.OFFBOARD or not self.armed or on_ground or near_ground or sp is None
+                or sp.attitude is not None or sp.manual or None in sp.position_m or self._acc_velocity is not None
+                or self.landed is not Landed.IN_AIR or not self._has_flown or self._landed_since is not None
+                or self.terminated or self.failures.active or self._gps_off_since is not None
+                or self._tilted_since is not None or self.calibration.running or self._breached
+                or self._controller_failsafe or self.speed_limits != [None, None, None] or not self._offboard_times):
+            return None
+        self._load_fence()  # (as the full update's geofence check does first)
+        p = self.params
+        limits = self._steady_limits
+        if limits[0] is not p or limits[1] is not self.fence.shapes:
+            limits = self._steady_limits = (
+                p, self.fence.shapes, self.fence.active(p), p["GUID_TIMEOUT" if self.ardupilot else "COM_OF_LOSS_T"],
+                p["FD_FAIL_R"], p["FD_FAIL_P"], p["BAT_EMERGEN_THR"], p["BAT_CRIT_THR"], p["BAT_LOW_THR"],
+                int(p["NAV_DLL_ACT"]) != 0, p["COM_DL_LOSS_T"])
+        _, _, fenced, setpoints_late, fd_roll, fd_pitch, emergency, critical, low, link_watched, link_late = limits
+        heard = self._ground_heartbeat_s
+        if (fenced or _late(t_s, self._offboard_times[-1], setpoints_late)
+                or _tilted(roll_rad, pitch_rad, fd_roll, fd_pitch)
+                or _battery_level(battery_remaining, emergency, critical, low) > self._battery_level
+                or (link_watched and not self._ground_lost and heard is not None and _late(t_s, heard, link_late))):
+            return None
+        self._state_now = None
+        self._state_pending = state
+        self._t_s = t_s
+        self._last_vz = vz_m_s
+        self.target = sp
+        if self._setpoint_new:
+            self.setpoint_taken_s = t_s  # the controller flies it from this tick on
+        self._setpoint_new = False
+        return sp
 
     def change_speed(self, kind: float, speed_m_s: float) -> Outcome:
         """MAV_CMD_DO_CHANGE_SPEED: ``kind`` 0 or 1 (air or ground speed: the horizontal
@@ -1123,6 +1191,22 @@ class Commander:
         return Setpoint(position_m=(hx, hy, None), velocity_m_s=(None, None, -p["MPC_LAND_SPEED"]),
                         yaw_rad=self._yaw())
 
+
+
+def _late(now_s: float, last_s: float, limit_s: float) -> bool:
+    """More than ``limit_s`` since ``last_s`` by ``now_s``."""
+    return now_s - last_s > limit_s
+
+
+def _tilted(roll_rad: float, pitch_rad: float, fd_roll_deg: float, fd_pitch_deg: float) -> bool:
+    """The failure detector's test: roll past FD_FAIL_R or pitch past FD_FAIL_P (degrees; 0 not looked at)."""
+    roll, pitch = abs(math.degrees(roll_rad)), abs(math.degrees(pitch_rad))
+    return (fd_roll_deg > 0 and roll > fd_roll_deg) or (fd_pitch_deg > 0 and pitch > fd_pitch_deg)
+
+
+def _battery_level(remaining: float, emergency: float, critical: float, low: float) -> int:
+    """PX4's battery level of the charge reported: 0 fine, 1 low, 2 critical, 3 emergency."""
+    return 3 if remaining < emergency else 2 if remaining < critical else 1 if remaining < low else 0
 
 
 def _acceleration_parts(sp: Setpoint) -> tuple[bool, bool]:

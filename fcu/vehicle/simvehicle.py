@@ -72,6 +72,10 @@ class Clock:
 class SimVehicle:
     """One simulated quadrotor with its flight controller."""
 
+    #: in steady offboard flight, the commander's update of a slot made as
+    #: :meth:`Commander.steady_update` makes it, without its full pass (a test turns it off to compare)
+    steady_slots = True
+
     def __init__(
         self,
         scenario: Scenario | None = None,
@@ -254,25 +258,31 @@ class SimVehicle:
         x = self.x.tolist()  # Python floats: one conversion, not one per field
         # the commander knows what the estimate says (without a GPS fault: the truth)
         s = x if self.vp.item(_VP_GPS_FAULT) == 0.0 else self._estimate()
-        ref = self.ref.tolist()
         cs = self.cs
+        return self._state_of(x, s, self.ref.tolist(), cs.item(_CS_ARMED), cs.item(_CS_ON_GROUND),
+                              self.battery.remaining, self.clock.ticks)
+
+    def _state_of(self, x: list[float], s: list[float], ref: list[float], armed_flag: float, on_ground_flag: float,
+                  remaining: float, ticks: int) -> VehicleState:
+        """The commander's view of plant state ``x`` (``s`` its estimate), reference ``ref``,
+        the controller's armed and on-ground flags and the battery's level, at ``ticks``."""
         ground = self.vehicle.ground_z_m
-        armed = cs.item(_CS_ARMED) != 0.0
+        armed = armed_flag != 0.0
         pz = x[_X_PZ]
         return VehicleState(
-            t_s=self.clock.ticks * DT_S,
+            t_s=ticks * DT_S,
             position_m=(s[_X_PX], s[_X_PY], s[_X_PZ]),
             velocity_m_s=(s[_X_VX], s[_X_VY], s[_X_VZ]),
             yaw_rad=x[_X_PSI],
             armed=armed,
-            on_ground=cs.item(_CS_ON_GROUND) != 0.0 if armed else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6,
+            on_ground=on_ground_flag != 0.0 if armed else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6,
             reference_m=(ref[_R_X], ref[_R_Y], ref[_R_Z]),
             reference_velocity_m_s=(ref[_R_VX], ref[_R_VY], ref[_R_VZ]),
             reference_acceleration_m_s2=(ref[_R_AX], ref[_R_AY], ref[_R_AZ]),
             roll_rad=x[_X_PHI],
             pitch_rad=x[_X_THETA],
             near_ground=pz <= ground + 0.2,
-            battery_remaining=self.battery.remaining,
+            battery_remaining=remaining,
         )
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> Outcome:
@@ -398,6 +408,11 @@ class SimVehicle:
 
     def _update_commander(self) -> None:
         cmd = self.commander
+        if self.steady_slots and cmd.armed and self.vp.item(_VP_GPS_FAULT) == 0.0 and self.cs.item(_CS_ATT_MODE) == 0.0:
+            target = self._steady_update()
+            if target is not None:
+                self._write_target(target)  # (a position on every axis: no leash to keep)
+                return
         was_armed = self.armed
         target = cmd.update(self.vehicle_state())
         if cmd.armed and not was_armed:
@@ -410,6 +425,23 @@ class SimVehicle:
             shaping.reset(self.sh, *self.position_m, *self.velocity_m_s, float(self.x[X.PSI]))
         self._write_target(target)
         self._leash()
+
+    def _steady_update(self) -> Setpoint | None:
+        """The commander's update as :meth:`Commander.steady_update` makes it in steady
+        offboard flight (the state of this moment given as it is read, made only if the
+        commander asks for it); None: not steady, the full update to be made."""
+        x = self.x.tolist()
+        cs = self.cs
+        armed_flag, on_ground_flag = cs.item(_CS_ARMED), cs.item(_CS_ON_GROUND)
+        ground = self.vehicle.ground_z_m
+        pz = x[_X_PZ]
+        on_ground = on_ground_flag != 0.0 if armed_flag != 0.0 else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6
+        remaining = self.battery.remaining
+        ticks = self.clock.ticks
+        ref = self.ref.tolist()
+        return self.commander.steady_update(
+            ticks * DT_S, on_ground, pz <= ground + 0.2, x[_X_PHI], x[_X_THETA], x[_X_VZ], remaining,
+            lambda: self._state_of(x, x, ref, armed_flag, on_ground_flag, remaining, ticks))
 
     def _leash(self) -> None:
         """A velocity setpoint's integrated reference may not run away from the vehicle (held
