@@ -962,6 +962,12 @@ class Commander:
         self._setpoint_new = False
         return self.target
 
+    @property
+    def offboard_flying(self) -> bool:
+        """Armed in OFFBOARD with a setpoint: where :meth:`steady_update` may find the flight
+        steady (a quick look before the vehicle reads its state for it)."""
+        return self.mode is Mode.OFFBOARD and self.armed and self._offboard is not None
+
     def steady_update(self, t_s: float, on_ground: bool, near_ground: bool, roll_rad: float, pitch_rad: float,
                       vz_m_s: float, battery_remaining: float,
                       state: Callable[[], VehicleState]) -> Setpoint | None:

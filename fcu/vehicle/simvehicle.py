@@ -408,7 +408,8 @@ class SimVehicle:
 
     def _update_commander(self) -> None:
         cmd = self.commander
-        if self.steady_slots and cmd.armed and self.vp.item(_VP_GPS_FAULT) == 0.0 and self.cs.item(_CS_ATT_MODE) == 0.0:
+        if (self.steady_slots and cmd.offboard_flying and self.vp.item(_VP_GPS_FAULT) == 0.0
+                and self.cs.item(_CS_ATT_MODE) == 0.0):
             target = self._steady_update()
             if target is not None:
                 self._write_target(target)  # (a position on every axis: no leash to keep)
