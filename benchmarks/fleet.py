@@ -322,13 +322,22 @@ def main() -> int:
                         "40 vehicles, at most one per core)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    counts = [int(c) for c in args.counts.split(",")]
+    try:
+        counts = [int(c) for c in args.counts.split(",")]
+    except ValueError:
+        parser.error(f"--counts {args.counts!r}: expected fleet sizes separated by commas, as 100,150")
+    if not all(1 <= c <= serve.MAX_COUNT for c in counts):
+        parser.error(f"--counts {args.counts!r}: each fleet size must be within 1-{serve.MAX_COUNT} "
+                     "(what quadfcu serve --count takes)")
     print(f"{os.cpu_count()} cores; {args.seconds:g} s measured per fleet; serve --workers {args.workers}", flush=True)
     print(f"{'N':>4} {'flying':>6} {'drift %':>8} {'worst stream %':>15} {'latency p50 ms':>15} "
           f"{'p99 ms':>7} {'holds':>5}", flush=True)
     results = []
     for count in counts:
-        instance = next(i for i in range(0, 201 - count + 1) if _instances_free(i, count))
+        instance = next((i for i in range(0, serve.MAX_COUNT + 1 - count + 1) if _instances_free(i, count)), None)
+        if instance is None:
+            print(f"{count:>4}: no {count} consecutive instances with their ports free; skipped", flush=True)
+            continue
         r = run(count, args.seconds, instance, args.workers)
         results.append(r)
         print(f"{count:>4} {r['flying']:>6} {100 * r['drift_worst']:>8.3f} {100 * r['rate_error_worst']:>15.2f} "
