@@ -266,24 +266,30 @@ class SimVehicle:
                   remaining: float, ticks: int) -> VehicleState:
         """The commander's view of plant state ``x`` (``s`` its estimate), reference ``ref``,
         the controller's armed and on-ground flags and the battery's level, at ``ticks``."""
-        ground = self.vehicle.ground_z_m
-        armed = armed_flag != 0.0
-        pz = x[_X_PZ]
+        on_ground, near_ground = self._ground_of(x, armed_flag, on_ground_flag)
         return VehicleState(
             t_s=ticks * DT_S,
             position_m=(s[_X_PX], s[_X_PY], s[_X_PZ]),
             velocity_m_s=(s[_X_VX], s[_X_VY], s[_X_VZ]),
             yaw_rad=x[_X_PSI],
-            armed=armed,
-            on_ground=on_ground_flag != 0.0 if armed else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6,
+            armed=armed_flag != 0.0,
+            on_ground=on_ground,
             reference_m=(ref[_R_X], ref[_R_Y], ref[_R_Z]),
             reference_velocity_m_s=(ref[_R_VX], ref[_R_VY], ref[_R_VZ]),
             reference_acceleration_m_s2=(ref[_R_AX], ref[_R_AY], ref[_R_AZ]),
             roll_rad=x[_X_PHI],
             pitch_rad=x[_X_THETA],
-            near_ground=pz <= ground + 0.2,
+            near_ground=near_ground,
             battery_remaining=remaining,
         )
+
+    def _ground_of(self, x: list[float], armed_flag: float, on_ground_flag: float) -> tuple[bool, bool]:
+        """Whether plant state ``x`` is on the ground (armed: the controller's flag; else at rest
+        on it) and near it (within 0.2 m: a crash's and a landing's test)."""
+        ground = self.vehicle.ground_z_m
+        pz = x[_X_PZ]
+        on_ground = on_ground_flag != 0.0 if armed_flag != 0.0 else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6
+        return on_ground, pz <= ground + 0.2
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> Outcome:
         """MAV_CMD_INJECT_FAILURE: the commander's record, and the plant's rotors (a motor off
@@ -434,14 +440,12 @@ class SimVehicle:
         x = self.x.tolist()
         cs = self.cs
         armed_flag, on_ground_flag = cs.item(_CS_ARMED), cs.item(_CS_ON_GROUND)
-        ground = self.vehicle.ground_z_m
-        pz = x[_X_PZ]
-        on_ground = on_ground_flag != 0.0 if armed_flag != 0.0 else pz <= ground + 1e-9 and abs(x[_X_VZ]) < 1e-6
+        on_ground, near_ground = self._ground_of(x, armed_flag, on_ground_flag)
         remaining = self.battery.remaining
         ticks = self.clock.ticks
         ref = self.ref.tolist()
         return self.commander.steady_update(
-            ticks * DT_S, on_ground, pz <= ground + 0.2, x[_X_PHI], x[_X_THETA], x[_X_VZ], remaining,
+            ticks * DT_S, on_ground, near_ground, x[_X_PHI], x[_X_THETA], x[_X_VZ], remaining,
             lambda: self._state_of(x, x, ref, armed_flag, on_ground_flag, remaining, ticks))
 
     def _leash(self) -> None:
