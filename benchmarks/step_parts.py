@@ -36,7 +36,9 @@ def parts() -> dict[str, Callable[[], object]]:
     """The parts, by name, on a vehicle in steady offboard flight (its Sitl left open)."""
     scenario = scenarios.paper_test2()
     trajectory = from_scenario(scenario)
-    sitl = Sitl(scenario)
+    # (the largest pack: the timed loops fly the vehicle for 20 minutes and more, which would
+    # empty the default one into a return, out of offboard)
+    sitl = Sitl(scenario, param_values={"BAT1_CAPACITY": 100000.0})
     client = sitl.client
     client.set_param("SHP_ENABLE", 0)
     client.arm()
@@ -47,7 +49,9 @@ def parts() -> dict[str, Callable[[], object]]:
     link = server.links[0]
     source = setpoint_source(trajectory, 50.0)
     sp = source(5.0)
-    msg = client.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0,
+    # a point to hold (no feed-forward: a velocity would carry the moving target on, into the
+    # ground within the timed loops)
+    msg = client.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0, 1.0, 2.0, -3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                                                           0.5, 0.0)
     data = bytes(msg.pack(client.mav))
     decoded = wire.parse(link.codec, data)
