@@ -195,8 +195,8 @@ class Commander:
         self._acc_velocity: list[float] | None = None  # an acceleration-only stream's integrated velocity
         self._acc_t: float | None = None
         self._controller_failsafe = False
-        #: steady_update's reading of the parameters and the fence, for the set and shapes it was made of
-        self._steady_limits: tuple = (None, None)
+        #: steady_update's reading of the parameters and the fence, for the set, shapes and flavor it was made of
+        self._steady_limits: tuple = (None, None, None)
         self.flavor = flavor
         #: the mission, fence and rally plans in force (replaced whole by the mission protocol)
         self.plans = Plans(flavor)
@@ -994,12 +994,13 @@ class Commander:
         self._load_fence()  # (as the full update's geofence check does first)
         p = self.params
         limits = self._steady_limits
-        if limits[0] is not p or limits[1] is not self.fence.shapes:
+        if limits[0] is not p or limits[1] is not self.fence.shapes or limits[2] is not self.flavor:
             limits = self._steady_limits = (
-                p, self.fence.shapes, self.fence.active(p), p["GUID_TIMEOUT" if self.ardupilot else "COM_OF_LOSS_T"],
+                p, self.fence.shapes, self.flavor, self.fence.active(p),
+                p["GUID_TIMEOUT" if self.ardupilot else "COM_OF_LOSS_T"],
                 p["FD_FAIL_R"], p["FD_FAIL_P"], p["BAT_EMERGEN_THR"], p["BAT_CRIT_THR"], p["BAT_LOW_THR"],
                 int(p["NAV_DLL_ACT"]) != 0, p["COM_DL_LOSS_T"])
-        _, _, fenced, setpoints_late, fd_roll, fd_pitch, emergency, critical, low, link_watched, link_late = limits
+        _, _, _, fenced, setpoints_late, fd_roll, fd_pitch, emergency, critical, low, link_watched, link_late = limits
         heard = self._ground_heartbeat_s
         if (fenced or _late(t_s, self._offboard_times[-1], setpoints_late)
                 or _tilted(roll_rad, pitch_rad, fd_roll, fd_pitch)
