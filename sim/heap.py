@@ -5,7 +5,7 @@ the MAVLink dialect's classes, the compiled kernels. A full pass of the collecto
 makes whenever enough objects have outlived its younger passes: every other lock-step
 flight of flight test 2, now and then in a long serve) scans every one of them, about 80 ms
 on a 2-core machine. In a lock-step flight that is a fifth of its wall time; on the wall
-clock it stalls the 1 kHz loop for 80 ticks. :func:`freeze_startup` moves them, once, into
+clock it would hold the 1 kHz loop for about 80 ticks. :func:`freeze_startup` moves them, once, into
 the collector's permanent generation (``gc.freeze``), so that a full pass scans only what
 was made since. Objects frozen are still freed when nothing refers to them any more; only a
 reference cycle among them is never collected, and the collection before the freeze leaves

@@ -224,6 +224,16 @@ def gps_raw_int(ctx: Context) -> Message:
     )
 
 
+_UINT16_MAX = 0xFFFF
+_INT16_MAX = 0x7FFF
+
+
+def _centiamps(current_a: float) -> int:
+    """A current in SYS_STATUS's and BATTERY_STATUS's int16 field (10 mA), held at its largest
+    (327.67 A: a pack driven past it, rotors at their limit, reads full scale, not an error)."""
+    return min(int(current_a * 100), _INT16_MAX)
+
+
 def sys_status(ctx: Context) -> Message:
     b = ctx.vehicle.battery
     health = SENSORS if not ctx.vehicle.failsafe else SENSORS & ~M.MAV_SYS_STATUS_AHRS
@@ -245,16 +255,6 @@ def sys_status(ctx: Context) -> Message:
     )
 
 
-_UINT16_MAX = 0xFFFF
-_INT16_MAX = 0x7FFF
-
-
-def _centiamps(current_a: float) -> int:
-    """A current in SYS_STATUS's and BATTERY_STATUS's int16 field (10 mA), held at its largest
-    (327.67 A: a pack driven past it, rotors at their limit, reads full scale, not an error)."""
-    return min(int(current_a * 100), _INT16_MAX)
-
-
 def extended_sys_state(ctx: Context) -> Message:
     landed: Landed = ctx.vehicle.commander.landed
     return K.EXTENDED_SYS_STATE(M.MAV_VTOL_STATE_UNDEFINED, int(landed))
@@ -273,8 +273,8 @@ def home_position(ctx: Context) -> Message:
 def battery_status(ctx: Context) -> Message:
     b = ctx.vehicle.battery
     n = int(ctx.vehicle.params["BAT1_N_CELLS"])
-    cell_mv = min(int(b.voltage_v * 1000 / n), _UINT16_MAX - 1)  # (65535: no cell)
-    cells = [cell_mv if i < n else 65535 for i in range(10)]
+    cell_mv = min(int(b.voltage_v * 1000 / n), _UINT16_MAX - 1)
+    cells = [cell_mv if i < n else _UINT16_MAX for i in range(10)]  # (UINT16_MAX: no such cell)
     return K.BATTERY_STATUS(
         0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, cells, _centiamps(b.current_a),
         int(b.consumed_mah), -1, int(round(b.remaining * 100)), 0, M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0],
