@@ -105,8 +105,8 @@ _PARAMS = {"battery": {"BAT1_CAPACITY": 60.0}, "tilt": {"FD_FAIL_R": 1.0, "FD_FA
            "loss": {"COM_OF_LOSS_T": 0.495}, "link": {"NAV_DLL_ACT": 1, "COM_DL_LOSS_T": 5.0}}
 
 
-@pytest.mark.parametrize("case", ["loss", "tilt", "battery", "failure", "mode", "crash", "crash-steeper", "fence",
-                                  "param", "link", "velocity"])
+@pytest.mark.parametrize("case", ["loss", "tilt", "battery", "failure", "mode", "crash", "crash-steeper", "ground",
+                                  "fence", "param", "link", "velocity"])
 def test_what_ends_steadiness_is_taken_at_the_same_slot(case):
     def then(client, stream):
         if case == "loss":  # COM_OF_LOSS_T after the last setpoint: the hold
@@ -128,6 +128,13 @@ def test_what_ends_steadiness_is_taken_at_the_same_slot(case):
         elif case.startswith("crash"):  # down into the ground, fast: the crash check, near the ground
             stream.stop()
             client.stream_setpoints(Setpoint(0.0, 0.0, 30.0 if case == "crash" else 45.0), 50.0)
+            client.advance(4.0)
+        elif case == "ground":  # low over the ground (within 0.2 m: near it), then down onto it slowly
+            stream.stop()
+            client.stream_setpoints(Setpoint(0.0, 0.0, -0.15), 50.0)
+            client.advance(8.0)
+            client.stop_streams()
+            client.stream_setpoints(Setpoint(0.0, 0.0, 0.3), 50.0)
             client.advance(4.0)
         elif case == "fence":  # a distance from home the trajectory is past: the breach's action
             client.set_param("GF_MAX_HOR_DIST", 0.3)
@@ -152,5 +159,6 @@ def test_what_ends_steadiness_is_taken_at_the_same_slot(case):
     texts = " ".join(t for _, _, t in steady.sitl.client.telemetry.status_texts)
     expected = {"loss": "offboard setpoints lost", "tilt": "attitude failure", "battery": "battery low",
                 "crash": "crash", "crash-steeper": "crash", "fence": "geofence", "param": "offboard setpoints lost",
-                "link": "ground link lost", "failure": "position estimate invalid"}.get(case, "")
+                "link": "ground link lost", "failure": "position estimate invalid",
+                "ground": "landing detected"}.get(case, "")
     assert expected in texts

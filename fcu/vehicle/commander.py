@@ -755,7 +755,7 @@ class Commander:
                 self.terminated = True
                 self._say(0, f"failsafe: attitude estimate invalid ({imu} off): flight terminated, motors off")
         # a crash: the ground met faster than 2 m/s (the last look's speed, 10 ms before)
-        if (self.armed or self.terminated) and st.near_ground and self._last_vz < -2.0:
+        if (self.armed or self.terminated) and _crashing(st.near_ground, self._last_vz):
             self._say(2, f"crash: hit the ground at {-self._last_vz:.1f} m/s; motors stopped")
             self.armed = False
         if self.terminated and st.on_ground:
@@ -976,20 +976,21 @@ class Commander:
         came: returns the target, having done what :meth:`update` does then (the state kept,
         made when first read). None, and nothing changed, when anything is not steady or one
         of the update's checks of this state fires (the setpoints late, the failure
-        detector's tilt, a new battery level, the ground link lost, the ground near); the
-        caller then makes the full update.
+        detector's tilt, a new battery level, the ground link lost, the ground near and met
+        fast: the crash check); the caller then makes the full update.
 
         Steady: armed in the air in OFFBOARD, flying the offboard setpoint as it came (positions
         on every axis, so no acceleration to integrate and no leash; no attitude; no speed
         limit), nothing injected, no fence, no calibration, no failsafe under way. Where
         :meth:`update` acts, it acts in those cases only; they are all looked at here."""
         sp = self._offboard
-        if (self.mode is not Mode.OFFBOARD or not self.armed or on_ground or near_ground or sp is None
+        if (self.mode is not Mode.OFFBOARD or not self.armed or on_ground or sp is None
                 or sp.attitude is not None or sp.manual or None in sp.position_m or self._acc_velocity is not None
                 or self.landed is not Landed.IN_AIR or not self._has_flown or self._landed_since is not None
                 or self.terminated or self.failures.active or self._gps_off_since is not None
                 or self._tilted_since is not None or self.calibration.running or self._breached
-                or self._controller_failsafe or self.speed_limits != [None, None, None] or not self._offboard_times):
+                or self._controller_failsafe or self.speed_limits != [None, None, None] or not self._offboard_times
+                or _crashing(near_ground, self._last_vz)):
             return None
         self._load_fence()  # (as the full update's geofence check does first)
         p = self.params
@@ -1209,6 +1210,12 @@ def _tilted(roll_rad: float, pitch_rad: float, fd_roll_deg: float, fd_pitch_deg:
     """The failure detector's test: roll past FD_FAIL_R or pitch past FD_FAIL_P (degrees; 0 not looked at)."""
     roll, pitch = abs(math.degrees(roll_rad)), abs(math.degrees(pitch_rad))
     return (fd_roll_deg > 0 and roll > fd_roll_deg) or (fd_pitch_deg > 0 and pitch > fd_pitch_deg)
+
+
+def _crashing(near_ground: bool, last_vz_m_s: float) -> bool:
+    """The crash check: the ground met (within 0.2 m of it) faster than 2 m/s down (the last
+    look's vertical speed, m/s up)."""
+    return near_ground and last_vz_m_s < -2.0
 
 
 def _battery_level(remaining: float, emergency: float, critical: float, low: float) -> int:
