@@ -74,6 +74,10 @@ _IGN_AX, _IGN_AY, _IGN_AZ = 64, 128, 256
 _FORCE = 512
 _IGN_YAW, _IGN_YAW_RATE = 1024, 2048
 _IGN_A = _IGN_AX | _IGN_AY | _IGN_AZ
+#: SET_POSITION_TARGET_LOCAL_NED's frames: those taken, and those whose position is an offset from the vehicle's
+_LOCAL_FRAMES = frozenset((M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                           M.MAV_FRAME_BODY_OFFSET_NED))
+_BODY_FRAMES = frozenset((M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED))
 
 #: The fields each type_mask group makes the vehicle use (a group is used when none of its
 #: bits is set): SET_POSITION_TARGET_LOCAL_NED, then SET_POSITION_TARGET_GLOBAL_INT.
@@ -519,17 +523,18 @@ class MavlinkServer(ClockedLoop):
         if target_system not in (0, self.system_id):
             link.stats.dropped_foreign += 1
             return
+        kind = msg.get_type()
         target_component = getattr(msg, "target_component", 0)
-        if target_component not in (0, self.component_id) and msg.get_type() != "PARAM_REQUEST_LIST":
+        if target_component not in (0, self.component_id) and kind != "PARAM_REQUEST_LIST":
             link.stats.dropped_foreign += 1
             return
-        handler = self._handlers.get(msg.get_type())
+        handler = self._handlers.get(kind)
         if handler is None:
             return
         try:
             handler(link, msg)
         except (ValueError, OverflowError, struct.error, ConfigError) as exc:  # garbage fields: refuse, never crash
-            self.statustext(M.MAV_SEVERITY_WARNING, f"refused {msg.get_type()}: {exc}", link)
+            self.statustext(M.MAV_SEVERITY_WARNING, f"refused {kind}: {exc}", link)
 
     # -- parameters ----------------------------------------------------------------------
     def _encode_int(self, iv: int) -> tuple[float, int]:
@@ -883,30 +888,30 @@ class MavlinkServer(ClockedLoop):
         if mask & _FORCE:
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: force setpoints are not supported", link)
             return
-        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
-                         M.MAV_FRAME_BODY_OFFSET_NED):
+        if frame not in _LOCAL_FRAMES:
             self.statustext(M.MAV_SEVERITY_WARNING, f"setpoint refused: frame {frame} is not supported", link)
             return
         use_xy = not mask & (_IGN_X | _IGN_Y)
         use_z = not mask & _IGN_Z
         use_vxy = not mask & (_IGN_VX | _IGN_VY)
         use_vz = not mask & _IGN_VZ
-        use_a = not mask & (_IGN_AX | _IGN_AY | _IGN_AZ)
+        use_a = not mask & _IGN_A
         use_yaw = not mask & _IGN_YAW
         use_rate = not mask & _IGN_YAW_RATE
         if not _used_fields_finite(msg, mask, _LOCAL_FIELDS):
             self.statustext(M.MAV_SEVERITY_WARNING, "setpoint refused: NaN or infinite value in a used field", link)
             return
         v = self.vehicle
-        heading = v.attitude_rad[2]
-        here = v.position_m
-        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+        if frame in _BODY_FRAMES:
+            heading = v.attitude_rad[2]
+            here = v.position_m
             offset = frames.nwu_from_body_ned(msg.x, msg.y, msg.z, heading)
             pos = (here[0] + offset[0], here[1] + offset[1], here[2] + offset[2])
             vel = frames.nwu_from_body_ned(msg.vx, msg.vy, msg.vz, heading)
             acc = frames.nwu_from_body_ned(msg.afx, msg.afy, msg.afz, heading)
         else:
             if frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+                here = v.position_m
                 offset = frames.nwu_from_ned(msg.x, msg.y, msg.z)
                 pos = (here[0] + offset[0], here[1] + offset[1], here[2] + offset[2])
             else:
@@ -931,7 +936,8 @@ class MavlinkServer(ClockedLoop):
         # (with the acceleration used, a part without position and velocity flies the acceleration:
         # the commander integrates it into a velocity, see fcu.vehicle.commander.Setpoint)
         if sp.yaw_rad is None and sp.yaw_rate_rad_s is None:
-            sp.yaw_rad = v.commander.target.yaw_rad if v.commander.target.yaw_rad is not None else heading
+            held = v.commander.target.yaw_rad
+            sp.yaw_rad = held if held is not None else v.attitude_rad[2]
         self._geofence_or(link, sp)
 
     def _setpoint_global(self, link: Link, msg) -> None:

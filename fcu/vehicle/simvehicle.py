@@ -332,22 +332,23 @@ class SimVehicle:
         """Fly ``seconds`` of simulated time (whole 1 ms ticks). The commander updates on the
         10 ms grid of simulated time, and at the next tick after :meth:`poke`."""
         n_total = int(round(seconds / DT_S))
-        self.clock.poked.clear()  # (its own clock: the poke is in self.poked)
+        clock = self.clock
+        clock.poked.clear()  # (its own clock: the poke is in self.poked)
         while n_total > 0:
             n = min(n_total, self.ticks_to_slot_end())  # chunks end on the 10 ms grid
             self.before_ticks()
             closed_loop.fly_target(
                 self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim,
-                self.t_s, DT_S, n, self.ref, self.last_v, self.status, self.battery.state, self.booking_s(n),
+                clock.ticks * DT_S, DT_S, n, self.ref, self.last_v, self.status, self.battery.state, self.booking_s(n),
             )
-            self.clock.ticks += n
+            clock.ticks += n
             self.after_ticks()
             n_total -= n
 
     def ticks_to_slot_end(self) -> int:
         """Ticks from now to the end of the commander's slot (10 ms, or what
         :attr:`slot_ticks` says) on the vehicle's grid."""
-        return self.slot_ticks - (self.ticks - self.phase_ticks) % self.slot_ticks
+        return self.slot_ticks - (self.clock.ticks - self.phase_ticks) % self.slot_ticks
 
     def poke(self) -> None:
         """Something changed what the commander decides (a setpoint, a command arrived):
@@ -380,7 +381,7 @@ class SimVehicle:
     def before_ticks(self) -> None:
         """The work before the compiled loop flies ticks: on the 10 ms grid, or when poked,
         the commander's update and the target it gives."""
-        if (self.ticks - self.phase_ticks) % self.slot_ticks == 0 or self.poked:
+        if (self.clock.ticks - self.phase_ticks) % self.slot_ticks == 0 or self.poked:
             self.poked = False
             self._update_commander()
 
@@ -410,7 +411,7 @@ class SimVehicle:
     @property
     def t_s(self) -> float:
         """Simulated time since the start (s)."""
-        return self.clock.t_s
+        return self.clock.ticks * DT_S  # (Clock.t_s, without its property's call)
 
     def _update_commander(self) -> None:
         cmd = self.commander
