@@ -134,6 +134,11 @@ class Context:
         frame: world NWU, body FLU), read once per slot while the slot's streams are built."""
         return self._shared_value("state", self.vehicle.x.tolist)
 
+    def reference(self) -> list[float]:
+        """The controller's reference row now as Python floats, laid out as :class:`sim.state.R`
+        (world NWU), read once per slot while the slot's streams are built."""
+        return self._shared_value("reference", self.vehicle.ref.tolist)
+
     def attitude_frd(self) -> tuple[float, float, float, float, float, float]:
         """Roll, pitch, yaw (rad, FRD to NED) and the body rates p, q, r (rad/s, FRD) now."""
         return self._shared_value("attitude_frd", self._attitude_frd)
@@ -176,6 +181,11 @@ class Context:
 
 _PHI, _THETA, _PSI, _DPHI, _DTHETA, _DPSI, _VX, _VY, _VZ, _PZ = (
     int(i) for i in (X.PHI, X.THETA, X.PSI, X.DPHI, X.DTHETA, X.DPSI, X.VX, X.VY, X.VZ, X.PZ))
+# (plain ints: a list or ndarray.item is read with one, an IntEnum costs a conversion per read)
+_R_X, _R_Y, _R_Z, _R_VX, _R_VY, _R_VZ, _R_AX, _R_AY, _R_AZ, _R_PSI, _R_DPSI = (
+    int(i) for i in (R.X, R.Y, R.Z, R.VX, R.VY, R.VZ, R.AX, R.AY, R.AZ, R.PSI, R.DPSI))
+_CS_U1, _CS_CF_PHI, _CS_CF_THETA, _CS_PSI_D, _CS_CF_DPHI, _CS_CF_DTHETA = (
+    int(i) for i in (CS.U1, CS.CF_PHI, CS.CF_THETA, CS.PSI_D, CS.CF_DPHI, CS.CF_DTHETA))
 
 
 def base_mode(ctx: Context) -> int:
@@ -333,7 +343,7 @@ def vfr_hud(ctx: Context) -> Message:
     v = ctx.vehicle
     vn, ve, vd = frames.ned_from_nwu(*v.velocity_m_s)
     alt = ctx.geo.amsl_from_z(v.position_m[2])
-    u1 = float(v.cs[CS.U1])  # the commanded thrust, N: as a fraction of full scale, as attitude setpoints give it
+    u1 = v.cs.item(_CS_U1)  # the commanded thrust, N: as a fraction of full scale, as attitude setpoints give it
     throttle = int(round(100 * max(0.0, min(1.0, u1 / full_thrust_n(v.params))))) if v.armed else 0
     heading = int(round(frames.heading_ned_deg(v.attitude_rad[2]))) % 360
     return K.VFR_HUD(math.hypot(vn, ve), math.hypot(vn, ve), heading, throttle, alt, -vd)
@@ -350,11 +360,11 @@ def servo_output_raw(ctx: Context) -> Message:
 
 def position_target_local_ned(ctx: Context) -> Message:
     v = ctx.vehicle
-    ref = v.ref  # laid out as sim.state.R, world NWU
-    n, e, d = ctx.ned((float(ref[R.X]), float(ref[R.Y]), float(ref[R.Z])))
-    vn, ve, vd = frames.ned_from_nwu(float(ref[R.VX]), float(ref[R.VY]), float(ref[R.VZ]))
-    an, ae, ad = frames.ned_from_nwu(float(ref[R.AX]), float(ref[R.AY]), float(ref[R.AZ]))
-    yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[R.PSI]))[2]
+    ref = ctx.reference()  # laid out as sim.state.R, world NWU
+    n, e, d = ctx.ned((ref[_R_X], ref[_R_Y], ref[_R_Z]))
+    vn, ve, vd = frames.ned_from_nwu(ref[_R_VX], ref[_R_VY], ref[_R_VZ])
+    an, ae, ad = frames.ned_from_nwu(ref[_R_AX], ref[_R_AY], ref[_R_AZ])
+    yaw = frames.frd_euler_from_flu(0.0, 0.0, ref[_R_PSI])[2]
     # in OFFBOARD the time the controller began to fly the current setpoint (PX4 gives its
     # position controller's cycle time): how late a setpoint took effect, seen from outside
     taken = v.commander.setpoint_taken_s
@@ -363,22 +373,21 @@ def position_target_local_ned(ctx: Context) -> Message:
         t_ms = int(taken * 1000.0) & 0xFFFFFFFF
     return K.POSITION_TARGET_LOCAL_NED(
         t_ms, M.MAV_FRAME_LOCAL_NED, 0, n, e, d, vn, ve, vd, an, ae, ad, yaw,
-        frames.yaw_flu_from_ned(float(ref[R.DPSI])),  # the flip is its own inverse
+        frames.yaw_flu_from_ned(ref[_R_DPSI]),  # the flip is its own inverse
     )
 
 
 def position_target_global_int(ctx: Context) -> Message:
     """POSITION_TARGET_GLOBAL_INT: the same reference as POSITION_TARGET_LOCAL_NED, its point
     as latitude, longitude (1e-7 deg) and altitude AMSL (MAV_FRAME_GLOBAL_INT)."""
-    v = ctx.vehicle
-    ref = v.ref
-    lat, lon, alt = ctx.lla((float(ref[R.X]), float(ref[R.Y]), float(ref[R.Z])))
-    vn, ve, vd = frames.ned_from_nwu(float(ref[R.VX]), float(ref[R.VY]), float(ref[R.VZ]))
-    an, ae, ad = frames.ned_from_nwu(float(ref[R.AX]), float(ref[R.AY]), float(ref[R.AZ]))
-    yaw = frames.frd_euler_from_flu(0.0, 0.0, float(ref[R.PSI]))[2]
+    ref = ctx.reference()
+    lat, lon, alt = ctx.lla((ref[_R_X], ref[_R_Y], ref[_R_Z]))
+    vn, ve, vd = frames.ned_from_nwu(ref[_R_VX], ref[_R_VY], ref[_R_VZ])
+    an, ae, ad = frames.ned_from_nwu(ref[_R_AX], ref[_R_AY], ref[_R_AZ])
+    yaw = frames.frd_euler_from_flu(0.0, 0.0, ref[_R_PSI])[2]
     return K.POSITION_TARGET_GLOBAL_INT(
         ctx.time_boot_ms, M.MAV_FRAME_GLOBAL_INT, 0, _cdeg(lat), _cdeg(lon), alt, vn, ve, vd, an, ae, ad, yaw,
-        frames.yaw_flu_from_ned(float(ref[R.DPSI])),
+        frames.yaw_flu_from_ned(ref[_R_DPSI]),
     )
 
 
@@ -388,11 +397,11 @@ def attitude_target(ctx: Context) -> Message:
     its body rates, and the collective as a fraction of full scale."""
     v = ctx.vehicle
     cs = v.cs
-    phi, theta, psi = float(cs[CS.CF_PHI]), float(cs[CS.CF_THETA]), float(cs[CS.PSI_D])
+    phi, theta, psi = cs.item(_CS_CF_PHI), cs.item(_CS_CF_THETA), cs.item(_CS_PSI_D)
     q = frames.quaternion_frd(*frames.frd_euler_from_flu(phi, theta, psi))
-    p, q_rate, r = frames.body_rates_frd(phi, theta, psi, float(cs[CS.CF_DPHI]), float(cs[CS.CF_DTHETA]),
-                                         float(v.ref[R.DPSI]))
-    thrust = max(0.0, min(1.0, float(cs[CS.U1]) / full_thrust_n(v.params))) if v.armed else 0.0
+    p, q_rate, r = frames.body_rates_frd(phi, theta, psi, cs.item(_CS_CF_DPHI), cs.item(_CS_CF_DTHETA),
+                                         ctx.reference()[_R_DPSI])
+    thrust = max(0.0, min(1.0, cs.item(_CS_U1) / full_thrust_n(v.params))) if v.armed else 0.0
     return K.ATTITUDE_TARGET(ctx.time_boot_ms, 0, q, p, q_rate, r, thrust)
 
 
