@@ -31,6 +31,7 @@ import errno
 import math
 import os
 import re
+import select
 import socket
 import struct
 import threading
@@ -458,7 +459,14 @@ class Client:
         self._link_ok = False
         self._link_listeners: list[Callable[[bool], None]] = []
         self._text_chunk: tuple[int, int] | None = None  # (id, chunk_seq) of the last STATUSTEXT chunk
-        self._send_lock = threading.RLock()
+        self._send_lock = threading.RLock()  # (held by the reading too: the poll below is not for two threads)
+        # on UDP, whether a datagram is queued: asked before each read, a third of the cost of
+        # the read that fails (EAGAIN, pymavlink's exception) where nothing came
+        self._more_queued: Callable[[int], list] | None = None
+        if isinstance(self.conn, mavutil.mavudp):
+            poller = select.poll()
+            poller.register(self.conn.port, select.POLLIN)
+            self._more_queued = poller.poll
         self._state = threading.Condition()
         self._recorders: list[Any] = []
         self._closed = False
@@ -518,12 +526,20 @@ class Client:
         anything but whole unsigned MAVLink 2 packets) and its messages taken (:meth:`_take`:
         decoded only where something wants them), without mavutil's per-message bookkeeping
         (its message tables and loss counts: the client keeps its own, ``latest`` and ``counts``)."""
+        with self._send_lock:
+            return self._read_all()
+
+    def _read_all(self) -> int:
+        """:meth:`pump`, the send lock held."""
         n = 0
         conn = self.conn
         datagrams = isinstance(conn, mavutil.mavudp)
+        more = self._more_queued
         while not self._closed:
             try:
                 if datagrams:  # a whole datagram at a time (mavutil's reading: the peer heard is answered)
+                    if more is not None and not more(0):  # (cheaper than the read that fails at the end)
+                        break
                     data = conn.recv()
                     if not data:
                         break
@@ -804,7 +820,7 @@ class Client:
 
     def _service(self) -> None:
         with self._send_lock:
-            self.pump()
+            self._read_all()
             self._run_due()
 
     def _service_loop(self) -> None:

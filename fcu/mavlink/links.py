@@ -26,6 +26,7 @@ Link specifications (``--link``):
 from __future__ import annotations
 
 import dataclasses
+import select
 import socket
 import sys
 import time
@@ -273,6 +274,10 @@ class _UdpLink(Link):
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.setblocking(False)
         self.sock.bind(bind)
+        # asked whether more is queued after each datagram: a poll costs a third of the read
+        # that fails with EAGAIN (and its exception) at the end of every batch
+        self._more = select.poll()
+        self._more.register(self.sock, select.POLLIN)
         # the kernel's drop count with each datagram (Linux); where it is refused, plain recvfrom
         self._ancillary = 0
         self._kernel_drops = 0
@@ -308,7 +313,10 @@ class _UdpLink(Link):
         chunks: list[bytes] = []
         sock, ancillary, budget = self.sock, self._ancillary, self.read_budget
         drops = None
+        more = self._more.poll
         while len(chunks) < budget:
+            if chunks and not more(0):
+                break
             try:
                 if ancillary:
                     data, cmsgs, _flags, peer = sock.recvmsg(MAX_DATAGRAM, ancillary)
