@@ -198,12 +198,12 @@ class Link:
         out: list[mavlink.MAVLink_message] = []
         for chunk in self._read():
             if self.datagrams:
-                self._reset_parser()
                 msgs = wire.parse(self.codec, chunk, self.light)  # whole unsigned packets, without the byte parser
                 if msgs is not None:
                     self.stats.received += len(msgs)
                     out.extend(msgs)
                     continue
+                self._reset_parser()  # (a datagram is parsed from its start: nothing of another carries over)
             try:
                 msgs = self.codec.parse_buffer(chunk) or []
             except Exception:  # pymavlink raises on some malformed input; never let it through

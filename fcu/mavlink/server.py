@@ -225,6 +225,7 @@ class MavlinkServer(ClockedLoop):
         samples = telemetry.PX4_SAMPLE_INTERVAL_S if flavor is Flavor.PX4 else None
         self.streams = [LinkStreams(link, rates, samples) for link, rates in links]
         self.links = [s.link for s in self.streams]
+        self._byte_links = [link for link in self.links if not link.datagrams]  # (read after every slot too)
         for link in self.links:  # a flooded link's warning reaches every ground station
             link.on_overflow = self._overflow_warning
             link.light = LIGHT_MESSAGES
@@ -293,9 +294,8 @@ class MavlinkServer(ClockedLoop):
         """Handle every message that has arrived (``udp`` False: on the links but the UDP
         ones); returns how many."""
         n = 0
-        for link in self.links:
-            if udp or not link.datagrams:
-                n += self.receive(link)
+        for link in self.links if udp else self._byte_links:
+            n += self.receive(link)
         self.service(n)
         return n
 
