@@ -141,7 +141,8 @@ class _Decoder:
     a payload (zeros truncated away put back, the fields in the constructor's order, numeric
     arrays as lists, char arrays cut at the first trailing zeros), precomputed."""
 
-    __slots__ = ("_light", "boot_at", "cls", "crc_extra", "name", "plain", "size", "spans", "strings", "unpack")
+    __slots__ = ("_light", "_ordered", "boot_at", "cls", "crc_extra", "name", "plain", "size", "spans", "strings",
+                 "unpack")
 
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
@@ -156,6 +157,8 @@ class _Decoder:
         # no numeric arrays: the constructor's order of the wire's fields; else per field its
         # (first item, items), None items for one value
         self.plain = tuple(orders) if sum(lengths) == len(lengths) else None
+        # a plain type's fields in the constructor's order in one call (two fields or more: a tuple)
+        self._ordered = itemgetter(*self.plain) if self.plain is not None and len(self.plain) > 1 else None
         self.spans = [(sum(lengths[:o]), None if lengths[o] == 1 or chars[i] else lengths[o])
                       for i, o in enumerate(orders)]
         # where a time_boot_ms field lies in the (untruncated) payload; -1: the type has none
@@ -184,6 +187,15 @@ class _Decoder:
         for i in self.strings:
             out[i] = out[i].rstrip(b"\x00")
         return out
+
+    def light_of(self, payload: bytes, packet: bytes):
+        """The light record (:attr:`light`) of ``payload`` (as it came: truncated or not) and
+        its ``packet``: :meth:`fields` made into the record at once, for a type without text."""
+        if self._ordered is None:  # (numeric arrays, or a single field)
+            return self.light(*self.fields(payload), packet)
+        if len(payload) < self.size:
+            payload += bytes(self.size - len(payload))
+        return tuple.__new__(self.light, (*self._ordered(self.unpack(payload[: self.size])), packet))
 
 
 def _light_class(cls: type[mavlink.MAVLink_message]) -> type:
@@ -263,11 +275,14 @@ class Frame:
         """The message as its light record (its fields and packet, the reading methods; see
         :func:`_light_class`), for a receiver that only reads it (``ValueError`` as :meth:`message`);
         a type with a text field as pymavlink's message."""
-        if self._decoder.strings:  # (pymavlink's constructor decodes a text: its message, then)
+        decoder = self._decoder
+        if decoder.strings:  # (pymavlink's constructor decodes a text: its message, then)
             return self.message()
-        values = self._fields()
-        values.append(self._data[self._start : self._end])
-        return self._decoder.light(*values)
+        data, start, end = self._data, self._start, self._end
+        try:
+            return decoder.light_of(data[start + HEADER_BYTES : end - 2], data[start:end])
+        except Exception as exc:
+            raise ValueError(f"{decoder.name}: its payload does not unpack ({exc})") from None
 
     def message(self) -> mavlink.MAVLink_message:
         """The pymavlink message, as ``parse`` gives it (``ValueError`` if its fields do not unpack)."""
