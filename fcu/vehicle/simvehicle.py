@@ -339,7 +339,7 @@ class SimVehicle:
             self.before_ticks()
             closed_loop.fly_target(
                 self.x, self.vp, self.dp, self.cp, self.cs, self.sh, self.target, self.lim,
-                clock.ticks * DT_S, DT_S, n, self.ref, self.last_v, self.status, self.battery.state, self.booking_s(n),
+                clock.t_s, DT_S, n, self.ref, self.last_v, self.status, self.battery.state, self.booking_s(n),
             )
             clock.ticks += n
             self.after_ticks()
@@ -411,7 +411,7 @@ class SimVehicle:
     @property
     def t_s(self) -> float:
         """Simulated time since the start (s)."""
-        return self.clock.ticks * DT_S  # (Clock.t_s, without its property's call)
+        return self.clock.t_s
 
     def _update_commander(self) -> None:
         cmd = self.commander
