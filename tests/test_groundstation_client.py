@@ -162,6 +162,41 @@ def test_speed_mode_runs_on_the_wall_clock():
         assert sitl.vehicle.t_s > 1.0
 
 
+def test_reading_from_a_second_thread_beside_the_service_thread():
+    """A wall-clock client reads in its own thread; pump() called from another at the same time
+    takes the same lock (the poll that ends a read is for one thread at a time): no error, and
+    every datagram is read by one of them."""
+    import threading
+
+    with Sitl(speed=4.0) as sitl:
+        c = sitl.client
+        errors: list[BaseException] = []
+        read = [0]
+        stop = threading.Event()
+
+        def reader() -> None:
+            try:
+                while not stop.is_set():
+                    read[0] += c.pump()
+            except BaseException as exc:  # (what the test looks for)
+                errors.append(exc)
+
+        threads = [threading.Thread(target=reader) for _ in range(2)]
+        for t in threads:
+            t.start()
+        try:
+            c.takeoff(1.5)
+            c.arm()
+            c.advance_until(lambda: _altitude(c) > 1.4, 10.0, "the climb")  # wall seconds
+        finally:
+            stop.set()
+            for t in threads:
+                t.join(timeout=5.0)
+        assert not errors
+        assert read[0] > 0  # the readers beside the service thread did read some
+        assert sum(c.counts.values()) > 100
+
+
 class _NullModem:
     """Two pseudo-terminals wired back to back (what a USB-serial cable pair would be)."""
 
