@@ -6,8 +6,10 @@ run in this process and talk over real UDP sockets on loopback through pymavlink
 telemetry at the emulator's default rates for a ground-station link, setpoints streamed at
 50 Hz (position, velocity and acceleration feed-forward, yaw) in offboard, shaping off.
 Timed: from arming to the end of the 60 s stream (the emulator's start-up and the kernels'
-first load are reported apart). Prints one line per run, then the figures; with --json the
-last line is a JSON object with ``realtime_factor`` (the median over the runs).
+first load are reported apart). Prints one line per run, then the figures with the
+machine's reference loop before and after the runs (``python -m timeit "sum(range(10000))"``,
+as ``ab.py`` reads it: on a shared machine a flight's time follows it); with --json the last
+line is a JSON object with ``realtime_factor`` (the median over the runs) and ``reference_us``.
 
 The mission case uploads a 9-item mission (takeoff to 10 m, a 40 m square at the 5 m/s
 cruise speed with a 1 s hold at each corner, a land) over the mission protocol and flies
@@ -116,8 +118,11 @@ def main() -> int:
                         help="flight test 2 streamed in offboard (default) or a waypoint mission in AUTO.MISSION")
     parser.add_argument("--json", action="store_true", help="end with a JSON line of the figures")
     args = parser.parse_args()
+    from ab import reference_us  # (the machine's state, read as ab.py reads it: the script's folder is on the path)
+
     run = one_run if args.case == "offboard" else one_mission_run
     run(False)  # warm-up: kernels loaded (or compiled) and cached
+    before = reference_us()
     runs = []
     for i in range(args.runs):
         r = run(args.record, args.rates)
@@ -126,6 +131,7 @@ def main() -> int:
         print(f"run {i + 1}: {flown:.0f} s of flight in {r['flight_s']:.3f} s = {r['realtime_factor']:.1f}x real time "
               f"({r['messages_received']} messages received, {r['setpoints_sent']} setpoints sent; "
               f"start-up {r['startup_s'] * 1000:.0f} ms)")
+    after = reference_us()
     factors = [r["realtime_factor"] for r in runs]
     summary = {
         "realtime_factor": statistics.median(factors),
@@ -138,8 +144,10 @@ def main() -> int:
         "rates": args.rates,
         "case": args.case,
         "runs": args.runs,
+        "reference_us": [before, after],
     }
-    print(f"median {summary['realtime_factor']:.1f}x real time (range {min(factors):.1f}-{max(factors):.1f}x)")
+    print(f"median {summary['realtime_factor']:.1f}x real time (range {min(factors):.1f}-{max(factors):.1f}x); "
+          f"reference loop {before:.0f} us before, {after:.0f} us after")
     if args.json:
         print(json.dumps(summary))
     return 0
