@@ -329,6 +329,9 @@ def main() -> int:
     if not all(1 <= c <= serve.MAX_COUNT for c in counts):
         parser.error(f"--counts {args.counts!r}: each fleet size must be within 1-{serve.MAX_COUNT} "
                      "(what quadfcu serve --count takes)")
+    from ab import reference_us  # (the machine's state, read as ab.py reads it: the script's folder is on the path)
+
+    before = reference_us()
     print(f"{os.cpu_count()} cores; {args.seconds:g} s measured per fleet; serve --workers {args.workers}", flush=True)
     print(f"{'N':>4} {'flying':>6} {'drift %':>8} {'worst stream %':>15} {'latency p50 ms':>15} "
           f"{'p99 ms':>7} {'holds':>5}", flush=True)
@@ -346,7 +349,8 @@ def main() -> int:
         print(f"     worst stream: {r['rate_worst_stream'] or '-'}; silent (nothing to send): "
               f"{', '.join(r['streams_missing']) or '-'}; {r['latency_samples']} latency samples", flush=True)
     held = [r["count"] for r in results if r["holds"]]
-    print(f"largest N that holds all three: {max(held) if held else 'none'}")
+    print(f"largest N that holds all three: {max(held) if held else 'none'}; reference loop {before:.0f} us "
+          f"before, {reference_us():.0f} us after")
     if args.json:
         print(json.dumps(results, indent=2))
     return 0

@@ -106,7 +106,10 @@ def main() -> int:
     args = parser.parse_args()
     if args.count < 1 or args.runs < 1 or not args.seconds > 0:
         parser.error("--count and --runs must be at least 1, --seconds above 0")
+    from ab import reference_us  # (the machine's state, read as ab.py reads it: the script's folder is on the path)
+
     one_run(2, 1.0, args.case, args.rates, args.commander_hz)  # warm-up: kernels loaded (or compiled)
+    before = reference_us()
     profile = cProfile.Profile() if args.profile else None
     runs = []
     for i in range(args.runs):
@@ -118,6 +121,7 @@ def main() -> int:
               f"{r['airborne_at_end']} airborne at the end; start-up {r['startup_s']:.2f} s)", flush=True)
     if profile is not None:
         profile.dump_stats(args.profile)
+    after = reference_us()
     walls = [r["wall_s"] for r in runs]
     wall = statistics.median(walls)
     summary = {
@@ -133,12 +137,14 @@ def main() -> int:
         "rates": args.rates,
         "commander_hz": args.commander_hz,
         "runs": args.runs,
+        "reference_us": [before, after],
         "target_wall_s": TARGET_WALL_S,
         "profiled": args.profile is not None,
     }
     print(f"median {wall:.2f} s wall for {args.count} vehicles x {summary['simulated_s']:.0f} s simulated "
           f"({summary['vehicle_seconds_per_wall_s']:.0f} vehicle-seconds per wall second; "
-          f"the 50 x 60 s target is {TARGET_WALL_S:.0f} s)")
+          f"the 50 x 60 s target is {TARGET_WALL_S:.0f} s); reference loop {before:.0f} us before, "
+          f"{after:.0f} us after")
     if args.json:
         print(json.dumps(summary))
     return 0
