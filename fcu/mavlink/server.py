@@ -74,7 +74,8 @@ _IGN_AX, _IGN_AY, _IGN_AZ = 64, 128, 256
 _FORCE = 512
 _IGN_YAW, _IGN_YAW_RATE = 1024, 2048
 _IGN_A = _IGN_AX | _IGN_AY | _IGN_AZ
-#: SET_POSITION_TARGET_LOCAL_NED's frames: those taken, and those whose position is an offset from the vehicle's
+#: SET_POSITION_TARGET_LOCAL_NED's frames: those taken, and those of the vehicle's body (the
+#: vectors turned by its heading, the position counted from where it is)
 _LOCAL_FRAMES = frozenset((M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
                            M.MAV_FRAME_BODY_OFFSET_NED))
 _BODY_FRAMES = frozenset((M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED))

@@ -269,7 +269,7 @@ class Frame:
         try:
             return decoder.fields(self._data[self._start + HEADER_BYTES : self._end - 2])
         except Exception as exc:
-            raise ValueError(f"{decoder.name}: its payload does not unpack ({exc})") from None
+            raise _not_unpacked(decoder, exc) from None
 
     def light(self):
         """The message as its light record (its fields and packet, the reading methods; see
@@ -282,7 +282,7 @@ class Frame:
         try:
             return decoder.light_of(data[start + HEADER_BYTES : end - 2], data[start:end])
         except Exception as exc:
-            raise ValueError(f"{decoder.name}: its payload does not unpack ({exc})") from None
+            raise _not_unpacked(decoder, exc) from None
 
     def message(self) -> mavlink.MAVLink_message:
         """The pymavlink message, as ``parse`` gives it (``ValueError`` if its fields do not unpack)."""
@@ -294,6 +294,11 @@ class Frame:
         msg._payload = msg._msgbuf[6:-2]
         msg._crc = data[end - 2] | data[end - 1] << 8
         return msg
+
+
+def _not_unpacked(decoder: _Decoder, exc: Exception) -> ValueError:
+    """What :class:`Frame` raises when a packet's payload does not unpack into its fields."""
+    return ValueError(f"{decoder.name}: its payload does not unpack ({exc})")
 
 
 def scan(codec: mavlink.MAVLink, data: bytes) -> list[Frame] | None:

@@ -984,7 +984,7 @@ class Commander:
         limit), nothing injected, no fence, no calibration, no failsafe under way. Where
         :meth:`update` acts, it acts in those cases only; they are all looked at here."""
         sp = self._offboard
-        if (self.mode is not Mode.OFFBOARD or not self.armed or on_ground or sp is None
+        if (sp is None or not self.offboard_flying or on_ground  # (sp's None: for the reader of the types)
                 or sp.attitude is not None or sp.manual or None in sp.position_m or self._acc_velocity is not None
                 or self.landed is not Landed.IN_AIR or not self._has_flown or self._landed_since is not None
                 or self.terminated or self.failures.active or self._gps_off_since is not None
